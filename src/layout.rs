@@ -1,0 +1,281 @@
+//! Every struct, binding number and specialization constant that crosses to the GPU.
+//!
+//! This file is the single source of truth for GPU layouts. `build.rs` `include!`s it, turns the
+//! same declarations into `layout.glsl` (structs, `#define`s) and every shader `#include`s that
+//! header, so Rust and GLSL can't drift apart. All buffers use the `scalar` block layout
+//! (GL_EXT_scalar_block_layout, core in Vulkan 1.2): a `vec3` is 12 bytes with 4-byte alignment,
+//! exactly like `[f32; 3]` in a `#[repr(C)]` struct, so no padding rules differ between the sides.
+//! `tests/gpu_layout.rs` has the GPU fill every field of every struct and reads it back.
+
+/// Declares `#[repr(C)]`, `Pod` structs with a size assert, and records their GLSL form.
+///
+/// Each field is written `name: RustType => "glsl_type"`; the GLSL types used must be scalar
+/// (`float`, `uint`, `int`) or vectors of them, so the word-by-word layout probe can fill them.
+macro_rules! gpu_structs {
+    ($(
+        $(#[doc = $doc:literal])*
+        struct $name:ident ($size:literal bytes) {
+            $( $(#[doc = $fdoc:literal])* $field:ident : $ty:ty => $glsl:literal ),* $(,)?
+        }
+    )*) => {
+        $(
+            $(#[doc = $doc])*
+            #[doc = concat!("\n\n`#[repr(C)]`, `Pod`, ", stringify!($size), " bytes; GLSL `", stringify!($name), "` in `layout.glsl`.")]
+            #[repr(C)]
+            #[derive(Clone, Copy, Debug, Default, PartialEq, bytemuck::Pod, bytemuck::Zeroable)]
+            pub struct $name { $( $(#[doc = $fdoc])* pub $field: $ty ),* }
+            const _: () = assert!(std::mem::size_of::<$name>() == $size);
+        )*
+
+        /// GLSL declarations of every shared struct, in declaration order.
+        pub const GLSL_STRUCTS: &str = concat!($(
+            "struct ", stringify!($name), " {\n",
+            $( "    ", $glsl, " ", stringify!($field), ";\n", )*
+            "};\n\n",
+        )*);
+
+        /// Every shared struct: its name, its size and its fields as (name, GLSL type).
+        pub const STRUCT_FIELDS: &[(&str, usize, &[(&str, &str)])] = &[$(
+            (stringify!($name), $size, &[$( (stringify!($field), $glsl) ),*]),
+        )*];
+    };
+}
+
+/// Declares `pub const NAME: u32` values that GLSL sees as `#define PREFIX_NAME value`.
+macro_rules! gpu_constants {
+    ($( $(#[doc = $mdoc:literal])* mod $module:ident ($prefix:literal) { $( $(#[doc = $doc:literal])* $name:ident = $value:literal ),* $(,)? } )*) => {
+        $(
+            $(#[doc = $mdoc])*
+            pub mod $module { $( $(#[doc = $doc])* pub const $name: u32 = $value; )* }
+        )*
+        /// GLSL `#define`s of every shared constant.
+        pub const GLSL_DEFINES: &str = concat!($( $( "#define ", $prefix, stringify!($name), " ", stringify!($value), "u\n", )* )*);
+    };
+}
+
+gpu_structs! {
+    /// One BIH node (Wächter & Keller 2006), 12 bytes.
+    ///
+    /// `header` bits 0..2 hold the split axis (0, 1, 2) of an inner node or 3 for a leaf.
+    /// Inner node: `header >> 2` is the index of the left child; the right child follows it.
+    /// `left_max` is the left child's upper clip plane, `right_min` the right child's lower one
+    /// (a child with no primitives has its plane at ∓∞, so no ray ever enters it).
+    /// Leaf: `header >> 2` is the primitive count and `left_max` holds, as `u32` bits, the index
+    /// of the first primitive (primitives are reordered so every leaf is one contiguous run).
+    struct BihNode (12 bytes) {
+        header: u32 => "uint",
+        left_max: f32 => "float",
+        right_min: f32 => "float",
+    }
+
+    /// A triangle's world- or object-space corners, in BIH order, for intersection only.
+    struct TrianglePositions (36 bytes) {
+        p0: [f32; 3] => "vec3",
+        p1: [f32; 3] => "vec3",
+        p2: [f32; 3] => "vec3",
+    }
+
+    /// A triangle's shading data, same index as its `TrianglePositions`.
+    struct GpuTriangle (16 bytes) {
+        /// Global indices into the vertex buffer.
+        v0: u32 => "uint",
+        v1: u32 => "uint",
+        v2: u32 => "uint",
+        material: u32 => "uint",
+    }
+
+    /// A shading vertex (object space; positions live in `TrianglePositions`).
+    struct GpuVertex (20 bytes) {
+        normal: [f32; 3] => "vec3",
+        uv: [f32; 2] => "vec2",
+    }
+
+    /// A mesh: its face BIH and its run of triangles (triangle indices are mesh-local in the BIH).
+    struct GpuMesh (40 bytes) {
+        bounds_min: [f32; 3] => "vec3",
+        /// Index of the mesh's face-BIH root in the node buffer.
+        root_node: u32 => "uint",
+        bounds_max: [f32; 3] => "vec3",
+        first_triangle: u32 => "uint",
+        triangle_count: u32 => "uint",
+        node_count: u32 => "uint",
+    }
+
+    /// A placed mesh. Matrices are the top three rows of affine 4×4 transforms.
+    struct GpuInstance (112 bytes) {
+        world_to_object_0: [f32; 4] => "vec4",
+        world_to_object_1: [f32; 4] => "vec4",
+        world_to_object_2: [f32; 4] => "vec4",
+        object_to_world_0: [f32; 4] => "vec4",
+        object_to_world_1: [f32; 4] => "vec4",
+        object_to_world_2: [f32; 4] => "vec4",
+        mesh: u32 => "uint",
+        /// `INSTANCE_FLAG_*` bits.
+        flags: u32 => "uint",
+        _pad: [u32; 2] => "uvec2",
+    }
+
+    /// A material (see the README's material mapping).
+    struct GpuMaterial (40 bytes) {
+        base_color: [f32; 3] => "vec3",
+        /// `MATERIAL_*` kind.
+        kind: u32 => "uint",
+        /// Emitted radiance (both sides of the surface).
+        emission: [f32; 3] => "vec3",
+        ior: f32 => "float",
+        /// Index into the texture table, or `NO_TEXTURE`.
+        base_color_texture: u32 => "uint",
+        flags: u32 => "uint",
+    }
+
+    /// A base-colour texture: RGBA8 sRGB texels at `offset` in the texel buffer, row-major.
+    struct GpuTexture (16 bytes) {
+        offset: u32 => "uint",
+        width: u32 => "uint",
+        height: u32 => "uint",
+        _pad: u32 => "uint",
+    }
+
+    /// One light for next-event estimation. Lights are chosen by a CDF over their weights.
+    struct GpuLight (56 bytes) {
+        /// `LIGHT_*` kind.
+        kind: u32 => "uint",
+        /// Emissive triangle: the instance and the global triangle index.
+        instance: u32 => "uint",
+        triangle: u32 => "uint",
+        /// Probability of choosing this light.
+        select_pdf: f32 => "float",
+        /// Inclusive CDF of `select_pdf` up to this light.
+        cdf: f32 => "float",
+        /// World-space area of an emissive triangle.
+        area: f32 => "float",
+        /// Point light position, or the direction a directional light travels (normalised).
+        vector: [f32; 3] => "vec3",
+        /// Radiant intensity (point, W/sr) or irradiance (directional, W/m²). Triangles: unused.
+        power: [f32; 3] => "vec3",
+        _pad: [u32; 2] => "uvec2",
+    }
+
+    /// Per-render constants, in the uniform buffer at `BINDING_PARAMS`.
+    struct FrameParams (160 bytes) {
+        camera_origin: [f32; 3] => "vec3",
+        width: u32 => "uint",
+        /// Camera forward, scaled so the image plane is at distance 1.
+        camera_forward: [f32; 3] => "vec3",
+        height: u32 => "uint",
+        /// Camera right, scaled by tan(fov_x / 2).
+        camera_right: [f32; 3] => "vec3",
+        bounces: u32 => "uint",
+        /// Camera up, scaled by tan(fov_y / 2).
+        camera_up: [f32; 3] => "vec3",
+        seed: u32 => "uint",
+        environment: [f32; 3] => "vec3",
+        light_count: u32 => "uint",
+        /// World bounds of all instances: the object BIH's root box.
+        scene_min: [f32; 3] => "vec3",
+        instance_count: u32 => "uint",
+        scene_max: [f32; 3] => "vec3",
+        /// Sum of all light weights before normalisation (to evaluate the MIS pdf of a hit emitter).
+        light_weight_total: f32 => "float",
+        /// Root of the object BIH in the node buffer.
+        object_root: u32 => "uint",
+        /// The frame index used for the random stream (accumulation restarts at 0).
+        frame: u32 => "uint",
+        /// Ray-origin offset along the geometric normal, in world units.
+        ray_epsilon: f32 => "float",
+        _pad: u32 => "uint",
+        _pad2: [u32; 4] => "uvec4",
+    }
+
+    /// A ray for the batch trace kernel (`trace.comp`).
+    struct GpuRay (32 bytes) {
+        origin: [f32; 3] => "vec3",
+        tmin: f32 => "float",
+        direction: [f32; 3] => "vec3",
+        tmax: f32 => "float",
+    }
+
+    /// The closest hit of a `GpuRay`; `instance == NO_HIT` for a miss.
+    struct GpuHit (16 bytes) {
+        t: f32 => "float",
+        /// Global triangle index (BIH order).
+        triangle: u32 => "uint",
+        instance: u32 => "uint",
+        /// Nodes visited plus triangles tested, for traversal statistics.
+        work: u32 => "uint",
+    }
+}
+
+gpu_constants! {
+    /// Descriptor bindings of set 0, shared by every kernel.
+    mod binding ("BINDING_") {
+        PARAMS = 0,
+        NODES = 1,
+        NODES_UNIFORM = 2,
+        TRIANGLE_POSITIONS = 3,
+        TRIANGLES = 4,
+        VERTICES = 5,
+        MESHES = 6,
+        INSTANCES = 7,
+        MATERIALS = 8,
+        TEXTURES = 9,
+        TEXELS = 10,
+        LIGHTS = 11,
+        ACCUMULATION = 12,
+        RAYS = 13,
+        HITS = 14,
+        PROBE = 15,
+    }
+
+    /// Specialization constant ids.
+    mod spec ("SPEC_") {
+        /// BIH max depth: the traversal stack size (the seed's C++ template parameter).
+        MAX_DEPTH = 0,
+        /// 1: traverse the object BIH; 0: scan all instances.
+        OBJECT_BIH = 1,
+        /// 1: traverse each mesh's face BIH; 0: scan all its triangles.
+        FACE_BIH = 2,
+        /// 1: read nodes from the uniform buffer (the seed's constant memory); 0: storage buffer.
+        NODES_IN_UNIFORM = 3,
+        /// Workgroup width and height (2D tiles of pixels).
+        TILE_X = 4,
+        TILE_Y = 5,
+    }
+
+    /// Material kinds.
+    mod material ("MATERIAL_") {
+        DIFFUSE = 0,
+        MIRROR = 1,
+        DIELECTRIC = 2,
+    }
+
+    /// Light kinds.
+    mod light ("LIGHT_") {
+        TRIANGLE = 0,
+        POINT = 1,
+        DIRECTIONAL = 2,
+    }
+
+    /// Instance flags.
+    mod instance_flag ("INSTANCE_FLAG_") {
+        /// The transform has a negative determinant: the winding, hence the front face, flips.
+        FLIP_WINDING = 1,
+    }
+
+    /// Sentinels and sizes.
+    mod limits ("LIMIT_") {
+        /// Nodes the uniform node buffer holds: 65532 bytes fit the 64 KiB every device offers.
+        UNIFORM_NODES = 5461,
+        /// `GpuHit::instance` of a miss, `GpuMaterial::base_color_texture` without a texture.
+        NONE = 0xffffffff,
+        /// Workgroup size of one-dimensional kernels.
+        GROUP_1D = 64,
+    }
+}
+
+/// The layout header every shader includes, as `build.rs` writes it.
+pub fn glsl_header() -> String {
+    format!(
+        "// Generated by build.rs from src/layout.rs. Do not edit.\n#ifndef STRAHL_LAYOUT_GLSL\n#define STRAHL_LAYOUT_GLSL\n\n{GLSL_DEFINES}\n{GLSL_STRUCTS}#endif\n"
+    )
+}
