@@ -7,7 +7,11 @@
 pub mod bih;
 pub mod error;
 pub mod geometry;
+/// Every struct, binding and constant that crosses to the GPU: the single source of truth that
+/// `build.rs` turns into `layout.glsl` (see the file's header).
 pub mod layout;
 pub mod scene;
+pub mod gpu;
+pub mod render;
 
 pub use error::{Error, Result};

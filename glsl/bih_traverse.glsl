@@ -1,0 +1,84 @@
+// BIH traversal (Wächter & Keller 2006, section 2.3), without recursion.
+//
+// A template, included once per hierarchy level with different parameters, as the seed
+// instantiated a C++ template: before including, define
+//   BIH_TRAVERSE  the function's name,
+//   BIH_LEAF      a function void(uint first, uint count, vec3 origin, vec3 direction, float tmin,
+//                 uint context, inout Hit hit) that tests a leaf's primitives and shrinks hit.t.
+// Mirrors src/bih/traverse.rs step for step, so the CPU reference visits the same nodes.
+
+
+void BIH_TRAVERSE(uint root, vec3 bmin, vec3 bmax, vec3 origin, vec3 direction, float tmin, uint context,
+                  inout Hit hit) {
+    vec3 inv_dir = 1.0 / direction;
+    float tnear, tfar;
+    if (!clip_box(bmin, bmax, origin, inv_dir, tmin, hit.t, tnear, tfar)) {
+        return;
+    }
+    // A stack entry per level is enough: at most one far child is pushed per inner node on the path.
+    uint stack_node[MAX_DEPTH];
+    float stack_near[MAX_DEPTH];
+    float stack_far[MAX_DEPTH];
+    uint sp = 0;
+    uint node_index = root;
+    for (;;) {
+        BihNode node = load_node(node_index);
+        hit.work++;
+        uint axis = node.header & 3u;
+        bool descend = false;
+        if (axis == 3u) {
+            BIH_LEAF(floatBitsToUint(node.left_max), node.header >> 2, origin, direction, tmin, context, hit);
+            if (hit.done) {
+                return;
+            }
+        } else {
+            uint left = node.header >> 2;  // absolute: nodes of all BIHs share one buffer
+            float tl = (node.left_max - origin[axis]) * inv_dir[axis];
+            float tr = (node.right_min - origin[axis]) * inv_dir[axis];
+            // The sign of 1/d, not of d, decides which child is near: d = -0 gives 1/d = -inf.
+            bool positive = inv_dir[axis] >= 0.0;
+            uint near_child = positive ? left : left + 1u;
+            uint far_child = positive ? left + 1u : left;
+            float near_hi = min(tfar, positive ? tl : tr);
+            float far_lo = max(tnear, positive ? tr : tl);
+            bool near_ok = tnear <= near_hi;
+            bool far_ok = far_lo <= tfar;
+            if (near_ok && far_ok) {
+                stack_node[sp] = far_child;
+                stack_near[sp] = far_lo;
+                stack_far[sp] = tfar;
+                sp++;
+                node_index = near_child;
+                tfar = near_hi;
+                descend = true;
+            } else if (near_ok) {
+                node_index = near_child;
+                tfar = near_hi;
+                descend = true;
+            } else if (far_ok) {
+                node_index = far_child;
+                tnear = far_lo;
+                descend = true;
+            }
+        }
+        if (descend) {
+            tfar = min(tfar, hit.t);
+            continue;
+        }
+        // Pop the nearest pending subtree that can still hold a closer hit.
+        bool found = false;
+        while (sp > 0u) {
+            sp--;
+            if (stack_near[sp] <= hit.t) {
+                node_index = stack_node[sp];
+                tnear = stack_near[sp];
+                tfar = min(stack_far[sp], hit.t);
+                found = true;
+                break;
+            }
+        }
+        if (!found) {
+            return;
+        }
+    }
+}

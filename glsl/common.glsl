@@ -1,0 +1,41 @@
+// Resources and specialization constants shared by every kernel.
+// Buffer element types come from layout.glsl, generated from src/layout.rs.
+#ifndef STRAHL_COMMON_GLSL
+#define STRAHL_COMMON_GLSL
+
+#extension GL_EXT_scalar_block_layout : require
+#extension GL_GOOGLE_include_directive : require
+#include "layout.glsl"
+
+// The counterpart of the seed's C++ template parameter: the stack holds MAX_DEPTH entries,
+// enough because the builder never emits a node deeper than the max depth.
+layout(constant_id = SPEC_MAX_DEPTH) const uint MAX_DEPTH = 32;
+layout(constant_id = SPEC_OBJECT_BIH) const bool OBJECT_BIH = true;
+layout(constant_id = SPEC_FACE_BIH) const bool FACE_BIH = true;
+layout(constant_id = SPEC_NODES_IN_UNIFORM) const bool NODES_IN_UNIFORM = false;
+
+layout(set = 0, binding = BINDING_PARAMS, scalar) uniform ParamsBlock { FrameParams params; };
+layout(set = 0, binding = BINDING_NODES, scalar) readonly buffer NodeBuffer { BihNode nodes[]; };
+// 65532 bytes: fits the 64 KiB uniform range of every device (the seed kept its tree in constant memory).
+layout(set = 0, binding = BINDING_NODES_UNIFORM, scalar) uniform NodeUniform { BihNode nodes_uniform[LIMIT_UNIFORM_NODES]; };
+layout(set = 0, binding = BINDING_TRIANGLE_POSITIONS, scalar) readonly buffer TrianglePositionBuffer { TrianglePositions triangle_positions[]; };
+layout(set = 0, binding = BINDING_TRIANGLES, scalar) readonly buffer TriangleBuffer { GpuTriangle triangles[]; };
+layout(set = 0, binding = BINDING_VERTICES, scalar) readonly buffer VertexBuffer { GpuVertex vertices[]; };
+layout(set = 0, binding = BINDING_MESHES, scalar) readonly buffer MeshBuffer { GpuMesh meshes[]; };
+layout(set = 0, binding = BINDING_INSTANCES, scalar) readonly buffer InstanceBuffer { GpuInstance instances[]; };
+layout(set = 0, binding = BINDING_MATERIALS, scalar) readonly buffer MaterialBuffer { GpuMaterial materials[]; };
+layout(set = 0, binding = BINDING_TEXTURES, scalar) readonly buffer TextureBuffer { GpuTexture textures[]; };
+layout(set = 0, binding = BINDING_TEXELS, scalar) readonly buffer TexelBuffer { uint texels[]; };
+layout(set = 0, binding = BINDING_LIGHTS, scalar) readonly buffer LightBuffer { GpuLight lights[]; };
+
+BihNode load_node(uint index) {
+    if (NODES_IN_UNIFORM) {
+        return nodes_uniform[index];
+    }
+    return nodes[index];
+}
+
+#define INFINITY uintBitsToFloat(0x7f800000u)
+const float PI = 3.14159265358979323846;
+
+#endif

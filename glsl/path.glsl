@@ -1,0 +1,254 @@
+// The path tracer: next-event estimation with multiple importance sampling at diffuse vertices.
+// Mirrored by src/reference/path.rs (the CPU oracle).
+//
+// Bounces count reflections as Mitsuba does (max_depth = bounces + 1): bounces = 0 shows emitters
+// seen directly, 1 adds direct lighting, each further bounce one indirect reflection.
+#ifndef STRAHL_PATH_GLSL
+#define STRAHL_PATH_GLSL
+
+#include "scene_trace.glsl"
+#include "sampling.glsl"
+
+struct Surface {
+    vec3 position;
+    vec3 geometric_normal;  // unit, world space, facing the incoming ray
+    vec3 shading_normal;    // unit, world space, on the geometric normal's side
+    bool front_face;        // the ray arrived on the side the winding calls front
+    vec3 base_color;
+    vec3 emission;
+    uint kind;
+    float ior;
+};
+
+vec4 fetch_texel(GpuTexture tex, int x, int y) {
+    x = int(uint(x % int(tex.width) + int(tex.width)) % tex.width);
+    y = int(uint(y % int(tex.height) + int(tex.height)) % tex.height);
+    return unpackUnorm4x8(texels[tex.offset + uint(y) * tex.width + uint(x)]);
+}
+
+vec3 srgb_to_linear(vec3 c) {
+    return mix(c / 12.92, pow((c + 0.055) / 1.055, vec3(2.4)), greaterThan(c, vec3(0.04045)));
+}
+
+// Bilinear, repeat-wrapped lookup; texels are sRGB-encoded and decoded before filtering.
+vec3 sample_texture(uint index, vec2 uv) {
+    GpuTexture tex = textures[index];
+    vec2 p = uv * vec2(tex.width, tex.height) - 0.5;
+    vec2 f = fract(p);
+    ivec2 i = ivec2(floor(p));
+    vec3 c00 = srgb_to_linear(fetch_texel(tex, i.x, i.y).rgb);
+    vec3 c10 = srgb_to_linear(fetch_texel(tex, i.x + 1, i.y).rgb);
+    vec3 c01 = srgb_to_linear(fetch_texel(tex, i.x, i.y + 1).rgb);
+    vec3 c11 = srgb_to_linear(fetch_texel(tex, i.x + 1, i.y + 1).rgb);
+    return mix(mix(c00, c10, f.x), mix(c01, c11, f.x), f.y);
+}
+
+Surface surface_at(Hit hit, vec3 origin, vec3 direction) {
+    GpuInstance inst = instances[hit.instance];
+    TrianglePositions tp = triangle_positions[hit.triangle];
+    GpuTriangle tri = triangles[hit.triangle];
+    GpuMaterial mat = materials[tri.material];
+    Surface s;
+    s.position = origin + hit.t * direction;
+    // Normals transform by the inverse transpose: n_world = transpose(W2O) n = sum_i n_i W2O_row_i.
+    vec3 ng = cross(tp.p1 - tp.p0, tp.p2 - tp.p0);
+    ng = ng.x * inst.world_to_object_0.xyz + ng.y * inst.world_to_object_1.xyz + ng.z * inst.world_to_object_2.xyz;
+    if ((inst.flags & INSTANCE_FLAG_FLIP_WINDING) != 0u) {
+        ng = -ng;
+    }
+    ng = normalize(ng);
+    float w = 1.0 - hit.u - hit.v;
+    GpuVertex a = vertices[tri.v0];
+    GpuVertex b = vertices[tri.v1];
+    GpuVertex c = vertices[tri.v2];
+    vec3 ns = w * a.normal + hit.u * b.normal + hit.v * c.normal;
+    ns = ns.x * inst.world_to_object_0.xyz + ns.y * inst.world_to_object_1.xyz + ns.z * inst.world_to_object_2.xyz;
+    s.front_face = dot(ng, direction) < 0.0;
+    if (!s.front_face) {
+        ng = -ng;
+    }
+    // Flat meshes store zero normals; a shading normal must lie on the geometric side.
+    float len = length(ns);
+    ns = len > 0.0 ? ns / len : ng;
+    if (dot(ns, ng) < 0.0) {
+        ns = -ns;
+    }
+    s.geometric_normal = ng;
+    s.shading_normal = ns;
+    s.base_color = mat.base_color;
+    if (mat.base_color_texture != LIMIT_NONE) {
+        vec2 uv = w * a.uv + hit.u * b.uv + hit.v * c.uv;
+        s.base_color *= sample_texture(mat.base_color_texture, uv);
+    }
+    s.emission = mat.emission;
+    s.kind = mat.kind;
+    s.ior = mat.ior;
+    return s;
+}
+
+// A point offset off the surface along the geometric normal, to the side `side` (+1 or -1).
+vec3 offset_origin(Surface s, float side) {
+    return s.position + side * params.ray_epsilon * s.geometric_normal;
+}
+
+bool occluded(vec3 origin, vec3 direction, float tmax) {
+    Hit h = hit_init(tmax, true);
+    trace_scene(origin, direction, 0.0, h);
+    return h.triangle != LIMIT_NONE;
+}
+
+uint choose_light(float u) {
+    // Binary search for the first light whose inclusive CDF exceeds u.
+    uint lo = 0u;
+    uint hi = params.light_count - 1u;
+    while (lo < hi) {
+        uint mid = (lo + hi) / 2u;
+        if (lights[mid].cdf > u) {
+            hi = mid;
+        } else {
+            lo = mid + 1u;
+        }
+    }
+    return lo;
+}
+
+// Solid-angle pdf with which next-event estimation picks a point of emission `emission` seen at
+// distance `dist` under cosine `cos_light`: light selection is proportional to power
+// (pi * area * luminance), so the area pdf pi * luminance / total needs no per-triangle lookup.
+float light_pdf(vec3 emission, float dist, float cos_light) {
+    float area_pdf = PI * luminance(emission) / params.light_weight_total;
+    return area_pdf * dist * dist / max(cos_light, 1e-12);
+}
+
+// Direct light at a diffuse surface: one light sample, MIS-weighted against BSDF sampling.
+vec3 direct_light(Surface s, inout uint rng) {
+    if (params.light_count == 0u) {
+        return vec3(0.0);
+    }
+    uint li = choose_light(rng_next(rng));
+    GpuLight light = lights[li];
+    float u1 = rng_next(rng);
+    float u2 = rng_next(rng);
+    vec3 origin = offset_origin(s, 1.0);
+    vec3 f = s.base_color / PI;
+    if (light.kind == LIGHT_TRIANGLE) {
+        GpuInstance inst = instances[light.instance];
+        TrianglePositions tp = triangle_positions[light.triangle];
+        vec2 b = sample_triangle(u1, u2);
+        vec3 p_obj = (1.0 - b.x - b.y) * tp.p0 + b.x * tp.p1 + b.y * tp.p2;
+        vec3 p = transform_point(inst.object_to_world_0, inst.object_to_world_1, inst.object_to_world_2, p_obj);
+        vec3 e1 = transform_vector(inst.object_to_world_0, inst.object_to_world_1, inst.object_to_world_2, tp.p1 - tp.p0);
+        vec3 e2 = transform_vector(inst.object_to_world_0, inst.object_to_world_1, inst.object_to_world_2, tp.p2 - tp.p0);
+        vec3 nl = normalize(cross(e1, e2));
+        vec3 to_light = p - origin;
+        float dist = length(to_light);
+        vec3 wi = to_light / dist;
+        float cos_surface = dot(s.shading_normal, wi);
+        float cos_light = abs(dot(nl, wi));
+        if (cos_surface <= 0.0 || dot(s.geometric_normal, wi) <= 0.0 || cos_light <= 0.0) {
+            return vec3(0.0);
+        }
+        if (occluded(origin, wi, dist * (1.0 - 1e-4))) {
+            return vec3(0.0);
+        }
+        vec3 emission = materials[triangles[light.triangle].material].emission;
+        float pdf = light_pdf(emission, dist, cos_light);
+        float weight = power_heuristic(pdf, cos_surface / PI);
+        return f * emission * cos_surface * weight / pdf;
+    }
+    vec3 wi;
+    float tmax;
+    vec3 radiance;
+    if (light.kind == LIGHT_POINT) {
+        vec3 to_light = light.vector - origin;
+        float dist = length(to_light);
+        wi = to_light / dist;
+        tmax = dist;
+        radiance = light.power / (dist * dist);
+    } else {
+        wi = -light.vector;
+        tmax = INFINITY;
+        radiance = light.power;
+    }
+    float cos_surface = dot(s.shading_normal, wi);
+    if (cos_surface <= 0.0 || dot(s.geometric_normal, wi) <= 0.0 || occluded(origin, wi, tmax)) {
+        return vec3(0.0);
+    }
+    // A delta light can't be hit by BSDF sampling: no MIS weight.
+    return f * radiance * cos_surface / light.select_pdf;
+}
+
+// One path sample through pixel-space ray (origin, direction).
+vec3 trace_path(vec3 origin, vec3 direction, inout uint rng) {
+    vec3 radiance = vec3(0.0);
+    vec3 throughput = vec3(1.0);
+    bool specular = true;     // the last scattering was a delta lobe (or the camera)
+    float bsdf_pdf = 0.0;     // solid-angle pdf of the last diffuse scattering
+    for (uint depth = 0u;; depth++) {
+        Hit hit = hit_init(INFINITY, false);
+        trace_scene(origin, direction, 0.0, hit);
+        if (hit.triangle == LIMIT_NONE) {
+            radiance += throughput * params.environment;
+            break;
+        }
+        Surface s = surface_at(hit, origin, direction);
+        if (s.emission != vec3(0.0)) {
+            float weight = 1.0;
+            if (!specular) {
+                float dist = hit.t * length(direction);
+                float cos_light = abs(dot(s.geometric_normal, direction)) / length(direction);
+                weight = power_heuristic(bsdf_pdf, light_pdf(s.emission, dist, cos_light));
+            }
+            radiance += throughput * s.emission * weight;
+        }
+        if (depth >= params.bounces) {
+            break;
+        }
+        vec3 d = normalize(direction);
+        if (s.kind == MATERIAL_DIFFUSE) {
+            radiance += throughput * direct_light(s, rng);
+            float u1 = rng_next(rng);
+            float u2 = rng_next(rng);
+            vec3 wi = sample_cosine(s.shading_normal, u1, u2);
+            float cos_g = dot(wi, s.geometric_normal);
+            if (cos_g <= 0.0) {
+                break;  // sampled below the true surface: the path is absorbed
+            }
+            // f cos / pdf = (albedo / pi) cos / (cos / pi) = albedo.
+            throughput *= s.base_color;
+            bsdf_pdf = dot(wi, s.shading_normal) / PI;
+            specular = false;
+            origin = offset_origin(s, 1.0);
+            direction = wi;
+        } else if (s.kind == MATERIAL_MIRROR) {
+            throughput *= s.base_color;
+            specular = true;
+            origin = offset_origin(s, 1.0);
+            direction = reflect(d, s.shading_normal);
+            if (dot(direction, s.geometric_normal) <= 0.0) {
+                break;
+            }
+        } else {
+            // Smooth dielectric; the winding says which side is inside.
+            float eta = s.front_face ? 1.0 / s.ior : s.ior;
+            float cos_i = -dot(d, s.shading_normal);
+            float cos_t;
+            float reflectance = fresnel_dielectric(cos_i, eta, cos_t);
+            throughput *= s.base_color;
+            specular = true;
+            if (rng_next(rng) < reflectance) {
+                origin = offset_origin(s, 1.0);
+                direction = reflect(d, s.shading_normal);
+            } else {
+                origin = offset_origin(s, -1.0);
+                direction = normalize(eta * d + (eta * cos_i - cos_t) * s.shading_normal);
+            }
+        }
+        if (throughput == vec3(0.0)) {
+            break;
+        }
+    }
+    return radiance;
+}
+
+#endif

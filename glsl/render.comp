@@ -1,0 +1,29 @@
+#version 460
+// Megakernel: one invocation follows one path through all bounces; workgroups take 2D pixel tiles.
+#extension GL_GOOGLE_include_directive : require
+#include "path.glsl"
+
+layout(local_size_x_id = SPEC_TILE_X, local_size_y_id = SPEC_TILE_Y) in;
+
+layout(set = 0, binding = BINDING_ACCUMULATION, scalar) buffer Accumulation { vec4 accumulation[]; };
+
+layout(push_constant) uniform Push { uint frame; } push;
+
+void main() {
+    uvec2 pixel = gl_GlobalInvocationID.xy;
+    if (pixel.x >= params.width || pixel.y >= params.height) {
+        return;
+    }
+    uint index = pixel.y * params.width + pixel.x;
+    uint rng = rng_init(params.seed, push.frame, index);
+    // Pixel jitter: a uniform position inside the pixel, y down the image.
+    float jx = rng_next(rng);
+    float jy = rng_next(rng);
+    vec2 ndc = vec2((float(pixel.x) + jx) / float(params.width), (float(pixel.y) + jy) / float(params.height)) * 2.0 - 1.0;
+    vec3 direction = params.camera_forward + ndc.x * params.camera_right - ndc.y * params.camera_up;
+    vec3 radiance = trace_path(params.camera_origin, direction, rng);
+    // Non-finite samples would poison the accumulation forever; they are counted in .w instead.
+    bool finite = !any(isnan(radiance)) && !any(isinf(radiance));
+    vec4 sample_value = finite ? vec4(radiance, 0.0) : vec4(0.0, 0.0, 0.0, 1.0);
+    accumulation[index] = push.frame == 0u ? sample_value : accumulation[index] + sample_value;
+}

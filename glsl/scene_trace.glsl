@@ -1,0 +1,101 @@
+// Closest-hit and any-hit queries against the two-level scene: a BIH over objects (instances)
+// whose leaves hold instances, each with a BIH over its mesh's faces (the seed's two levels).
+// Either level becomes a linear scan when its specialization constant is off (--accel).
+#ifndef STRAHL_SCENE_TRACE_GLSL
+#define STRAHL_SCENE_TRACE_GLSL
+
+#include "common.glsl"
+#include "intersect.glsl"
+
+struct Hit {
+    float t;         // closest hit so far; the ray's tmax on entry
+    uint triangle;   // global triangle index, LIMIT_NONE for a miss
+    uint instance;
+    float u;
+    float v;
+    uint work;       // nodes visited + triangles tested
+    bool any;        // stop at the first hit (shadow rays)
+    bool done;       // set when an any-hit query found a hit
+};
+
+Hit hit_init(float tmax, bool any) {
+    return Hit(tmax, LIMIT_NONE, LIMIT_NONE, 0.0, 0.0, 0u, any, false);
+}
+
+// Tests triangles [first, first + count) of the instance's mesh.
+// `context` is the instance index; triangle indices in a face-BIH leaf are mesh-local.
+void visit_faces(uint first, uint count, vec3 origin, vec3 direction, float tmin, uint instance, inout Hit hit) {
+    uint base = meshes[instances[instance].mesh].first_triangle;
+    for (uint i = first; i < first + count; i++) {
+        TrianglePositions tri = triangle_positions[base + i];
+        float t, u, v;
+        hit.work++;
+        if (intersect_triangle(origin, direction, tmin, hit.t, tri.p0, tri.p1, tri.p2, t, u, v)) {
+            hit.t = t;
+            hit.u = u;
+            hit.v = v;
+            hit.triangle = base + i;
+            hit.instance = instance;
+            if (hit.any) {
+                hit.done = true;
+                return;
+            }
+        }
+    }
+}
+
+#define BIH_TRAVERSE traverse_faces
+#define BIH_LEAF visit_faces
+#include "bih_traverse.glsl"
+#undef BIH_TRAVERSE
+#undef BIH_LEAF
+
+vec3 transform_point(vec4 r0, vec4 r1, vec4 r2, vec3 p) {
+    return vec3(dot(r0.xyz, p) + r0.w, dot(r1.xyz, p) + r1.w, dot(r2.xyz, p) + r2.w);
+}
+
+vec3 transform_vector(vec4 r0, vec4 r1, vec4 r2, vec3 d) {
+    return vec3(dot(r0.xyz, d), dot(r1.xyz, d), dot(r2.xyz, d));
+}
+
+// The ray enters object space unnormalised, so t means the same in both spaces.
+void trace_instance(uint instance, vec3 origin, vec3 direction, float tmin, inout Hit hit) {
+    GpuInstance inst = instances[instance];
+    vec3 o = transform_point(inst.world_to_object_0, inst.world_to_object_1, inst.world_to_object_2, origin);
+    vec3 d = transform_vector(inst.world_to_object_0, inst.world_to_object_1, inst.world_to_object_2, direction);
+    GpuMesh mesh = meshes[inst.mesh];
+    if (FACE_BIH) {
+        traverse_faces(mesh.root_node, mesh.bounds_min, mesh.bounds_max, o, d, tmin, instance, hit);
+    } else {
+        visit_faces(0u, mesh.triangle_count, o, d, tmin, instance, hit);
+    }
+}
+
+void visit_objects(uint first, uint count, vec3 origin, vec3 direction, float tmin, uint unused, inout Hit hit) {
+    for (uint i = first; i < first + count; i++) {
+        trace_instance(i, origin, direction, tmin, hit);
+        if (hit.done) {
+            return;
+        }
+    }
+}
+
+#define BIH_TRAVERSE traverse_objects
+#define BIH_LEAF visit_objects
+#include "bih_traverse.glsl"
+#undef BIH_TRAVERSE
+#undef BIH_LEAF
+
+// The closest (or, with hit.any, the first found) hit along origin + t * direction, t in (tmin, hit.t).
+void trace_scene(vec3 origin, vec3 direction, float tmin, inout Hit hit) {
+    if (params.instance_count == 0u) {
+        return;
+    }
+    if (OBJECT_BIH) {
+        traverse_objects(params.object_root, params.scene_min, params.scene_max, origin, direction, tmin, 0u, hit);
+    } else {
+        visit_objects(0u, params.instance_count, origin, direction, tmin, 0u, hit);
+    }
+}
+
+#endif

@@ -1,0 +1,464 @@
+//! The Vulkan context: instance, device, one compute queue and a gpu-allocator `Allocator`.
+//!
+//! [`Context::new`] creates all of it headless (no surface). Everything strahl creates is named
+//! through VK_EXT_debug_utils when present and destroyed in reverse order by `Drop`. The fields
+//! that a host engine would own (instance, device, queue, allocator) are kept behind an ownership
+//! flag so the renderer can later run on a host's device without destroying what it didn't create.
+
+use std::ffi::{c_void, CStr, CString};
+use std::mem::ManuallyDrop;
+use std::sync::atomic::{AtomicU32, Ordering};
+use std::sync::{Arc, Mutex};
+
+use ash::vk;
+use gpu_allocator::vulkan::{Allocator, AllocatorCreateDesc};
+
+use crate::error::{Error, Result, VkContext};
+
+const VALIDATION_LAYER: &CStr = c"VK_LAYER_KHRONOS_validation";
+
+/// How to create a [`Context`].
+#[derive(Clone, Debug, Default)]
+pub struct ContextOptions {
+    /// Index into [`list_devices`]; `None` picks the first discrete GPU, else the first device.
+    pub device_index: Option<usize>,
+    /// Enable the Khronos validation layer (also enabled by `STRAHL_VALIDATION=1`).
+    pub validation: bool,
+}
+
+/// What strahl needs to know about the chosen physical device.
+#[derive(Clone, Debug)]
+pub struct DeviceInfo {
+    pub name: String,
+    pub device_type: vk::PhysicalDeviceType,
+    pub api_version: u32,
+    pub driver: String,
+    pub subgroup_size: u32,
+    pub max_uniform_range: u32,
+    pub max_storage_range: u32,
+    pub max_shared_memory: u32,
+    pub max_workgroup_invocations: u32,
+    pub timestamp_period_ns: f32,
+    pub timestamp_valid_bits: u32,
+    pub shader_float64: bool,
+    pub device_local_bytes: u64,
+}
+
+impl std::fmt::Display for DeviceInfo {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let v = self.api_version;
+        writeln!(f, "{} ({:?}), Vulkan {}.{}.{}, driver {}", self.name, self.device_type,
+            vk::api_version_major(v), vk::api_version_minor(v), vk::api_version_patch(v), self.driver)?;
+        writeln!(f, "  subgroup size            {}", self.subgroup_size)?;
+        writeln!(f, "  max uniform range        {} bytes", self.max_uniform_range)?;
+        writeln!(f, "  max storage range        {} bytes", self.max_storage_range)?;
+        writeln!(f, "  shared memory            {} bytes", self.max_shared_memory)?;
+        writeln!(f, "  workgroup invocations    {}", self.max_workgroup_invocations)?;
+        writeln!(f, "  timestamp period         {} ns ({} valid bits)", self.timestamp_period_ns, self.timestamp_valid_bits)?;
+        writeln!(f, "  shaderFloat64            {}", self.shader_float64)?;
+        write!(f, "  device-local memory      {} MiB", self.device_local_bytes >> 20)
+    }
+}
+
+/// Messages the validation layer reported, counted so tests can assert there were none.
+#[derive(Debug, Default)]
+pub struct ValidationCounter {
+    pub errors: AtomicU32,
+    pub warnings: AtomicU32,
+}
+
+pub struct Context {
+    // Field order is not drop order: `Drop` tears down explicitly, in reverse creation order.
+    pub entry: ash::Entry,
+    pub instance: ash::Instance,
+    pub physical_device: vk::PhysicalDevice,
+    pub device: ash::Device,
+    pub queue_family: u32,
+    pub queue: vk::Queue,
+    pub info: DeviceInfo,
+    allocator: ManuallyDrop<Mutex<Allocator>>,
+    debug_instance: Option<ash::ext::debug_utils::Instance>,
+    debug_device: Option<ash::ext::debug_utils::Device>,
+    messenger: vk::DebugUtilsMessengerEXT,
+    /// Owned through the messenger's user-data pointer; freed after the messenger.
+    validation: Option<Arc<ValidationCounter>>,
+    command_pool: vk::CommandPool,
+    /// Whether strahl created (and so destroys) the instance and device.
+    owns_device: bool,
+}
+
+/// Loads the Vulkan loader; a missing `libvulkan.so.1` becomes one clear error.
+fn load_entry() -> Result<ash::Entry> {
+    // SAFETY: loading libvulkan runs its initialisers, which is what every Vulkan program does.
+    unsafe { ash::Entry::load() }.map_err(|e| Error::NoDevice(format!("cannot load the Vulkan loader (libvulkan.so.1): {e}")))
+}
+
+fn validation_requested(options: &ContextOptions) -> bool {
+    options.validation || std::env::var("STRAHL_VALIDATION").is_ok_and(|v| v != "0" && !v.is_empty())
+}
+
+fn create_instance(entry: &ash::Entry, validation: bool) -> Result<(ash::Instance, bool, bool)> {
+    // SAFETY: plain queries on a loaded entry.
+    let layers = unsafe { entry.enumerate_instance_layer_properties() }.vk("vkEnumerateInstanceLayerProperties")?;
+    let has_validation = layers.iter().any(|l| l.layer_name_as_c_str() == Ok(VALIDATION_LAYER));
+    let extensions = unsafe { entry.enumerate_instance_extension_properties(None) }.vk("vkEnumerateInstanceExtensionProperties")?;
+    let has_debug_utils = extensions.iter().any(|e| e.extension_name_as_c_str() == Ok(ash::ext::debug_utils::NAME));
+    if validation && !has_validation {
+        log::warn!("validation requested but VK_LAYER_KHRONOS_validation is not installed");
+    }
+    let use_validation = validation && has_validation;
+    let layer_ptrs: Vec<*const i8> = if use_validation { vec![VALIDATION_LAYER.as_ptr()] } else { vec![] };
+    let mut ext_ptrs: Vec<*const i8> = vec![];
+    if has_debug_utils {
+        ext_ptrs.push(ash::ext::debug_utils::NAME.as_ptr());
+    }
+    // Portability enumeration lets the loader list non-conformant (e.g. MoltenVK) devices too.
+    let has_portability = extensions.iter().any(|e| e.extension_name_as_c_str() == Ok(ash::khr::portability_enumeration::NAME));
+    if has_portability {
+        ext_ptrs.push(ash::khr::portability_enumeration::NAME.as_ptr());
+    }
+    let app = vk::ApplicationInfo::default()
+        .application_name(c"strahl")
+        .engine_name(c"strahl")
+        .api_version(vk::API_VERSION_1_2);
+    let mut info = vk::InstanceCreateInfo::default()
+        .application_info(&app)
+        .enabled_layer_names(&layer_ptrs)
+        .enabled_extension_names(&ext_ptrs);
+    if has_portability {
+        info = info.flags(vk::InstanceCreateFlags::ENUMERATE_PORTABILITY_KHR);
+    }
+    // SAFETY: every pointer in `info` outlives the call.
+    let instance = unsafe { entry.create_instance(&info, None) }.map_err(|e| Error::NoDevice(format!("vkCreateInstance failed: {e}")))?;
+    Ok((instance, use_validation, has_debug_utils))
+}
+
+unsafe extern "system" fn debug_callback(
+    severity: vk::DebugUtilsMessageSeverityFlagsEXT,
+    _types: vk::DebugUtilsMessageTypeFlagsEXT,
+    data: *const vk::DebugUtilsMessengerCallbackDataEXT<'_>,
+    user: *mut c_void,
+) -> vk::Bool32 {
+    // SAFETY: the layer passes valid callback data; `user` is the Arc'd counter we registered.
+    let message = unsafe { (*data).message_as_c_str() }.map(|m| m.to_string_lossy().into_owned()).unwrap_or_default();
+    let counter = unsafe { &*(user as *const ValidationCounter) };
+    if severity.contains(vk::DebugUtilsMessageSeverityFlagsEXT::ERROR) {
+        counter.errors.fetch_add(1, Ordering::Relaxed);
+        log::error!("vulkan: {message}");
+    } else if severity.contains(vk::DebugUtilsMessageSeverityFlagsEXT::WARNING) {
+        counter.warnings.fetch_add(1, Ordering::Relaxed);
+        log::warn!("vulkan: {message}");
+    } else {
+        log::debug!("vulkan: {message}");
+    }
+    vk::FALSE
+}
+
+fn device_info(instance: &ash::Instance, pd: vk::PhysicalDevice) -> DeviceInfo {
+    let mut subgroup = vk::PhysicalDeviceSubgroupProperties::default();
+    let mut driver = vk::PhysicalDeviceDriverProperties::default();
+    let mut props2 = vk::PhysicalDeviceProperties2::default().push_next(&mut subgroup).push_next(&mut driver);
+    // SAFETY: `pd` came from this instance.
+    unsafe { instance.get_physical_device_properties2(pd, &mut props2) };
+    let p = props2.properties;
+    let features = unsafe { instance.get_physical_device_features(pd) };
+    let memory = unsafe { instance.get_physical_device_memory_properties(pd) };
+    let device_local_bytes = memory.memory_heaps[..memory.memory_heap_count as usize]
+        .iter()
+        .filter(|h| h.flags.contains(vk::MemoryHeapFlags::DEVICE_LOCAL))
+        .map(|h| h.size)
+        .max()
+        .unwrap_or(0);
+    let queues = unsafe { instance.get_physical_device_queue_family_properties(pd) };
+    let timestamp_valid_bits = queues.iter().find(|q| q.queue_flags.contains(vk::QueueFlags::COMPUTE)).map_or(0, |q| q.timestamp_valid_bits);
+    let driver_name = driver.driver_name_as_c_str().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+    let driver_info = driver.driver_info_as_c_str().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+    DeviceInfo {
+        name: p.device_name_as_c_str().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default(),
+        device_type: p.device_type,
+        api_version: p.api_version,
+        driver: format!("{driver_name} {driver_info}").trim().to_string(),
+        subgroup_size: subgroup.subgroup_size,
+        max_uniform_range: p.limits.max_uniform_buffer_range,
+        max_storage_range: p.limits.max_storage_buffer_range,
+        max_shared_memory: p.limits.max_compute_shared_memory_size,
+        max_workgroup_invocations: p.limits.max_compute_work_group_invocations,
+        timestamp_period_ns: p.limits.timestamp_period,
+        timestamp_valid_bits,
+        shader_float64: features.shader_float64 == vk::TRUE,
+        device_local_bytes,
+    }
+}
+
+/// Every Vulkan device the loader reports, in its order (the order `--device N` indexes).
+pub fn list_devices() -> Result<Vec<DeviceInfo>> {
+    let entry = load_entry()?;
+    let (instance, _, _) = create_instance(&entry, false)?;
+    // SAFETY: the instance is destroyed after its last use below.
+    let devices = unsafe { instance.enumerate_physical_devices() }.vk("vkEnumeratePhysicalDevices");
+    let infos = devices.map(|ds| ds.into_iter().map(|pd| device_info(&instance, pd)).collect());
+    unsafe { instance.destroy_instance(None) };
+    infos
+}
+
+impl Context {
+    /// Creates a headless context on the chosen device.
+    pub fn new(options: &ContextOptions) -> Result<Context> {
+        let entry = load_entry()?;
+        let validation = validation_requested(options);
+        let (instance, validation, debug_utils) = create_instance(&entry, validation)?;
+        // From here on, a failure must destroy what was created: `Partial` does that on drop.
+        let mut partial = Partial { instance: Some(instance.clone()), device: None, debug: None };
+
+        let mut debug_instance = None;
+        let mut messenger = vk::DebugUtilsMessengerEXT::null();
+        let mut counter = None;
+        if debug_utils {
+            let di = ash::ext::debug_utils::Instance::new(&entry, &instance);
+            if validation {
+                let c = Arc::new(ValidationCounter::default());
+                let info = vk::DebugUtilsMessengerCreateInfoEXT::default()
+                    .message_severity(
+                        vk::DebugUtilsMessageSeverityFlagsEXT::ERROR
+                            | vk::DebugUtilsMessageSeverityFlagsEXT::WARNING
+                            | vk::DebugUtilsMessageSeverityFlagsEXT::INFO,
+                    )
+                    .message_type(
+                        vk::DebugUtilsMessageTypeFlagsEXT::GENERAL
+                            | vk::DebugUtilsMessageTypeFlagsEXT::VALIDATION
+                            | vk::DebugUtilsMessageTypeFlagsEXT::PERFORMANCE,
+                    )
+                    .pfn_user_callback(Some(debug_callback))
+                    .user_data(Arc::as_ptr(&c) as *mut c_void);
+                // SAFETY: the counter outlives the messenger (both are torn down in Drop, messenger first).
+                messenger = unsafe { di.create_debug_utils_messenger(&info, None) }.vk("vkCreateDebugUtilsMessengerEXT")?;
+                partial.debug = Some((di.clone(), messenger));
+                counter = Some(c);
+            }
+            debug_instance = Some(di);
+        }
+
+        let physical_devices = unsafe { instance.enumerate_physical_devices() }.vk("vkEnumeratePhysicalDevices")?;
+        if physical_devices.is_empty() {
+            return Err(Error::NoDevice("the Vulkan loader reports no physical device (is a driver, e.g. mesa-vulkan-drivers, installed?)".into()));
+        }
+        let physical_device = match options.device_index {
+            Some(i) => *physical_devices.get(i).ok_or_else(|| {
+                Error::NoDevice(format!("--device {i}: only {} device(s) present (see `strahl info`)", physical_devices.len()))
+            })?,
+            None => {
+                let discrete = physical_devices.iter().copied().find(|&pd| {
+                    unsafe { instance.get_physical_device_properties(pd) }.device_type == vk::PhysicalDeviceType::DISCRETE_GPU
+                });
+                discrete.unwrap_or(physical_devices[0])
+            }
+        };
+        let info = device_info(&instance, physical_device);
+        if info.api_version < vk::API_VERSION_1_2 {
+            return Err(Error::NoDevice(format!("{} supports Vulkan {}.{}; strahl needs 1.2", info.name,
+                vk::api_version_major(info.api_version), vk::api_version_minor(info.api_version))));
+        }
+        let families = unsafe { instance.get_physical_device_queue_family_properties(physical_device) };
+        let queue_family = families
+            .iter()
+            .position(|q| q.queue_flags.contains(vk::QueueFlags::COMPUTE))
+            .ok_or_else(|| Error::NoDevice(format!("{} has no compute queue", info.name)))? as u32;
+
+        let required = required_features(&instance, physical_device, &info)?;
+        let priorities = [1.0f32];
+        let queue_info = [vk::DeviceQueueCreateInfo::default().queue_family_index(queue_family).queue_priorities(&priorities)];
+        let mut features12 = vk::PhysicalDeviceVulkan12Features::default()
+            .scalar_block_layout(true)
+            .host_query_reset(required.host_query_reset);
+        let features = vk::PhysicalDeviceFeatures::default().shader_float64(info.shader_float64).pipeline_statistics_query(required.pipeline_statistics);
+        let device_info_ci = vk::DeviceCreateInfo::default()
+            .queue_create_infos(&queue_info)
+            .enabled_features(&features)
+            .push_next(&mut features12);
+        let device = unsafe { instance.create_device(physical_device, &device_info_ci, None) }.vk("vkCreateDevice")?;
+        partial.device = Some(device.clone());
+        let queue = unsafe { device.get_device_queue(queue_family, 0) };
+
+        let mut debug_settings = gpu_allocator::AllocatorDebugSettings::default();
+        debug_settings.log_leaks_on_shutdown = true;
+        let allocator = Allocator::new(&AllocatorCreateDesc {
+            instance: instance.clone(),
+            device: device.clone(),
+            physical_device,
+            debug_settings,
+            buffer_device_address: false,
+            allocation_sizes: Default::default(),
+        })
+        .map_err(|e| Error::Allocation { name: "allocator".into(), message: e.to_string() })?;
+
+        let pool_info = vk::CommandPoolCreateInfo::default()
+            .queue_family_index(queue_family)
+            .flags(vk::CommandPoolCreateFlags::RESET_COMMAND_BUFFER);
+        let command_pool = unsafe { device.create_command_pool(&pool_info, None) }.vk("vkCreateCommandPool")?;
+
+        std::mem::forget(partial);
+        let debug_device = debug_instance.as_ref().map(|_| ash::ext::debug_utils::Device::new(&instance, &device));
+        let ctx = Context {
+            entry,
+            instance,
+            physical_device,
+            device,
+            queue_family,
+            queue,
+            info,
+            allocator: ManuallyDrop::new(Mutex::new(allocator)),
+            debug_instance,
+            debug_device,
+            messenger,
+            validation: counter,
+            command_pool,
+            owns_device: true,
+        };
+        ctx.name(ctx.command_pool, "strahl command pool");
+        ctx.name(ctx.queue, "strahl compute queue");
+        Ok(ctx)
+    }
+
+    /// Names a Vulkan object for validation messages, RenderDoc and Nsight (no-op without debug utils).
+    pub fn name<H: vk::Handle>(&self, handle: H, name: &str) {
+        if let Some(d) = &self.debug_device {
+            let name = CString::new(name.replace('\0', " ")).unwrap_or_default();
+            let info = vk::DebugUtilsObjectNameInfoEXT::default().object_handle(handle).object_name(&name);
+            // SAFETY: `handle` belongs to this device; naming has no other effect.
+            let _ = unsafe { d.set_debug_utils_object_name(&info) };
+        }
+    }
+
+    /// Opens a debug label region on `cmd` (visible in RenderDoc and Nsight Graphics).
+    pub fn begin_label(&self, cmd: vk::CommandBuffer, label: &str) {
+        if let Some(d) = &self.debug_device {
+            let name = CString::new(label).unwrap_or_default();
+            unsafe { d.cmd_begin_debug_utils_label(cmd, &vk::DebugUtilsLabelEXT::default().label_name(&name)) };
+        }
+    }
+
+    pub fn end_label(&self, cmd: vk::CommandBuffer) {
+        if let Some(d) = &self.debug_device {
+            unsafe { d.cmd_end_debug_utils_label(cmd) };
+        }
+    }
+
+    pub fn allocator(&self) -> std::sync::MutexGuard<'_, Allocator> {
+        self.allocator.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
+    /// Validation messages so far as (errors, warnings), or `None` when the layer is not enabled.
+    pub fn validation_messages(&self) -> Option<(u32, u32)> {
+        self.validation.as_ref().map(|c| (c.errors.load(Ordering::Relaxed), c.warnings.load(Ordering::Relaxed)))
+    }
+
+    /// The validation message counter, which outlives the context (so a test can read the
+    /// messages teardown produced, e.g. leaked objects).
+    pub fn validation_counter(&self) -> Option<Arc<ValidationCounter>> {
+        self.validation.clone()
+    }
+
+    /// Records commands into a fresh command buffer, submits them and waits for completion.
+    pub fn submit_and_wait(&self, label: &str, record: impl FnOnce(vk::CommandBuffer)) -> Result<()> {
+        let alloc = vk::CommandBufferAllocateInfo::default()
+            .command_pool(self.command_pool)
+            .level(vk::CommandBufferLevel::PRIMARY)
+            .command_buffer_count(1);
+        let cmd = unsafe { self.device.allocate_command_buffers(&alloc) }.vk("vkAllocateCommandBuffers")?[0];
+        self.name(cmd, label);
+        let fence = unsafe { self.device.create_fence(&vk::FenceCreateInfo::default(), None) };
+        let result = (|| {
+            let fence = fence.vk("vkCreateFence")?;
+            self.name(fence, label);
+            unsafe {
+                self.device
+                    .begin_command_buffer(cmd, &vk::CommandBufferBeginInfo::default().flags(vk::CommandBufferUsageFlags::ONE_TIME_SUBMIT))
+                    .vk("vkBeginCommandBuffer")?;
+                self.begin_label(cmd, label);
+                record(cmd);
+                self.end_label(cmd);
+                self.device.end_command_buffer(cmd).vk("vkEndCommandBuffer")?;
+                let cmds = [cmd];
+                let submit = [vk::SubmitInfo::default().command_buffers(&cmds)];
+                self.device.queue_submit(self.queue, &submit, fence).vk("vkQueueSubmit")?;
+                self.device.wait_for_fences(&[fence], true, u64::MAX).map_err(|result| {
+                    if result == vk::Result::ERROR_DEVICE_LOST {
+                        Error::Vulkan { what: "device lost while running pass", result }
+                    } else {
+                        Error::Vulkan { what: "vkWaitForFences", result }
+                    }
+                })
+            }
+        })();
+        unsafe {
+            if let Ok(f) = fence {
+                self.device.destroy_fence(f, None);
+            }
+            self.device.free_command_buffers(self.command_pool, &[cmd]);
+        }
+        result
+    }
+}
+
+struct RequiredFeatures {
+    host_query_reset: bool,
+    pipeline_statistics: bool,
+}
+
+fn required_features(instance: &ash::Instance, pd: vk::PhysicalDevice, info: &DeviceInfo) -> Result<RequiredFeatures> {
+    let mut f12 = vk::PhysicalDeviceVulkan12Features::default();
+    let mut f2 = vk::PhysicalDeviceFeatures2::default().push_next(&mut f12);
+    unsafe { instance.get_physical_device_features2(pd, &mut f2) };
+    let pipeline_statistics = f2.features.pipeline_statistics_query == vk::TRUE;
+    if f12.scalar_block_layout != vk::TRUE {
+        return Err(Error::NoDevice(format!("{} lacks scalarBlockLayout, which strahl's buffer layouts need", info.name)));
+    }
+    Ok(RequiredFeatures { host_query_reset: f12.host_query_reset == vk::TRUE, pipeline_statistics })
+}
+
+/// Destroys a half-built context when `Context::new` fails part way.
+struct Partial {
+    instance: Option<ash::Instance>,
+    device: Option<ash::Device>,
+    debug: Option<(ash::ext::debug_utils::Instance, vk::DebugUtilsMessengerEXT)>,
+}
+
+impl Drop for Partial {
+    fn drop(&mut self) {
+        unsafe {
+            if let Some(d) = self.device.take() {
+                d.destroy_device(None);
+            }
+            if let Some((di, m)) = self.debug.take() {
+                di.destroy_debug_utils_messenger(m, None);
+            }
+            if let Some(i) = self.instance.take() {
+                i.destroy_instance(None);
+            }
+        }
+    }
+}
+
+impl Drop for Context {
+    fn drop(&mut self) {
+        unsafe {
+            let _ = self.device.device_wait_idle();
+            self.device.destroy_command_pool(self.command_pool, None);
+            // The allocator frees its memory blocks (and logs any leaked allocation by name).
+            ManuallyDrop::drop(&mut self.allocator);
+            if self.owns_device {
+                self.device.destroy_device(None);
+            }
+            if let Some(di) = &self.debug_instance {
+                if self.messenger != vk::DebugUtilsMessengerEXT::null() {
+                    di.destroy_debug_utils_messenger(self.messenger, None);
+                }
+            }
+            if self.owns_device {
+                self.instance.destroy_instance(None);
+            }
+        }
+        // The counter the messenger pointed to may go now; the entry (libvulkan) goes last.
+        self.validation.take();
+    }
+}

@@ -1,0 +1,80 @@
+//! Rendered images and their output: EXR (linear, unclamped) or PNG (sRGB after the tone map).
+
+use std::path::Path;
+
+use glam::Vec3;
+
+use crate::error::{Error, Result};
+
+/// Linear RGB radiance, row-major, top row first.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Image {
+    pub width: u32,
+    pub height: u32,
+    pub pixels: Vec<Vec3>,
+}
+
+/// The sRGB transfer function (IEC 61966-2-1) of a linear value in [0, 1].
+pub fn linear_to_srgb(x: f32) -> f32 {
+    if x <= 0.003_130_8 { 12.92 * x } else { 1.055 * x.powf(1.0 / 2.4) - 0.055 }
+}
+
+/// The PNG tone map: scale by 2^exposure, clamp to [0, 1], encode as sRGB, round to 8 bits.
+pub fn tone_map(c: Vec3, exposure: f32) -> [u8; 3] {
+    let s = c * exposure.exp2();
+    let q = |x: f32| (linear_to_srgb(if x.is_finite() { x.clamp(0.0, 1.0) } else { 0.0 }) * 255.0 + 0.5) as u8;
+    [q(s.x), q(s.y), q(s.z)]
+}
+
+impl Image {
+    pub fn mean(&self) -> Vec3 {
+        self.pixels.iter().copied().sum::<Vec3>() / self.pixels.len().max(1) as f32
+    }
+
+    pub fn at(&self, x: u32, y: u32) -> Vec3 {
+        self.pixels[(y * self.width + x) as usize]
+    }
+
+    /// Writes `.png` or `.exr` by extension, atomically: the file appears complete or not at all.
+    pub fn write(&self, path: &Path, exposure: f32) -> Result<()> {
+        let ext = path.extension().and_then(|e| e.to_str()).map(|e| e.to_ascii_lowercase());
+        let encoded: Vec<u8> = match ext.as_deref() {
+            Some("png") => {
+                let rgb: Vec<u8> = self.pixels.iter().flat_map(|&c| tone_map(c, exposure)).collect();
+                let img = image::RgbImage::from_raw(self.width, self.height, rgb).expect("pixel count");
+                encode(image::DynamicImage::ImageRgb8(img), image::ImageFormat::Png, path)?
+            }
+            Some("exr") => {
+                let rgb: Vec<f32> = self.pixels.iter().flat_map(|c| c.to_array()).collect();
+                let img = image::Rgb32FImage::from_raw(self.width, self.height, rgb).expect("pixel count");
+                encode(image::DynamicImage::ImageRgb32F(img), image::ImageFormat::OpenExr, path)?
+            }
+            _ => return Err(Error::Invalid(format!("{}: the output must end in .png or .exr", path.display()))),
+        };
+        let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+        let tmp = dir.join(format!(".{}.tmp{}", path.file_name().unwrap().to_string_lossy(), std::process::id()));
+        let io = |source| Error::Io { path: path.to_path_buf(), source };
+        std::fs::write(&tmp, &encoded).map_err(|e| {
+            let _ = std::fs::remove_file(&tmp);
+            io(e)
+        })?;
+        std::fs::rename(&tmp, path).map_err(|e| {
+            let _ = std::fs::remove_file(&tmp);
+            io(e)
+        })
+    }
+
+    /// Reads an EXR or PNG back (PNG decoded from sRGB); used by tests.
+    pub fn read(path: &Path) -> Result<Image> {
+        let img = image::open(path).map_err(|e| Error::Invalid(format!("{}: {e}", path.display())))?;
+        let rgb = img.to_rgb32f();
+        let pixels = rgb.pixels().map(|p| Vec3::new(p[0], p[1], p[2])).collect();
+        Ok(Image { width: rgb.width(), height: rgb.height(), pixels })
+    }
+}
+
+fn encode(img: image::DynamicImage, format: image::ImageFormat, path: &Path) -> Result<Vec<u8>> {
+    let mut bytes = std::io::Cursor::new(Vec::new());
+    img.write_to(&mut bytes, format).map_err(|e| Error::Invalid(format!("{}: encoding failed: {e}", path.display())))?;
+    Ok(bytes.into_inner())
+}

@@ -1,0 +1,9 @@
+//! Rendering: the scene flattened for the GPU, the GPU renderer and image output.
+
+pub mod image;
+pub mod renderer;
+pub mod scene_data;
+
+pub use image::Image;
+pub use renderer::{NodeMemory, RenderSettings, RenderStats, Renderer};
+pub use scene_data::{Accel, BuildReport, SceneData};

@@ -1,0 +1,406 @@
+//! The GPU renderer: scene buffers, one descriptor set, pipelines per specialization, frame loop.
+
+use std::collections::HashMap;
+
+use ash::vk;
+use gpu_allocator::MemoryLocation;
+
+use super::image::Image;
+use super::scene_data::{Accel, SceneData};
+use crate::error::{Error, Result, VkContext};
+use crate::gpu::pipeline::{self, compute_pipeline, descriptor_type, Layouts, BINDING_COUNT};
+use crate::gpu::{Buffer, Context};
+use crate::layout::*;
+use crate::scene::Camera;
+
+/// Where the BIH nodes live on the GPU.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, clap::ValueEnum)]
+pub enum NodeMemory {
+    /// A storage buffer (any size).
+    #[default]
+    Storage,
+    /// A uniform buffer, the counterpart of the seed's constant memory; only when all nodes fit
+    /// `LIMIT_UNIFORM_NODES` (64 KiB).
+    Uniform,
+}
+
+/// What one render does.
+#[derive(Clone, Debug)]
+pub struct RenderSettings {
+    pub width: u32,
+    pub height: u32,
+    pub frames: u32,
+    pub bounces: u32,
+    pub seed: u32,
+    pub accel: Accel,
+    pub nodes: NodeMemory,
+    pub camera: Camera,
+    /// Workgroup tile, in pixels.
+    pub tile: (u32, u32),
+}
+
+/// Timing of a finished render.
+#[derive(Clone, Debug, Default)]
+pub struct RenderStats {
+    /// Wall time of the frame loop (submission to completion), seconds.
+    pub seconds: f64,
+    /// GPU time of all frames from timestamp queries, seconds (None if the queue has no timestamps).
+    pub gpu_seconds: Option<f64>,
+    /// Samples that came out NaN or infinite (dropped from the average).
+    pub non_finite_samples: u64,
+}
+
+#[derive(Clone, Copy, PartialEq, Eq, Hash)]
+enum Kernel {
+    Render,
+    Trace,
+    LayoutProbe,
+}
+
+#[derive(Clone, Copy, PartialEq, Eq, Hash)]
+struct PipelineKey {
+    kernel: Kernel,
+    accel: Accel,
+    nodes: NodeMemory,
+    tile: (u32, u32),
+}
+
+/// The scene's buffers, in binding order.
+struct SceneBuffers {
+    buffers: Vec<Buffer>,
+}
+
+/// A renderer for one scene on one context. Drop it before the context.
+pub struct Renderer<'c> {
+    ctx: &'c Context,
+    data: SceneData,
+    layouts: Option<Layouts>,
+    pool: vk::DescriptorPool,
+    set: vk::DescriptorSet,
+    scene: SceneBuffers,
+    pipelines: HashMap<PipelineKey, vk::Pipeline>,
+    timestamps: vk::QueryPool,
+}
+
+fn usage_for(b: u32) -> vk::BufferUsageFlags {
+    if descriptor_type(b) == vk::DescriptorType::UNIFORM_BUFFER {
+        vk::BufferUsageFlags::UNIFORM_BUFFER
+    } else {
+        vk::BufferUsageFlags::STORAGE_BUFFER
+    }
+}
+
+impl<'c> Renderer<'c> {
+    /// Uploads `data` and creates the descriptor set. Checks the device's storage range first,
+    /// so a scene too big for the GPU gets a clear error instead of a device loss.
+    pub fn new(ctx: &'c Context, data: SceneData) -> Result<Renderer<'c>> {
+        let limit = ctx.info.max_storage_range as u64;
+        let arrays: [(&str, u64); 9] = [
+            ("BIH nodes", std::mem::size_of_val(&data.nodes[..]) as u64),
+            ("triangle positions", std::mem::size_of_val(&data.triangle_positions[..]) as u64),
+            ("triangles", std::mem::size_of_val(&data.triangles[..]) as u64),
+            ("vertices", std::mem::size_of_val(&data.vertices[..]) as u64),
+            ("meshes", std::mem::size_of_val(&data.meshes[..]) as u64),
+            ("instances", std::mem::size_of_val(&data.instances[..]) as u64),
+            ("materials", std::mem::size_of_val(&data.materials[..]) as u64),
+            ("texels", std::mem::size_of_val(&data.texels[..]) as u64),
+            ("lights", std::mem::size_of_val(&data.lights[..]) as u64),
+        ];
+        for (what, bytes) in arrays {
+            if bytes > limit {
+                return Err(Error::TooBig(format!("{what} need {} MiB, the device's maxStorageBufferRange is {} MiB", bytes >> 20, limit >> 20)));
+            }
+        }
+        if data.device_bytes() > ctx.info.device_local_bytes {
+            return Err(Error::TooBig(format!("the scene needs {} MiB, the device has {} MiB", data.device_bytes() >> 20, ctx.info.device_local_bytes >> 20)));
+        }
+
+        let mut r = Renderer {
+            ctx,
+            data,
+            layouts: None,
+            pool: vk::DescriptorPool::null(),
+            set: vk::DescriptorSet::null(),
+            scene: SceneBuffers { buffers: Vec::new() },
+            pipelines: HashMap::new(),
+            timestamps: vk::QueryPool::null(),
+        };
+        // From here `r`'s Drop cleans up whatever exists if a step fails.
+        r.layouts = Some(Layouts::new(ctx)?);
+        let sizes = [
+            vk::DescriptorPoolSize { ty: vk::DescriptorType::UNIFORM_BUFFER, descriptor_count: 2 },
+            vk::DescriptorPoolSize { ty: vk::DescriptorType::STORAGE_BUFFER, descriptor_count: BINDING_COUNT },
+        ];
+        r.pool = unsafe { ctx.device.create_descriptor_pool(&vk::DescriptorPoolCreateInfo::default().max_sets(1).pool_sizes(&sizes), None) }
+            .vk("vkCreateDescriptorPool")?;
+        ctx.name(r.pool, "strahl descriptor pool");
+        let set_layouts = [r.layouts.as_ref().unwrap().set];
+        r.set = unsafe { ctx.device.allocate_descriptor_sets(&vk::DescriptorSetAllocateInfo::default().descriptor_pool(r.pool).set_layouts(&set_layouts)) }
+            .vk("vkAllocateDescriptorSets")?[0];
+        ctx.name(r.set, "strahl scene set");
+
+        let mut uniform_nodes = vec![BihNode::default(); limits::UNIFORM_NODES as usize];
+        let n = r.data.nodes.len().min(uniform_nodes.len());
+        uniform_nodes[..n].copy_from_slice(&r.data.nodes[..n]);
+        let d = &r.data;
+        let contents: Vec<(u32, &str, Vec<u8>)> = vec![
+            (binding::PARAMS, "frame params", bytemuck::bytes_of(&FrameParams::default()).to_vec()),
+            (binding::NODES, "BIH nodes", bytemuck::cast_slice(&d.nodes).to_vec()),
+            (binding::NODES_UNIFORM, "BIH nodes (uniform)", bytemuck::cast_slice(&uniform_nodes).to_vec()),
+            (binding::TRIANGLE_POSITIONS, "triangle positions", bytemuck::cast_slice(&d.triangle_positions).to_vec()),
+            (binding::TRIANGLES, "triangles", bytemuck::cast_slice(&d.triangles).to_vec()),
+            (binding::VERTICES, "vertices", bytemuck::cast_slice(&d.vertices).to_vec()),
+            (binding::MESHES, "meshes", bytemuck::cast_slice(&d.meshes).to_vec()),
+            (binding::INSTANCES, "instances", bytemuck::cast_slice(&d.instances).to_vec()),
+            (binding::MATERIALS, "materials", bytemuck::cast_slice(&d.materials).to_vec()),
+            (binding::TEXTURES, "textures", bytemuck::cast_slice(&d.textures).to_vec()),
+            (binding::TEXELS, "texels", bytemuck::cast_slice(&d.texels).to_vec()),
+            (binding::LIGHTS, "lights", bytemuck::cast_slice(&d.lights).to_vec()),
+            (binding::ACCUMULATION, "accumulation", vec![0u8; 16]),
+            (binding::RAYS, "rays", vec![0u8; 16]),
+            (binding::HITS, "hits", vec![0u8; 16]),
+            (binding::PROBE, "layout probe", vec![0u8; 16]),
+        ];
+        for (b, name, bytes) in contents {
+            debug_assert_eq!(b as usize, r.scene.buffers.len());
+            let buffer = Buffer::with_data(ctx, name, &bytes, usage_for(b) | vk::BufferUsageFlags::TRANSFER_SRC)?;
+            r.scene.buffers.push(buffer);
+        }
+        r.write_descriptors();
+
+        let query = vk::QueryPoolCreateInfo::default().query_type(vk::QueryType::TIMESTAMP).query_count(2);
+        if ctx.info.timestamp_valid_bits > 0 {
+            r.timestamps = unsafe { ctx.device.create_query_pool(&query, None) }.vk("vkCreateQueryPool")?;
+            ctx.name(r.timestamps, "strahl timestamps");
+        }
+        Ok(r)
+    }
+
+    pub fn data(&self) -> &SceneData {
+        &self.data
+    }
+
+    fn write_descriptors(&self) {
+        let infos: Vec<[vk::DescriptorBufferInfo; 1]> = self.scene.buffers.iter().map(|b| [b.descriptor()]).collect();
+        let writes: Vec<vk::WriteDescriptorSet> = infos
+            .iter()
+            .enumerate()
+            .map(|(b, info)| {
+                vk::WriteDescriptorSet::default()
+                    .dst_set(self.set)
+                    .dst_binding(b as u32)
+                    .descriptor_type(descriptor_type(b as u32))
+                    .buffer_info(info)
+            })
+            .collect();
+        unsafe { self.ctx.device.update_descriptor_sets(&writes, &[]) };
+    }
+
+    /// Replaces the buffer at `binding` by one of `size` bytes (for per-call inputs and outputs).
+    fn replace_buffer(&mut self, b: u32, name: &str, size: u64, data: Option<&[u8]>) -> Result<()> {
+        let usage = usage_for(b) | vk::BufferUsageFlags::TRANSFER_SRC | vk::BufferUsageFlags::TRANSFER_DST;
+        let buffer = match data {
+            Some(bytes) => Buffer::with_data(self.ctx, name, bytes, usage)?,
+            None => Buffer::new(self.ctx, name, size, usage, MemoryLocation::GpuOnly)?,
+        };
+        let old = std::mem::replace(&mut self.scene.buffers[b as usize], buffer);
+        old.destroy(self.ctx);
+        self.write_descriptors();
+        Ok(())
+    }
+
+    fn pipeline(&mut self, key: PipelineKey) -> Result<vk::Pipeline> {
+        if let Some(&p) = self.pipelines.get(&key) {
+            return Ok(p);
+        }
+        if key.nodes == NodeMemory::Uniform && self.data.nodes.len() > limits::UNIFORM_NODES as usize {
+            return Err(Error::TooBig(format!(
+                "{} BIH nodes ({} bytes) exceed the uniform buffer's {} nodes; use --nodes storage",
+                self.data.nodes.len(), self.data.nodes.len() * 12, limits::UNIFORM_NODES
+            )));
+        }
+        let (name, code) = match key.kernel {
+            Kernel::Render => ("render", pipeline::spirv::RENDER),
+            Kernel::Trace => ("trace", pipeline::spirv::TRACE),
+            Kernel::LayoutProbe => ("layout_probe", pipeline::spirv::LAYOUT_PROBE),
+        };
+        let spec = [
+            (spec::MAX_DEPTH, self.data.max_depth),
+            (spec::OBJECT_BIH, key.accel.object_bih() as u32),
+            (spec::FACE_BIH, key.accel.face_bih() as u32),
+            (spec::NODES_IN_UNIFORM, (key.nodes == NodeMemory::Uniform) as u32),
+            (spec::TILE_X, key.tile.0),
+            (spec::TILE_Y, key.tile.1),
+        ];
+        let label = format!("{name} ({}, {:?} nodes, depth {})", key.accel.name(), key.nodes, self.data.max_depth);
+        let p = compute_pipeline(self.ctx, self.layouts.as_ref().unwrap(), &label, code, &spec)?;
+        self.pipelines.insert(key, p);
+        Ok(p)
+    }
+
+    fn bind(&self, cmd: vk::CommandBuffer, pipeline: vk::Pipeline) {
+        let d = &self.ctx.device;
+        unsafe {
+            d.cmd_bind_pipeline(cmd, vk::PipelineBindPoint::COMPUTE, pipeline);
+            d.cmd_bind_descriptor_sets(cmd, vk::PipelineBindPoint::COMPUTE, self.layouts.as_ref().unwrap().pipeline, 0, &[self.set], &[]);
+        }
+    }
+
+    fn push(&self, cmd: vk::CommandBuffer, words: &[u32]) {
+        let mut bytes = [0u8; pipeline::PUSH_CONSTANT_BYTES as usize];
+        bytes[..words.len() * 4].copy_from_slice(bytemuck::cast_slice(words));
+        unsafe { self.ctx.device.cmd_push_constants(cmd, self.layouts.as_ref().unwrap().pipeline, vk::ShaderStageFlags::COMPUTE, 0, &bytes) };
+    }
+
+    fn compute_barrier(&self, cmd: vk::CommandBuffer) {
+        let barrier = [vk::MemoryBarrier::default()
+            .src_access_mask(vk::AccessFlags::SHADER_WRITE)
+            .dst_access_mask(vk::AccessFlags::SHADER_READ | vk::AccessFlags::SHADER_WRITE)];
+        unsafe {
+            self.ctx.device.cmd_pipeline_barrier(cmd, vk::PipelineStageFlags::COMPUTE_SHADER, vk::PipelineStageFlags::COMPUTE_SHADER,
+                vk::DependencyFlags::empty(), &barrier, &[], &[]);
+        }
+    }
+
+    /// Renders `settings.frames` progressive frames and returns their average.
+    /// `progress(frames_done)` is called after every submitted batch of frames.
+    pub fn render(&mut self, settings: &RenderSettings, mut progress: impl FnMut(u32)) -> Result<(Image, RenderStats)> {
+        if settings.width == 0 || settings.height == 0 || settings.frames == 0 {
+            return Err(Error::Invalid("width, height and frames must be at least 1".into()));
+        }
+        let pixels = settings.width as u64 * settings.height as u64;
+        if pixels * 16 > self.ctx.info.max_storage_range as u64 {
+            return Err(Error::TooBig(format!("{}x{} needs an accumulation buffer beyond maxStorageBufferRange", settings.width, settings.height)));
+        }
+        let pipeline = self.pipeline(PipelineKey { kernel: Kernel::Render, accel: settings.accel, nodes: settings.nodes, tile: settings.tile })?;
+        let params = self.data.frame_params(&settings.camera, settings.width, settings.height, settings.bounces, settings.seed);
+        self.scene.buffers[binding::PARAMS as usize].upload(self.ctx, bytemuck::bytes_of(&params))?;
+        self.replace_buffer(binding::ACCUMULATION, "accumulation", pixels * 16, None)?;
+
+        let groups = (settings.width.div_ceil(settings.tile.0), settings.height.div_ceil(settings.tile.1));
+        // Batches keep each submission short (driver watchdogs) and let the progress bar move.
+        let per_frame_rays = pixels * (settings.bounces as u64 + 1);
+        let batch = ((50_000_000 / per_frame_rays.max(1)) as u32).clamp(1, 64);
+        let start = std::time::Instant::now();
+        let mut gpu_seconds = 0.0;
+        let mut have_gpu_time = self.timestamps != vk::QueryPool::null();
+        let mut frame = 0;
+        while frame < settings.frames {
+            let count = batch.min(settings.frames - frame);
+            let ts = self.timestamps;
+            self.ctx.submit_and_wait("render frames", |cmd| unsafe {
+                let d = &self.ctx.device;
+                if ts != vk::QueryPool::null() {
+                    d.cmd_reset_query_pool(cmd, ts, 0, 2);
+                    d.cmd_write_timestamp(cmd, vk::PipelineStageFlags::TOP_OF_PIPE, ts, 0);
+                }
+                self.bind(cmd, pipeline);
+                for f in frame..frame + count {
+                    self.ctx.begin_label(cmd, &format!("frame {f}"));
+                    self.push(cmd, &[f]);
+                    d.cmd_dispatch(cmd, groups.0, groups.1, 1);
+                    self.compute_barrier(cmd);
+                    self.ctx.end_label(cmd);
+                }
+                if ts != vk::QueryPool::null() {
+                    d.cmd_write_timestamp(cmd, vk::PipelineStageFlags::BOTTOM_OF_PIPE, ts, 1);
+                }
+            })?;
+            if have_gpu_time {
+                match self.elapsed_gpu_seconds() {
+                    Some(s) => gpu_seconds += s,
+                    None => have_gpu_time = false,
+                }
+            }
+            frame += count;
+            progress(frame);
+        }
+        let seconds = start.elapsed().as_secs_f64();
+        let bytes = self.scene.buffers[binding::ACCUMULATION as usize].download(self.ctx, pixels * 16)?;
+        let sums: &[[f32; 4]] = bytemuck::cast_slice(&bytes);
+        let mut non_finite = 0u64;
+        let scale = 1.0 / settings.frames as f32;
+        let pixels = sums
+            .iter()
+            .map(|s| {
+                non_finite += s[3] as u64;
+                glam::Vec3::new(s[0], s[1], s[2]) * scale
+            })
+            .collect();
+        let image = Image { width: settings.width, height: settings.height, pixels };
+        Ok((image, RenderStats { seconds, gpu_seconds: have_gpu_time.then_some(gpu_seconds), non_finite_samples: non_finite }))
+    }
+
+    /// GPU seconds between the two timestamps of the last submission, masked by
+    /// `timestampValidBits` and scaled by `timestampPeriod`.
+    fn elapsed_gpu_seconds(&self) -> Option<f64> {
+        let mut ticks = [0u64; 2];
+        unsafe {
+            self.ctx.device.get_query_pool_results(self.timestamps, 0, &mut ticks, vk::QueryResultFlags::TYPE_64 | vk::QueryResultFlags::WAIT).ok()?;
+        }
+        let bits = self.ctx.info.timestamp_valid_bits;
+        let mask = if bits >= 64 { u64::MAX } else { (1u64 << bits) - 1 };
+        let delta = (ticks[1] & mask).wrapping_sub(ticks[0] & mask) & mask;
+        Some(delta as f64 * self.ctx.info.timestamp_period_ns as f64 * 1e-9)
+    }
+
+    /// Closest (or, with `any_hit`, any) hits of a batch of world-space rays.
+    pub fn trace(&mut self, rays: &[GpuRay], accel: Accel, nodes: NodeMemory, any_hit: bool) -> Result<Vec<GpuHit>> {
+        if rays.is_empty() {
+            return Ok(Vec::new());
+        }
+        let pipeline = self.pipeline(PipelineKey { kernel: Kernel::Trace, accel, nodes, tile: (1, 1) })?;
+        // Only the scene constants matter to the trace kernel; the camera part is unused.
+        let camera = Camera { position: glam::Vec3::ZERO, forward: glam::Vec3::NEG_Z, up: glam::Vec3::Y, yfov: 1.0 };
+        let params = self.data.frame_params(&camera, 1, 1, 0, 0);
+        self.scene.buffers[binding::PARAMS as usize].upload(self.ctx, bytemuck::bytes_of(&params))?;
+        self.replace_buffer(binding::RAYS, "rays", 0, Some(bytemuck::cast_slice(rays)))?;
+        let hit_bytes = (rays.len() * std::mem::size_of::<GpuHit>()) as u64;
+        self.replace_buffer(binding::HITS, "hits", hit_bytes, None)?;
+        let groups = (rays.len() as u32).div_ceil(limits::GROUP_1D);
+        self.ctx.submit_and_wait("trace rays", |cmd| unsafe {
+            self.bind(cmd, pipeline);
+            self.push(cmd, &[rays.len() as u32, any_hit as u32]);
+            self.ctx.device.cmd_dispatch(cmd, groups, 1, 1);
+        })?;
+        let bytes = self.scene.buffers[binding::HITS as usize].download(self.ctx, hit_bytes)?;
+        Ok(bytemuck::cast_slice(&bytes).to_vec())
+    }
+
+    /// Runs the generated layout probe and returns the bytes it wrote (every shared struct in
+    /// `STRUCT_FIELDS` order, packed as the scalar layout packs them).
+    pub fn layout_probe(&mut self) -> Result<Vec<u8>> {
+        let size: usize = STRUCT_FIELDS.iter().map(|s| s.1).sum();
+        let pipeline = self.pipeline(PipelineKey { kernel: Kernel::LayoutProbe, accel: Accel::Bih, nodes: NodeMemory::Storage, tile: (1, 1) })?;
+        self.replace_buffer(binding::PROBE, "layout probe", size as u64, None)?;
+        self.ctx.submit_and_wait("layout probe", |cmd| unsafe {
+            self.bind(cmd, pipeline);
+            self.ctx.device.cmd_dispatch(cmd, 1, 1, 1);
+        })?;
+        self.scene.buffers[binding::PROBE as usize].download(self.ctx, size as u64)
+    }
+}
+
+impl Drop for Renderer<'_> {
+    fn drop(&mut self) {
+        let ctx = self.ctx;
+        unsafe {
+            let _ = ctx.device.device_wait_idle();
+            for (_, p) in self.pipelines.drain() {
+                ctx.device.destroy_pipeline(p, None);
+            }
+            if self.timestamps != vk::QueryPool::null() {
+                ctx.device.destroy_query_pool(self.timestamps, None);
+            }
+            if self.pool != vk::DescriptorPool::null() {
+                ctx.device.destroy_descriptor_pool(self.pool, None);
+            }
+        }
+        for b in self.scene.buffers.drain(..) {
+            b.destroy(ctx);
+        }
+        if let Some(l) = self.layouts.take() {
+            l.destroy(ctx);
+        }
+    }
+}

@@ -1,0 +1,339 @@
+//! A scene flattened into the arrays both the GPU kernels and the CPU reference read.
+//!
+//! Building it builds the two BIH levels (faces per mesh, in parallel; then objects), reorders
+//! triangles and instances into BIH order and lays every array out as `crate::layout` says.
+
+use std::time::Instant;
+
+use glam::{Mat4, Vec3};
+use rayon::prelude::*;
+
+use crate::bih::{self, Bih, BihParams, BihStats};
+use crate::error::{Error, Result};
+use crate::geometry::Aabb;
+use crate::layout::*;
+use crate::scene::{MaterialKind, PunctualLight, Scene};
+
+/// Which levels of the two-level hierarchy are traversed (the rest are scanned linearly).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, clap::ValueEnum)]
+pub enum Accel {
+    /// BIH over objects and a BIH over each mesh's faces (the seed's default).
+    #[default]
+    Bih,
+    /// BIH over faces only: every object is tested.
+    Faces,
+    /// BIH over objects only: every face of a reached object is tested.
+    Objects,
+    /// No hierarchy at all: every face of every object is tested.
+    Linear,
+}
+
+impl Accel {
+    pub const ALL: [Accel; 4] = [Accel::Bih, Accel::Faces, Accel::Objects, Accel::Linear];
+
+    pub fn object_bih(self) -> bool {
+        matches!(self, Accel::Bih | Accel::Objects)
+    }
+
+    pub fn face_bih(self) -> bool {
+        matches!(self, Accel::Bih | Accel::Faces)
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Accel::Bih => "bih",
+            Accel::Faces => "faces",
+            Accel::Objects => "objects",
+            Accel::Linear => "linear",
+        }
+    }
+}
+
+/// Build statistics of both levels.
+#[derive(Clone, Debug, Default)]
+pub struct BuildReport {
+    /// The face BIHs of all meshes, summed (build time: wall time of the parallel build).
+    pub faces: BihStats,
+    pub objects: BihStats,
+    pub total_seconds: f64,
+}
+
+impl std::fmt::Display for BuildReport {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        writeln!(f, "BIH over faces:   {} nodes ({} leaves, depth {}), {:.3} ms", self.faces.nodes, self.faces.leaves, self.faces.depth, self.faces.build_seconds * 1e3)?;
+        writeln!(f, "BIH over objects: {} nodes ({} leaves, depth {}), {:.3} ms", self.objects.nodes, self.objects.leaves, self.objects.depth, self.objects.build_seconds * 1e3)?;
+        write!(f, "BIH node size {} bytes; {} nodes = {} KiB; build + flatten {:.3} ms", std::mem::size_of::<BihNode>(),
+            self.faces.nodes + self.objects.nodes, (self.faces.nodes + self.objects.nodes) as usize * std::mem::size_of::<BihNode>() / 1024, self.total_seconds * 1e3)
+    }
+}
+
+/// Everything the kernels read, in `crate::layout` form.
+#[derive(Clone, Debug, Default)]
+pub struct SceneData {
+    /// Face BIHs of all meshes, then the object BIH; child indices are absolute.
+    pub nodes: Vec<BihNode>,
+    pub triangle_positions: Vec<TrianglePositions>,
+    pub triangles: Vec<GpuTriangle>,
+    pub vertices: Vec<GpuVertex>,
+    pub meshes: Vec<GpuMesh>,
+    /// In object-BIH order; `instance_order[i]` is the scene's index of instance `i`.
+    pub instances: Vec<GpuInstance>,
+    pub instance_order: Vec<u32>,
+    /// World bounds of every instance, same order.
+    pub instance_bounds: Vec<Aabb>,
+    pub materials: Vec<GpuMaterial>,
+    pub textures: Vec<GpuTexture>,
+    pub texels: Vec<u32>,
+    pub lights: Vec<GpuLight>,
+    pub light_weight_total: f32,
+    pub object_root: u32,
+    pub bounds: Aabb,
+    pub environment: Vec3,
+    pub max_depth: u32,
+    pub report: BuildReport,
+}
+
+fn rows(m: &Mat4) -> [[f32; 4]; 3] {
+    let t = m.transpose();
+    [t.x_axis.to_array(), t.y_axis.to_array(), t.z_axis.to_array()]
+}
+
+fn luminance(c: Vec3) -> f32 {
+    c.dot(Vec3::new(0.2126, 0.7152, 0.0722))
+}
+
+struct FlatMesh {
+    bih: Bih,
+    positions: Vec<TrianglePositions>,
+    triangles: Vec<[u32; 3]>,
+    materials: Vec<u32>,
+}
+
+impl SceneData {
+    /// Flattens `scene`, building both BIH levels with `params`.
+    pub fn build(scene: &Scene, params: &BihParams) -> Result<SceneData> {
+        let start = Instant::now();
+        if params.max_depth == 0 || params.max_depth > 64 {
+            return Err(Error::Invalid(format!("BIH max depth {} is outside 1..=64", params.max_depth)));
+        }
+        if params.leaf_size == 0 {
+            return Err(Error::Invalid("BIH leaf size must be at least 1".into()));
+        }
+        scene.validate()?;
+
+        // Level 1: a BIH over each mesh's faces, meshes in parallel.
+        let faces_start = Instant::now();
+        let flat: Vec<FlatMesh> = scene
+            .meshes
+            .par_iter()
+            .map(|mesh| {
+                let corners = |t: &[u32; 3]| t.map(|i| mesh.positions[i as usize]);
+                let bounds: Vec<Aabb> = mesh.triangles.iter().map(|t| Aabb::from_points(corners(t))).collect();
+                let bih = bih::build(&bounds, params);
+                let triangles: Vec<[u32; 3]> = bih.order.iter().map(|&i| mesh.triangles[i as usize]).collect();
+                let materials = bih.order.iter().map(|&i| mesh.triangle_materials[i as usize]).collect();
+                let positions = triangles
+                    .iter()
+                    .map(|t| {
+                        let [p0, p1, p2] = corners(t);
+                        TrianglePositions { p0: p0.into(), p1: p1.into(), p2: p2.into() }
+                    })
+                    .collect();
+                FlatMesh { bih, positions, triangles, materials }
+            })
+            .collect();
+        let faces_seconds = faces_start.elapsed().as_secs_f64();
+
+        let mut data = SceneData { max_depth: params.max_depth, environment: scene.environment, ..Default::default() };
+        let mut face_stats = BihStats { build_seconds: faces_seconds, ..Default::default() };
+        for (mesh, f) in scene.meshes.iter().zip(&flat) {
+            let root_node = data.nodes.len() as u32;
+            let vertex_base = data.vertices.len() as u32;
+            let first_triangle = data.triangles.len() as u32;
+            data.nodes.extend(f.bih.relocated_nodes(root_node));
+            data.vertices.extend((0..mesh.positions.len()).map(|i| GpuVertex {
+                normal: mesh.normals.get(i).copied().unwrap_or(Vec3::ZERO).into(),
+                uv: mesh.uvs.get(i).copied().unwrap_or_default().into(),
+            }));
+            data.triangle_positions.extend_from_slice(&f.positions);
+            data.triangles.extend(f.triangles.iter().zip(&f.materials).map(|(t, &m)| GpuTriangle {
+                v0: vertex_base + t[0],
+                v1: vertex_base + t[1],
+                v2: vertex_base + t[2],
+                material: m,
+            }));
+            let b = if f.bih.bounds.is_empty() { Aabb { min: Vec3::ZERO, max: Vec3::ZERO } } else { f.bih.bounds };
+            data.meshes.push(GpuMesh {
+                bounds_min: b.min.into(),
+                root_node,
+                bounds_max: b.max.into(),
+                first_triangle,
+                triangle_count: f.triangles.len() as u32,
+                node_count: f.bih.nodes.len() as u32,
+            });
+            face_stats.nodes += f.bih.stats.nodes;
+            face_stats.leaves += f.bih.stats.leaves;
+            face_stats.empty_leaves += f.bih.stats.empty_leaves;
+            face_stats.depth = face_stats.depth.max(f.bih.stats.depth);
+            face_stats.largest_leaf = face_stats.largest_leaf.max(f.bih.stats.largest_leaf);
+        }
+
+        // Level 2: a BIH over the instances' world boxes. Instances of empty meshes are dropped.
+        let placed: Vec<(usize, Aabb)> = scene
+            .instances
+            .iter()
+            .enumerate()
+            .filter(|(_, inst)| !flat[inst.mesh as usize].bih.bounds.is_empty())
+            .map(|(i, inst)| (i, flat[inst.mesh as usize].bih.bounds.transformed(&inst.object_to_world)))
+            .collect();
+        let boxes: Vec<Aabb> = placed.iter().map(|p| p.1).collect();
+        let objects = bih::build(&boxes, params);
+        data.object_root = data.nodes.len() as u32;
+        data.nodes.extend(objects.relocated_nodes(data.object_root));
+        data.bounds = if objects.bounds.is_empty() { Aabb { min: Vec3::ZERO, max: Vec3::ZERO } } else { objects.bounds };
+        for &k in &objects.order {
+            let (index, bounds) = placed[k as usize];
+            let inst = &scene.instances[index];
+            let m = inst.object_to_world;
+            let inverse = m.inverse();
+            if !inverse.is_finite() {
+                return Err(Error::Invalid(format!("instance {index} has a singular transform")));
+            }
+            let [o0, o1, o2] = rows(&m);
+            let [w0, w1, w2] = rows(&inverse);
+            let flip = m.determinant() < 0.0;
+            data.instances.push(GpuInstance {
+                world_to_object_0: w0,
+                world_to_object_1: w1,
+                world_to_object_2: w2,
+                object_to_world_0: o0,
+                object_to_world_1: o1,
+                object_to_world_2: o2,
+                mesh: inst.mesh,
+                flags: if flip { instance_flag::FLIP_WINDING } else { 0 },
+                _pad: [0; 2],
+            });
+            data.instance_order.push(index as u32);
+            data.instance_bounds.push(bounds);
+        }
+
+        data.materials = scene
+            .materials
+            .iter()
+            .map(|m| GpuMaterial {
+                base_color: m.base_color.into(),
+                kind: match m.kind {
+                    MaterialKind::Diffuse => material::DIFFUSE,
+                    MaterialKind::Mirror => material::MIRROR,
+                    MaterialKind::Dielectric => material::DIELECTRIC,
+                },
+                emission: m.emission.into(),
+                ior: m.ior,
+                base_color_texture: m.base_color_texture.unwrap_or(limits::NONE),
+                flags: 0,
+            })
+            .collect();
+        for t in &scene.textures {
+            data.textures.push(GpuTexture { offset: data.texels.len() as u32, width: t.width, height: t.height, _pad: 0 });
+            data.texels.extend(t.texels.iter().map(|&c| u32::from_le_bytes(c)));
+        }
+        data.build_lights(scene);
+        data.report = BuildReport { faces: face_stats, objects: objects.stats.clone(), total_seconds: start.elapsed().as_secs_f64() };
+        Ok(data)
+    }
+
+    /// One light per emissive triangle of every instance, plus the punctual lights, chosen with
+    /// probability proportional to emitted power: pi * area * luminance(Le) for a two-sided
+    /// Lambertian emitter's one side (the constant factor only has to be consistent), 4 pi I for
+    /// a point light and pi R^2 E for a directional light over the scene's bounding disc.
+    fn build_lights(&mut self, scene: &Scene) {
+        let mut lights = Vec::new();
+        for (i, inst) in self.instances.iter().enumerate() {
+            let mesh = &self.meshes[inst.mesh as usize];
+            let m = scene.instances[self.instance_order[i] as usize].object_to_world;
+            for t in mesh.first_triangle..mesh.first_triangle + mesh.triangle_count {
+                let emission = Vec3::from(self.materials[self.triangles[t as usize].material as usize].emission);
+                let lum = luminance(emission);
+                if lum <= 0.0 {
+                    continue;
+                }
+                let p = &self.triangle_positions[t as usize];
+                let (a, b, c) = (m.transform_point3(p.p0.into()), m.transform_point3(p.p1.into()), m.transform_point3(p.p2.into()));
+                let area = 0.5 * (b - a).cross(c - a).length();
+                if area > 0.0 && area.is_finite() {
+                    lights.push((std::f32::consts::PI * area * lum, GpuLight { kind: light::TRIANGLE, instance: i as u32, triangle: t, area, ..Default::default() }));
+                }
+            }
+        }
+        let radius = 0.5 * self.bounds.extent().length().max(1e-3);
+        for l in &scene.lights {
+            let (weight, gpu) = match *l {
+                PunctualLight::Point { position, intensity } => (
+                    4.0 * std::f32::consts::PI * luminance(intensity),
+                    GpuLight { kind: light::POINT, vector: position.into(), power: intensity.into(), ..Default::default() },
+                ),
+                PunctualLight::Directional { direction, irradiance } => (
+                    std::f32::consts::PI * radius * radius * luminance(irradiance),
+                    GpuLight { kind: light::DIRECTIONAL, vector: direction.normalize().into(), power: irradiance.into(), ..Default::default() },
+                ),
+            };
+            if weight > 0.0 {
+                lights.push((weight, gpu));
+            }
+        }
+        let total: f64 = lights.iter().map(|l| l.0 as f64).sum();
+        let mut cdf = 0.0f64;
+        let count = lights.len();
+        self.lights = lights
+            .into_iter()
+            .enumerate()
+            .map(|(i, (w, mut l))| {
+                cdf += w as f64;
+                l.select_pdf = (w as f64 / total) as f32;
+                // The last CDF entry is exactly 1 so a random number in [0, 1) always finds a light.
+                l.cdf = if i + 1 == count { 1.0 } else { (cdf / total) as f32 };
+                l
+            })
+            .collect();
+        self.light_weight_total = total as f32;
+    }
+
+    /// Frame constants for a render with this camera and these settings.
+    pub fn frame_params(&self, camera: &crate::scene::Camera, width: u32, height: u32, bounces: u32, seed: u32) -> FrameParams {
+        let tan_y = (0.5 * camera.yfov).tan();
+        let aspect = width as f32 / height as f32;
+        let right = camera.forward.cross(camera.up).normalize();
+        let extent = self.bounds.extent().length();
+        FrameParams {
+            camera_origin: camera.position.into(),
+            width,
+            camera_forward: camera.forward.into(),
+            height,
+            camera_right: (right * tan_y * aspect).into(),
+            bounces,
+            camera_up: (camera.up * tan_y).into(),
+            seed,
+            environment: self.environment.into(),
+            light_count: self.lights.len() as u32,
+            scene_min: self.bounds.min.into(),
+            instance_count: self.instances.len() as u32,
+            scene_max: self.bounds.max.into(),
+            light_weight_total: self.light_weight_total,
+            object_root: self.object_root,
+            frame: 0,
+            // Relative to the scene's size: float positions carry ~1e-7 relative error, so 1e-5 of
+            // the diagonal clears self-intersection at every scale without visible light leaks.
+            ray_epsilon: (extent * 1e-5).max(1e-6),
+            _pad: 0,
+        }
+    }
+
+    /// Bytes of device memory the arrays need.
+    pub fn device_bytes(&self) -> u64 {
+        use std::mem::size_of_val;
+        (size_of_val(&self.nodes[..]) + size_of_val(&self.triangle_positions[..]) + size_of_val(&self.triangles[..])
+            + size_of_val(&self.vertices[..]) + size_of_val(&self.meshes[..]) + size_of_val(&self.instances[..])
+            + size_of_val(&self.materials[..]) + size_of_val(&self.textures[..]) + size_of_val(&self.texels[..])
+            + size_of_val(&self.lights[..])) as u64
+    }
+}

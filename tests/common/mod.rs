@@ -1,0 +1,56 @@
+//! Shared helpers of the integration tests: a validation-enabled context on lavapipe (or any
+//! device), and small scenes built in code.
+#![allow(dead_code)]
+
+use glam::{Mat4, Vec3};
+use strahl::gpu::{Context, ContextOptions};
+use strahl::scene::{Camera, Instance, Material, MaterialKind, Mesh, Scene};
+
+/// A context with the validation layer on when it is installed.
+pub fn context() -> Context {
+    Context::new(&ContextOptions { device_index: None, validation: true }).expect("a Vulkan device (lavapipe: apt-get install mesa-vulkan-drivers)")
+}
+
+/// Asserts the validation layer reported no error (when it is enabled).
+pub fn assert_validation_clean(ctx: &Context) {
+    if let Some((errors, _)) = ctx.validation_messages() {
+        assert_eq!(errors, 0, "the validation layer reported {errors} error(s)");
+    }
+}
+
+/// An axis-aligned box from -h to h with 8 shared corners, triangles facing inward.
+pub fn box_mesh(h: Vec3, material: u32, inward: bool) -> Mesh {
+    let p = |x: f32, y: f32, z: f32| Vec3::new(x * h.x, y * h.y, z * h.z);
+    let positions = vec![
+        p(-1., -1., -1.), p(1., -1., -1.), p(1., 1., -1.), p(-1., 1., -1.),
+        p(-1., -1., 1.), p(1., -1., 1.), p(1., 1., 1.), p(-1., 1., 1.),
+    ];
+    // Outward counter-clockwise quads.
+    let quads = [[0, 3, 2, 1], [4, 5, 6, 7], [0, 1, 5, 4], [3, 7, 6, 2], [0, 4, 7, 3], [1, 2, 6, 5]];
+    let mut triangles = Vec::new();
+    for q in quads {
+        let (a, b) = ([q[0], q[1], q[2]], [q[0], q[2], q[3]]);
+        if inward {
+            triangles.push([a[0], a[2], a[1]]);
+            triangles.push([b[0], b[2], b[1]]);
+        } else {
+            triangles.push(a);
+            triangles.push(b);
+        }
+    }
+    let n = triangles.len();
+    Mesh { name: "box".into(), positions, normals: vec![], uvs: vec![], triangles, triangle_materials: vec![material; n] }
+}
+
+/// The brief's closed box: every wall emits 1 and reflects with albedo `albedo`, so the
+/// radiance everywhere is 1 + a + ... + a^B after B bounces.
+pub fn furnace_box(albedo: f32) -> Scene {
+    let material = Material { name: "wall".into(), kind: MaterialKind::Diffuse, base_color: Vec3::splat(albedo), base_color_texture: None, emission: Vec3::ONE, ior: 1.5 };
+    Scene {
+        meshes: vec![box_mesh(Vec3::splat(1.0), 0, true)],
+        instances: vec![Instance { mesh: 0, object_to_world: Mat4::IDENTITY }],
+        materials: vec![material],
+        cameras: vec![Camera::look_at(Vec3::new(0.1, 0.2, 0.5), Vec3::new(0.0, 0.0, -1.0), Vec3::Y, 1.2)],
+        ..Default::default()
+    }
+}
