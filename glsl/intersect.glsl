@@ -32,8 +32,11 @@ bool intersect_triangle(vec3 origin, vec3 direction, float tmin, float tmax, vec
 bool clip_box(vec3 bmin, vec3 bmax, vec3 origin, vec3 inv_dir, float tmin, float tmax, out float t0, out float t1) {
     vec3 a = (bmin - origin) * inv_dir;
     vec3 b = (bmax - origin) * inv_dir;
-    vec3 lo = min(a, b);
-    vec3 hi = max(a, b);
+    // 0 * inf = NaN: zero direction with the origin in a face plane; the ray runs inside the
+    // closed slab, so that axis does not bound t (as in src/geometry.rs).
+    bvec3 on_face = bvec3(uvec3(isnan(a)) | uvec3(isnan(b)));
+    vec3 lo = mix(min(a, b), vec3(-INFINITY), on_face);
+    vec3 hi = mix(max(a, b), vec3(INFINITY), on_face);
     t0 = max(max(max(lo.x, lo.y), lo.z), tmin);
     t1 = min(min(min(hi.x, hi.y), hi.z), tmax);
     return t0 <= t1;

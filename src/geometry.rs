@@ -86,8 +86,13 @@ impl Aabb {
         let inv = ray.direction.recip();
         let a = (self.min - ray.origin) * inv;
         let b = (self.max - ray.origin) * inv;
-        let t0 = a.min(b).max_element().max(ray.tmin);
-        let t1 = a.max(b).min_element().min(ray.tmax);
+        // 0 * inf = NaN: the direction is zero on an axis and the origin lies in a face plane,
+        // so the ray runs inside the (closed) slab: that axis does not bound t at all.
+        let on_face = a.is_nan_mask() | b.is_nan_mask();
+        let lo = Vec3::select(on_face, Vec3::NEG_INFINITY, a.min(b));
+        let hi = Vec3::select(on_face, Vec3::INFINITY, a.max(b));
+        let t0 = lo.max_element().max(ray.tmin);
+        let t1 = hi.min_element().min(ray.tmax);
         (t0 <= t1).then_some((t0, t1))
     }
 }

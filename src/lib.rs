@@ -12,6 +12,7 @@ pub mod geometry;
 pub mod layout;
 pub mod scene;
 pub mod gpu;
+pub mod reference;
 pub mod render;
 
 pub use error::{Error, Result};

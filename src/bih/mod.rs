@@ -1,1 +1,146 @@
 //! Bounding interval hierarchy (Wächter & Keller 2006): build on the CPU, traverse on CPU and GPU.
+//!
+//! A BIH node stores only two clip planes on one axis instead of a full box per child
+//! (W&K 2006, section 2), so a node is 12 bytes and the whole tree fits the GPU's caches (and,
+//! for small scenes, a uniform buffer) far better than a BVH would. The node encoding is shared
+//! with the shaders through [`crate::layout::BihNode`]; the helpers here are the only Rust code
+//! that should touch its bit fields.
+//!
+//! - [`build`] builds a tree over primitive boxes with the global "middle of the candidate box"
+//!   heuristic of W&K 2006 section 2.
+//! - [`traverse`] walks it front to back with an explicit stack, exactly like the GLSL traversal,
+//!   so the CPU reference renderer and the GPU agree.
+
+pub mod build;
+pub mod traverse;
+
+pub use crate::layout::BihNode;
+pub use build::build;
+pub use traverse::{closest_triangle, traverse, TraversalStats};
+
+use crate::geometry::Aabb;
+
+/// Value of the header's two axis bits that marks a leaf (inner nodes use 0, 1, 2 for x, y, z).
+pub const LEAF: u32 = 3;
+
+/// Child indices and primitive counts live in the upper 30 bits of the header.
+const MAX_PAYLOAD: u32 = (1 << 30) - 1;
+
+/// Build parameters.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct BihParams {
+    /// Most inner nodes on any root-to-leaf path. This is also the traversal stack size (the
+    /// shaders get it as the `MAX_DEPTH` specialization constant), so a deeper tree can't exist.
+    pub max_depth: u32,
+    /// A node with at most this many primitives becomes a leaf.
+    pub leaf_size: u32,
+}
+
+impl Default for BihParams {
+    fn default() -> Self {
+        BihParams { max_depth: 32, leaf_size: 4 }
+    }
+}
+
+impl BihNode {
+    /// An inner node splitting on `axis` whose children are `left_child` and `left_child + 1`.
+    ///
+    /// `left_max` bounds the left child from above, `right_min` the right child from below
+    /// (W&K 2006 section 2: the two planes may overlap or leave a gap between them).
+    pub fn inner(axis: u32, left_child: u32, left_max: f32, right_min: f32) -> BihNode {
+        assert!(axis < LEAF, "BIH split axis {axis} out of range");
+        assert!(left_child <= MAX_PAYLOAD, "BIH child index {left_child} does not fit 30 bits");
+        BihNode { header: (left_child << 2) | axis, left_max, right_min }
+    }
+
+    /// A leaf holding primitives `first .. first + count` (positions in BIH order).
+    ///
+    /// The first index is stored as the bit pattern of `left_max` so a leaf is no larger than an
+    /// inner node; `right_min` is unused and kept at 0 so equal trees are equal byte for byte.
+    pub fn leaf(first: u32, count: u32) -> BihNode {
+        assert!(count <= MAX_PAYLOAD, "BIH leaf size {count} does not fit 30 bits");
+        BihNode { header: (count << 2) | LEAF, left_max: f32::from_bits(first), right_min: 0.0 }
+    }
+
+    pub fn is_leaf(&self) -> bool {
+        self.header & 3 == LEAF
+    }
+
+    /// The split axis (0, 1, 2) of an inner node; [`LEAF`] for a leaf.
+    pub fn axis(&self) -> u32 {
+        self.header & 3
+    }
+
+    /// Index of an inner node's left child; the right child is the next node.
+    pub fn left_child(&self) -> u32 {
+        debug_assert!(!self.is_leaf(), "left_child of a BIH leaf");
+        self.header >> 2
+    }
+
+    /// Index of an inner node's right child (always `left_child() + 1`).
+    pub fn right_child(&self) -> u32 {
+        self.left_child() + 1
+    }
+
+    /// Position (in BIH order) of a leaf's first primitive.
+    pub fn first_primitive(&self) -> u32 {
+        debug_assert!(self.is_leaf(), "first_primitive of a BIH inner node");
+        self.left_max.to_bits()
+    }
+
+    /// Number of primitives in a leaf.
+    pub fn primitive_count(&self) -> u32 {
+        debug_assert!(self.is_leaf(), "primitive_count of a BIH inner node");
+        self.header >> 2
+    }
+
+    /// This node with `delta` added to its child index if it is an inner node.
+    pub(crate) fn offset_children(self, delta: u32) -> BihNode {
+        if self.is_leaf() {
+            self
+        } else {
+            let child = self.left_child().checked_add(delta).filter(|&c| c <= MAX_PAYLOAD);
+            let child = child.expect("relocated BIH child index does not fit 30 bits");
+            BihNode::inner(self.axis(), child, self.left_max, self.right_min)
+        }
+    }
+}
+
+/// Summary of a built tree.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct BihStats {
+    pub nodes: u32,
+    pub leaves: u32,
+    pub empty_leaves: u32,
+    /// Inner nodes above the deepest leaf (0 when the root is a leaf).
+    pub depth: u32,
+    pub largest_leaf: u32,
+    pub build_seconds: f64,
+}
+
+/// A built BIH over some primitives.
+#[derive(Clone, Debug)]
+pub struct Bih {
+    /// The nodes; `nodes[0]` is the root.
+    pub nodes: Vec<BihNode>,
+    /// `order[i]` is the original index of the primitive stored at position `i`. Primitives are
+    /// reordered so that every leaf is one contiguous run of positions.
+    pub order: Vec<u32>,
+    /// Union of all primitive boxes: the box traversal clips the ray to before the root.
+    pub bounds: Aabb,
+    pub stats: BihStats,
+}
+
+impl Bih {
+    /// The nodes with `base` added to every inner node's child index, for placing this tree at
+    /// `base` in a node buffer shared by several trees. Leaves are unchanged: their primitive
+    /// positions are relative to the tree's own primitive run, which the caller offsets.
+    pub fn relocated_nodes(&self, base: u32) -> Vec<BihNode> {
+        self.nodes.iter().map(|n| n.offset_children(base)).collect()
+    }
+
+    /// Size of the node array in bytes (12 per node).
+    pub fn bytes(&self) -> usize {
+        self.nodes.len() * std::mem::size_of::<BihNode>()
+    }
+}

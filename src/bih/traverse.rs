@@ -1,0 +1,190 @@
+//! Front-to-back BIH traversal with an explicit stack (Wächter & Keller 2006, section 2).
+//!
+//! This is the CPU twin of the GLSL traversal: same order of operations, same comparisons, same
+//! `min`/`max` argument order, so the reference renderer and the GPU visit the same nodes and find
+//! the same hits. Change one, change the other.
+//!
+//! As in kd-tree traversal, the ray interval `[tnear, tfar]` is clipped at every inner node by the
+//! two planes; unlike a kd-tree the children may overlap or leave a gap (W&K 2006 section 2), so
+//! each child gets its own interval and either, both or neither may be entered.
+
+use glam::Vec3;
+
+use super::BihNode;
+use crate::geometry::{intersect_triangle, Aabb, Ray, TriangleHit};
+
+/// What one traversal did, for statistics and tests.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct TraversalStats {
+    /// Nodes entered, inner and leaf.
+    pub nodes_visited: u32,
+    pub leaves_visited: u32,
+}
+
+#[derive(Clone, Copy, Default)]
+struct Entry {
+    node: u32,
+    tnear: f32,
+    tfar: f32,
+}
+
+/// Entries kept on the Rust stack; only trees deeper than this touch the heap.
+const INLINE_ENTRIES: usize = 64;
+
+/// The traversal stack. The GPU has a fixed array of `max_depth` entries; here the storage is
+/// inline up to 64 entries and spills to a `Vec` beyond, so a tree built with a larger `max_depth`
+/// (or, by a bug, deeper than promised) still traverses correctly instead of panicking.
+struct Stack {
+    inline: [Entry; INLINE_ENTRIES],
+    spill: Vec<Entry>,
+    len: usize,
+    capacity: usize,
+}
+
+impl Stack {
+    fn new(max_depth: u32) -> Stack {
+        Stack { inline: [Entry::default(); INLINE_ENTRIES], spill: Vec::new(), len: 0, capacity: max_depth as usize }
+    }
+
+    fn push(&mut self, e: Entry) {
+        // A tree of depth <= max_depth pushes at most one entry per inner node on the current
+        // path, hence never more than max_depth; the GPU would overflow its array here.
+        debug_assert!(self.len < self.capacity, "BIH traversal stack overflow: tree deeper than max_depth");
+        if self.len < INLINE_ENTRIES {
+            self.inline[self.len] = e;
+        } else {
+            self.spill.push(e);
+        }
+        self.len += 1;
+    }
+
+    fn pop(&mut self) -> Option<Entry> {
+        if self.len == 0 {
+            return None;
+        }
+        self.len -= 1;
+        if self.len < INLINE_ENTRIES {
+            Some(self.inline[self.len])
+        } else {
+            self.spill.pop()
+        }
+    }
+}
+
+/// Traverses the tree whose root is `nodes[root]` and whose root box is `bounds`, front to back.
+///
+/// `leaf(first, count, tmax)` is called for every leaf the ray reaches with the closest hit
+/// distance so far (initially `ray.tmax`); it tests primitives `first .. first + count` and
+/// returns the new closest distance. Subtrees starting beyond it are skipped. Returning anything
+/// below `ray.tmin` (e.g. `f32::NEG_INFINITY`) ends the traversal, for any-hit queries.
+///
+/// `max_depth` is the tree's build parameter: the stack size the GPU has.
+pub fn traverse(
+    nodes: &[BihNode],
+    root: u32,
+    bounds: &Aabb,
+    ray: &Ray,
+    max_depth: u32,
+    mut leaf: impl FnMut(u32, u32, f32) -> f32,
+) -> TraversalStats {
+    let mut stats = TraversalStats::default();
+    let Some((mut tnear, mut tfar)) = bounds.clip(ray) else {
+        return stats;
+    };
+    let origin = ray.origin;
+    let inv = ray.direction.recip();
+    let mut best = ray.tmax;
+    let mut stack = Stack::new(max_depth);
+    let mut node_index = root;
+
+    loop {
+        let node = nodes[node_index as usize];
+        stats.nodes_visited += 1;
+
+        let next = if node.is_leaf() {
+            stats.leaves_visited += 1;
+            best = leaf(node.first_primitive(), node.primitive_count(), best);
+            None
+        } else {
+            let axis = node.axis() as usize;
+            // With a zero direction component and the origin exactly on a plane this is
+            // 0 * inf = NaN. Every min/max below takes the plane distance as its second
+            // argument: Rust's f32::min/max ignore a NaN and GLSL's min(x, y) = y < x ? y : x
+            // then returns x too, so a NaN plane leaves the interval unclipped on both sides
+            // (conservative: the ray lies in the plane, on the boundary of both children).
+            let t_left = (node.left_max - origin[axis]) * inv[axis];
+            let t_right = (node.right_min - origin[axis]) * inv[axis];
+            let left = node.left_child();
+            let right = left + 1;
+            // The sign of inv, not of the direction: a -0.0 component has inv = -inf and the
+            // ray then travels (infinitely slowly) towards -axis, which is what the plane
+            // distances above assume.
+            let (near, near_lo, near_hi, far, far_lo, far_hi) = if inv[axis] >= 0.0 {
+                (left, tnear, tfar.min(t_left), right, tnear.max(t_right), tfar)
+            } else {
+                (right, tnear, tfar.min(t_right), left, tnear.max(t_left), tfar)
+            };
+            let near_valid = near_lo <= near_hi;
+            let far_valid = far_lo <= far_hi;
+            if near_valid {
+                if far_valid {
+                    stack.push(Entry { node: far, tnear: far_lo, tfar: far_hi });
+                }
+                Some((near, near_lo, near_hi))
+            } else if far_valid {
+                Some((far, far_lo, far_hi))
+            } else {
+                None
+            }
+        };
+
+        match next {
+            Some((n, lo, hi)) => {
+                node_index = n;
+                tnear = lo;
+                tfar = hi.min(best);
+            }
+            None => {
+                // Pop the nearest pending subtree that can still hold a closer hit than `best`.
+                loop {
+                    match stack.pop() {
+                        Some(e) if e.tnear <= best => {
+                            node_index = e.node;
+                            tnear = e.tnear;
+                            tfar = e.tfar.min(best);
+                            break;
+                        }
+                        Some(_) => continue,
+                        None => return stats,
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// Closest hit over triangles stored in BIH order (`tris[i]` is the primitive at position `i`).
+///
+/// Returns the BIH position of the hit triangle and the hit. Only strictly closer hits replace the
+/// current one, so of two triangles at exactly the same distance the first tested wins.
+pub fn closest_triangle(
+    bih_nodes: &[BihNode],
+    bounds: &Aabb,
+    tris: &[[Vec3; 3]],
+    ray: &Ray,
+    max_depth: u32,
+) -> Option<(u32, TriangleHit)> {
+    let mut closest = None;
+    traverse(bih_nodes, 0, bounds, ray, max_depth, |first, count, mut tmax| {
+        for i in first..first + count {
+            let [p0, p1, p2] = tris[i as usize];
+            // intersect_triangle accepts only t < tmax, which is what makes ties keep the first.
+            if let Some(hit) = intersect_triangle(ray, p0, p1, p2, tmax) {
+                tmax = hit.t;
+                closest = Some((i, hit));
+            }
+        }
+        tmax
+    });
+    closest
+}

@@ -1,0 +1,10 @@
+//! The CPU reference: the GPU's traversal and path tracer, in Rust, over the same
+//! [`SceneData`](crate::render::SceneData) (the same BIH nodes, triangle order and intersection
+//! test). Tests use it as the oracle.
+
+pub mod path;
+pub mod sampling;
+pub mod trace;
+
+pub use path::PathTracer;
+pub use trace::{trace_scene, RefHit};

@@ -1,0 +1,103 @@
+//! Two-level closest-hit and any-hit queries, mirroring `glsl/scene_trace.glsl`.
+
+use glam::{Vec3, Vec4};
+
+use crate::bih;
+use crate::geometry::{intersect_triangle, Aabb, Ray};
+use crate::render::{Accel, SceneData};
+
+/// A hit as the GPU's `Hit` reports it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RefHit {
+    pub t: f32,
+    /// Global triangle index (BIH order).
+    pub triangle: u32,
+    /// Instance index (object-BIH order).
+    pub instance: u32,
+    pub u: f32,
+    pub v: f32,
+}
+
+fn transform_point(r: &[[f32; 4]; 3], p: Vec3) -> Vec3 {
+    let row = |i: usize| Vec4::from(r[i]);
+    Vec3::new(row(0).truncate().dot(p) + r[0][3], row(1).truncate().dot(p) + r[1][3], row(2).truncate().dot(p) + r[2][3])
+}
+
+fn transform_vector(r: &[[f32; 4]; 3], d: Vec3) -> Vec3 {
+    let row = |i: usize| Vec4::from(r[i]).truncate();
+    Vec3::new(row(0).dot(d), row(1).dot(d), row(2).dot(d))
+}
+
+struct Query<'a> {
+    data: &'a SceneData,
+    accel: Accel,
+    any: bool,
+    best: Option<RefHit>,
+    work: u32,
+}
+
+impl Query<'_> {
+    /// Tests mesh-local triangles [first, first + count) of `instance`; returns the new tmax.
+    fn faces(&mut self, instance: u32, ray: &Ray, first: u32, count: u32, mut tmax: f32) -> f32 {
+        let mesh = &self.data.meshes[self.data.instances[instance as usize].mesh as usize];
+        for i in first..first + count {
+            let tri = mesh.first_triangle + i;
+            let p = &self.data.triangle_positions[tri as usize];
+            self.work += 1;
+            if let Some(h) = intersect_triangle(ray, p.p0.into(), p.p1.into(), p.p2.into(), tmax) {
+                tmax = h.t;
+                self.best = Some(RefHit { t: h.t, triangle: tri, instance, u: h.u, v: h.v });
+                if self.any {
+                    return f32::NEG_INFINITY;
+                }
+            }
+        }
+        tmax
+    }
+
+    fn instance(&mut self, instance: u32, world: &Ray, tmax: f32) -> f32 {
+        let inst = &self.data.instances[instance as usize];
+        let w2o = [inst.world_to_object_0, inst.world_to_object_1, inst.world_to_object_2];
+        let ray = Ray { origin: transform_point(&w2o, world.origin), direction: transform_vector(&w2o, world.direction), tmin: world.tmin, tmax };
+        let mesh = self.data.meshes[inst.mesh as usize];
+        if self.accel.face_bih() {
+            let bounds = Aabb { min: mesh.bounds_min.into(), max: mesh.bounds_max.into() };
+            let mut result = tmax;
+            let stats = bih::traverse(&self.data.nodes, mesh.root_node, &bounds, &ray, self.data.max_depth, |first, count, t| {
+                result = self.faces(instance, &ray, first, count, t);
+                result
+            });
+            self.work += stats.nodes_visited;
+            // An any-hit that found something ends with -inf; the caller stops on it.
+            if result == f32::NEG_INFINITY { result } else { self.best.map_or(tmax, |b| b.t.min(tmax)) }
+        } else {
+            self.faces(instance, &ray, 0, mesh.triangle_count, tmax)
+        }
+    }
+
+    fn objects(&mut self, ray: &Ray, first: u32, count: u32, mut tmax: f32) -> f32 {
+        for i in first..first + count {
+            tmax = self.instance(i, ray, tmax);
+            if tmax == f32::NEG_INFINITY {
+                break;
+            }
+        }
+        tmax
+    }
+}
+
+/// The closest hit (or with `any`, the first hit found) of `ray` in `data`, traversing the levels
+/// `accel` selects, and the work done (nodes visited plus triangles tested).
+pub fn trace_scene(data: &SceneData, ray: &Ray, accel: Accel, any: bool) -> (Option<RefHit>, u32) {
+    let mut q = Query { data, accel, any, best: None, work: 0 };
+    if data.instances.is_empty() {
+        return (None, 0);
+    }
+    if accel.object_bih() {
+        let stats = bih::traverse(&data.nodes, data.object_root, &data.bounds, ray, data.max_depth, |first, count, t| q.objects(ray, first, count, t));
+        q.work += stats.nodes_visited;
+    } else {
+        q.objects(ray, 0, data.instances.len() as u32, ray.tmax);
+    }
+    (q.best, q.work)
+}

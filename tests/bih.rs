@@ -1,0 +1,787 @@
+//! BIH build invariants and traversal against brute force.
+//!
+//! Brute force tests every triangle in input order with the same `intersect_triangle`, so the BIH
+//! must return the very same triangle and bit-identical `t`; the only freedom is a genuine tie
+//! (the same distance to within rounding, e.g. two triangles sharing the edge the ray hits).
+
+use glam::Vec3;
+use strahl::bih::{self, Bih, BihNode, BihParams, BihStats, LEAF};
+use strahl::geometry::{intersect_triangle, Aabb, Ray, TriangleHit};
+
+type Tri = [Vec3; 3];
+
+// ---------------------------------------------------------------------------------------------
+// Deterministic inputs
+
+/// SplitMix64: tiny, deterministic, good enough to scatter triangles and rays.
+struct Rng(u64);
+
+impl Rng {
+    fn next_u64(&mut self) -> u64 {
+        self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+        z ^ (z >> 31)
+    }
+    /// Uniform in [0, 1).
+    fn f(&mut self) -> f32 {
+        (self.next_u64() >> 40) as f32 / (1u64 << 24) as f32
+    }
+    fn range(&mut self, lo: f32, hi: f32) -> f32 {
+        lo + (hi - lo) * self.f()
+    }
+    fn below(&mut self, n: usize) -> usize {
+        (self.next_u64() % n as u64) as usize
+    }
+    fn in_box(&mut self, b: &Aabb) -> Vec3 {
+        Vec3::new(self.range(b.min.x, b.max.x), self.range(b.min.y, b.max.y), self.range(b.min.z, b.max.z))
+    }
+    fn direction(&mut self) -> Vec3 {
+        loop {
+            let d = Vec3::new(self.range(-1.0, 1.0), self.range(-1.0, 1.0), self.range(-1.0, 1.0));
+            let l = d.length();
+            if l > 0.1 && l <= 1.0 {
+                return d / l;
+            }
+        }
+    }
+}
+
+/// `n` random triangles in [-10, 10]^3, sized so the soup is neither empty nor a solid block.
+fn soup(n: usize, seed: u64) -> Vec<Tri> {
+    let mut rng = Rng(seed);
+    let size = 30.0 / (n as f32).cbrt();
+    (0..n)
+        .map(|_| {
+            let c = Vec3::new(rng.range(-10.0, 10.0), rng.range(-10.0, 10.0), rng.range(-10.0, 10.0));
+            let mut corner = || c + size * Vec3::new(rng.range(-0.5, 0.5), rng.range(-0.5, 0.5), rng.range(-0.5, 0.5));
+            [corner(), corner(), corner()]
+        })
+        .collect()
+}
+
+fn duplicates() -> Vec<Tri> {
+    let t = [Vec3::new(-1.0, -1.0, 0.5), Vec3::new(2.0, -0.5, 0.0), Vec3::new(0.0, 3.0, -0.5)];
+    vec![t; 500]
+}
+
+/// Everything in the plane z = 0: the boxes, and the scene box, are flat.
+fn planar() -> Vec<Tri> {
+    let mut rng = Rng(7);
+    (0..2000)
+        .map(|_| {
+            let c = Vec3::new(rng.range(-10.0, 10.0), rng.range(-10.0, 10.0), 0.0);
+            let mut corner = || c + Vec3::new(rng.range(-0.8, 0.8), rng.range(-0.8, 0.8), 0.0);
+            [corner(), corner(), corner()]
+        })
+        .collect()
+}
+
+/// Zero-area triangles (collinear corners, repeated corners, single points) mixed with real ones.
+///
+/// The collinear ones lie along an axis so that Möller-Trumbore's determinant is exactly 0: for a
+/// merely nearly collinear triangle it is tiny but not zero and the "hit" it reports can lie far
+/// outside the triangle's box, which no box-based traversal can (or should) find.
+fn zero_area() -> Vec<Tri> {
+    let mut rng = Rng(11);
+    let mut tris = soup(300, 12);
+    for i in 0..300 {
+        let a = rng.in_box(&Aabb { min: Vec3::splat(-10.0), max: Vec3::splat(10.0) });
+        let mut d = Vec3::ZERO;
+        d[rng.below(3)] = rng.range(-3.0, 3.0);
+        tris.push(match i % 3 {
+            0 => [a, a + d, a + 2.5 * d],
+            1 => [a, a, a + d],
+            _ => [a, a, a],
+        });
+    }
+    // Shuffle so the degenerate ones are not all at the end.
+    for i in (1..tris.len()).rev() {
+        tris.swap(i, rng.below(i + 1));
+    }
+    tris
+}
+
+/// Long thin slivers across the whole scene, plus one diagonal one, among small triangles.
+fn slivers() -> Vec<Tri> {
+    let mut rng = Rng(13);
+    let mut tris = soup(400, 14);
+    for _ in 0..300 {
+        let y = rng.range(-10.0, 10.0);
+        let z = rng.range(-10.0, 10.0);
+        let w = 1e-3;
+        tris.push([Vec3::new(-10.0, y, z), Vec3::new(10.0, y + w, z), Vec3::new(10.0, y, z + w)]);
+    }
+    tris.push([Vec3::splat(-10.0), Vec3::splat(10.0), Vec3::new(10.0, 10.0, 10.002)]);
+    tris
+}
+
+/// Unit squares (two triangles each) on the integer grid planes x = k, y = k and z = k: shared
+/// edges, coordinates that are exact split planes, boxes flat on the axis planes.
+fn grid() -> Vec<Tri> {
+    let mut tris = Vec::new();
+    for axis in 0..3 {
+        for k in [-2i32, 0, 1, 3] {
+            for a in -3i32..3 {
+                for b in -3i32..3 {
+                    let p = |u: i32, v: i32| {
+                        let mut c = [0.0f32; 3];
+                        c[axis] = k as f32;
+                        c[(axis + 1) % 3] = u as f32;
+                        c[(axis + 2) % 3] = v as f32;
+                        Vec3::from(c)
+                    };
+                    tris.push([p(a, b), p(a + 1, b), p(a + 1, b + 1)]);
+                    tris.push([p(a, b), p(a + 1, b + 1), p(a, b + 1)]);
+                }
+            }
+        }
+    }
+    tris
+}
+
+fn tri_box(t: &Tri) -> Aabb {
+    Aabb::from_points(t.iter().copied())
+}
+
+fn boxes(tris: &[Tri]) -> Vec<Aabb> {
+    tris.iter().map(tri_box).collect()
+}
+
+/// A ray with a zero direction component whose origin lies exactly in that axis' face plane of
+/// `scene`. `Aabb::clip` computes 0 * inf = NaN for that slab and its `min`/`max` then pick the
+/// other plane's ±inf, so such rays miss the root box although they touch it; see
+/// `rays_in_a_face_of_the_root_box`.
+fn in_root_face(ray: &Ray, scene: &Aabb) -> bool {
+    (0..3).any(|k| ray.direction[k] == 0.0 && (ray.origin[k] == scene.min[k] || ray.origin[k] == scene.max[k]))
+}
+
+/// The rays of [`all_rays`] that don't lie in a face of the scene box.
+fn rays(tris: &[Tri], seed: u64) -> Vec<Ray> {
+    let scene = boxes(tris).iter().fold(Aabb::EMPTY, |a, b| a.union(*b));
+    all_rays(tris, seed).into_iter().filter(|r| !in_root_face(r, &scene)).collect()
+}
+
+/// Rays of every awkward kind: aimed at the scene from outside, starting inside, pointing away,
+/// axis-aligned (exact zeros, +0.0 and -0.0), lying in the planes of the geometry, and with
+/// a non-trivial [tmin, tmax].
+fn all_rays(tris: &[Tri], seed: u64) -> Vec<Ray> {
+    let mut rng = Rng(seed);
+    let scene = boxes(tris).iter().fold(Aabb::EMPTY, |a, b| a.union(*b));
+    let center = scene.center();
+    let radius = 0.5 * scene.extent().length() + 1.0;
+    let around = Aabb { min: scene.min - Vec3::splat(1.0), max: scene.max + Vec3::splat(1.0) };
+    let vertex = |rng: &mut Rng| tris[rng.below(tris.len())][rng.below(3)];
+    // A point well inside a random triangle. Not a vertex: a ray aimed exactly at a vertex hits a
+    // corner of the triangle's box, where the slab test and Möller-Trumbore round differently
+    // (neither is watertight), so the traversal may rightly skip a hit brute force reports.
+    let interior = |rng: &mut Rng| {
+        let t = tris[rng.below(tris.len())];
+        let (u, v) = (rng.range(0.05, 0.45), rng.range(0.05, 0.45));
+        t[0] + u * (t[1] - t[0]) + v * (t[2] - t[0])
+    };
+    let mut out = Vec::new();
+
+    // From a sphere around the scene towards a point inside it or on a triangle (likely hits).
+    for i in 0..1000 {
+        let origin = center + radius * 1.5 * rng.direction();
+        let target = if i % 2 == 0 { rng.in_box(&around) } else { interior(&mut rng) };
+        out.push(Ray::new(origin, (target - origin).normalize()));
+    }
+    // Starting inside the scene box, any direction.
+    for _ in 0..600 {
+        out.push(Ray::new(rng.in_box(&scene), rng.direction()));
+    }
+    // Pointing away from the scene.
+    for _ in 0..300 {
+        let d = rng.direction();
+        out.push(Ray::new(center + radius * 1.5 * d, (d + 0.3 * rng.direction()).normalize()));
+    }
+    // Axis-aligned, with the zero components sometimes -0.0; origins anywhere, at vertices (so the
+    // ray runs along clip planes: 0 * inf = NaN in the slab arithmetic) or on the box's faces.
+    // Along an axis the slab arithmetic is exact, so vertices are fair targets here.
+    for i in 0..900 {
+        let axis = rng.below(3);
+        let mut d = [0.0f32; 3];
+        for (k, c) in d.iter_mut().enumerate() {
+            *c = if k == axis {
+                if rng.below(2) == 0 {
+                    1.0
+                } else {
+                    -1.0
+                }
+            } else if rng.below(2) == 0 {
+                -0.0
+            } else {
+                0.0
+            };
+        }
+        let mut origin = match i % 3 {
+            0 => rng.in_box(&around),
+            1 => vertex(&mut rng),
+            _ => {
+                let mut o = rng.in_box(&around);
+                let k = (axis + 1 + rng.below(2)) % 3;
+                o[k] = if rng.below(2) == 0 { scene.min[k] } else { scene.max[k] };
+                o
+            }
+        };
+        // Start outside along the axis half of the time so the ray crosses the whole scene.
+        if rng.below(2) == 0 {
+            origin[axis] = center[axis] - d[axis] * radius * 1.5;
+        }
+        out.push(Ray::new(origin, Vec3::from(d)));
+    }
+    // One zero component, the other two random.
+    for _ in 0..300 {
+        let mut d = rng.direction();
+        d[rng.below(3)] = if rng.below(2) == 0 { 0.0 } else { -0.0 };
+        out.push(Ray::new(rng.in_box(&around), d.normalize()));
+    }
+    // Limited intervals.
+    for _ in 0..300 {
+        let origin = center + radius * 1.5 * rng.direction();
+        let mut ray = Ray::new(origin, (rng.in_box(&scene) - origin).normalize());
+        ray.tmin = rng.range(0.0, radius * 1.5);
+        ray.tmax = ray.tmin + rng.range(0.0, radius);
+        out.push(ray);
+    }
+    out
+}
+
+// ---------------------------------------------------------------------------------------------
+// Oracles
+
+fn brute_force(tris: &[Tri], ray: &Ray) -> Option<(u32, TriangleHit)> {
+    let mut best: Option<(u32, TriangleHit)> = None;
+    for (i, t) in tris.iter().enumerate() {
+        let tmax = best.map_or(ray.tmax, |(_, h)| h.t);
+        if let Some(h) = intersect_triangle(ray, t[0], t[1], t[2], tmax) {
+            best = Some((i as u32, h));
+        }
+    }
+    best
+}
+
+/// Triangles in BIH order, as `closest_triangle` wants them.
+fn reordered(tris: &[Tri], bih: &Bih) -> Vec<Tri> {
+    bih.order.iter().map(|&i| tris[i as usize]).collect()
+}
+
+struct RayCheck {
+    hits: usize,
+    ties: usize,
+    nodes_visited: u64,
+    leaves_visited: u64,
+}
+
+/// Compares BIH closest hits with brute-force ones (precomputed in `expected`).
+fn check_rays(tris: &[Tri], bih: &Bih, params: &BihParams, rays: &[Ray], expected: &[Option<(u32, TriangleHit)>], what: &str) -> RayCheck {
+    let ordered = reordered(tris, bih);
+    let mut check = RayCheck { hits: 0, ties: 0, nodes_visited: 0, leaves_visited: 0 };
+    for (r, (ray, want)) in rays.iter().zip(expected).enumerate() {
+        let got = bih::closest_triangle(&bih.nodes, &bih.bounds, &ordered, ray, params.max_depth)
+            .map(|(pos, hit)| (bih.order[pos as usize], hit));
+        let stats = bih::traverse(&bih.nodes, 0, &bih.bounds, ray, params.max_depth, |_, _, t| t);
+        check.nodes_visited += stats.nodes_visited as u64;
+        check.leaves_visited += stats.leaves_visited as u64;
+        match (got, want) {
+            (None, None) => {}
+            (Some((gi, gh)), Some((wi, wh))) => {
+                check.hits += 1;
+                if gi == *wi {
+                    assert_eq!(gh, *wh, "{what}: ray {r} {ray:?}: same triangle {gi}, different hit");
+                } else {
+                    // A tie: the BIH's triangle really is hit there, no closer than brute force's
+                    // minimum and no further than rounding.
+                    check.ties += 1;
+                    let t = tris[gi as usize];
+                    let again = intersect_triangle(ray, t[0], t[1], t[2], ray.tmax);
+                    assert_eq!(again, Some(gh), "{what}: ray {r}: BIH reports a hit the triangle doesn't give");
+                    let tol = 1e-6 * wh.t.abs().max(1.0);
+                    assert!(
+                        gh.t >= wh.t && gh.t - wh.t <= tol,
+                        "{what}: ray {r} {ray:?}: BIH hit triangle {gi} at {}, brute force {wi} at {}",
+                        gh.t,
+                        wh.t
+                    );
+                }
+            }
+            _ => panic!("{what}: ray {r} {ray:?}: BIH {got:?}, brute force {want:?}"),
+        }
+    }
+    check
+}
+
+// ---------------------------------------------------------------------------------------------
+// Structure
+
+#[derive(Default)]
+struct Walk {
+    seen_nodes: Vec<bool>,
+    seen_prims: Vec<u32>,
+    leaves: u32,
+    empty_leaves: u32,
+    depth: u32,
+    largest_leaf: u32,
+    non_empty_leaves: u32,
+}
+
+/// Walks a subtree; returns the union of its primitives' boxes.
+fn walk(bih: &Bih, prim_boxes: &[Aabb], params: &BihParams, n: u32, depth: u32, w: &mut Walk) -> Aabb {
+    let nodes = &bih.nodes;
+    assert!((n as usize) < nodes.len(), "child index {n} out of range");
+    assert!(!w.seen_nodes[n as usize], "node {n} reached twice");
+    w.seen_nodes[n as usize] = true;
+    let node = nodes[n as usize];
+    assert!(depth <= params.max_depth, "node {n} at depth {depth} > max_depth {}", params.max_depth);
+    if node.is_leaf() {
+        let (first, count) = (node.first_primitive(), node.primitive_count());
+        w.leaves += 1;
+        w.empty_leaves += (count == 0) as u32;
+        w.non_empty_leaves += (count > 0) as u32;
+        w.depth = w.depth.max(depth);
+        w.largest_leaf = w.largest_leaf.max(count);
+        assert!((first + count) as usize <= bih.order.len(), "leaf {n} runs past the primitives");
+        let mut b = Aabb::EMPTY;
+        for pos in first..first + count {
+            w.seen_prims[pos as usize] += 1;
+            b = b.union(prim_boxes[bih.order[pos as usize] as usize]);
+        }
+        if count > params.leaf_size {
+            // Oversized leaves are allowed only at the depth limit or when no plane can separate
+            // the primitives because their centres coincide.
+            let c0 = prim_boxes[bih.order[first as usize] as usize].center();
+            let identical = (first..first + count).all(|p| prim_boxes[bih.order[p as usize] as usize].center() == c0);
+            assert!(
+                depth == params.max_depth || identical,
+                "leaf {n} holds {count} > {} primitives at depth {depth} < {}",
+                params.leaf_size,
+                params.max_depth
+            );
+        }
+        return b;
+    }
+    let a = node.axis() as usize;
+    assert!(a < 3);
+    let left = node.left_child();
+    assert_eq!(node.right_child(), left + 1);
+    let lb = walk(bih, prim_boxes, params, left, depth + 1, w);
+    let rb = walk(bih, prim_boxes, params, left + 1, depth + 1, w);
+    // Conservative clip planes, and the "never entered" planes of empty children.
+    if lb.is_empty() {
+        assert_eq!(node.left_max, f32::NEG_INFINITY, "node {n}: empty left child must have left_max -inf");
+    } else {
+        assert!(node.left_max >= lb.max[a], "node {n}: left_max {} < left subtree max {}", node.left_max, lb.max[a]);
+    }
+    if rb.is_empty() {
+        assert_eq!(node.right_min, f32::INFINITY, "node {n}: empty right child must have right_min +inf");
+    } else {
+        assert!(node.right_min <= rb.min[a], "node {n}: right_min {} > right subtree min {}", node.right_min, rb.min[a]);
+    }
+    lb.union(rb)
+}
+
+/// Checks every structural invariant; returns the walk for further checks.
+fn check_structure(bih: &Bih, prim_boxes: &[Aabb], params: &BihParams) -> Walk {
+    let n = prim_boxes.len();
+    // order is a permutation.
+    assert_eq!(bih.order.len(), n);
+    let mut in_order = vec![false; n];
+    for &i in &bih.order {
+        assert!(!in_order[i as usize], "primitive {i} twice in order");
+        in_order[i as usize] = true;
+    }
+    let bounds = prim_boxes.iter().fold(Aabb::EMPTY, |a, b| a.union(*b));
+    assert_eq!(bih.bounds, bounds);
+
+    let mut w = Walk { seen_nodes: vec![false; bih.nodes.len()], seen_prims: vec![0; n], ..Walk::default() };
+    walk(bih, prim_boxes, params, 0, 0, &mut w);
+    assert!(w.seen_nodes.iter().all(|&s| s), "unreachable nodes");
+    assert!(w.seen_prims.iter().all(|&c| c == 1), "a primitive is in no leaf or in several");
+
+    let s = &bih.stats;
+    assert_eq!(s.nodes as usize, bih.nodes.len());
+    assert_eq!((s.leaves, s.empty_leaves, s.depth, s.largest_leaf), (w.leaves, w.empty_leaves, w.depth, w.largest_leaf));
+    assert_eq!(bih.bytes(), 12 * bih.nodes.len());
+    w
+}
+
+fn node_bytes(nodes: &[BihNode]) -> &[u8] {
+    bytemuck::cast_slice(nodes)
+}
+
+// ---------------------------------------------------------------------------------------------
+// Tests
+
+const DEPTHS: [u32; 5] = [1, 2, 6, 16, 32];
+
+/// Builds `tris` with several depths and leaf sizes, checks structure and every ray.
+fn check_scene(tris: &[Tri], what: &str, seed: u64) -> RayCheck {
+    let prim_boxes = boxes(tris);
+    let rays = rays(tris, seed);
+    let expected: Vec<_> = rays.iter().map(|r| brute_force(tris, r)).collect();
+    let mut result = None;
+    for max_depth in DEPTHS {
+        for leaf_size in [1, 4] {
+            let params = BihParams { max_depth, leaf_size };
+            let bih = bih::build(&prim_boxes, &params);
+            check_structure(&bih, &prim_boxes, &params);
+            let check = check_rays(tris, &bih, &params, &rays, &expected, &format!("{what} depth {max_depth} leaf {leaf_size}"));
+            if params == BihParams::default() {
+                result = Some(check);
+            }
+        }
+    }
+    result.unwrap()
+}
+
+#[test]
+fn params_and_constants() {
+    assert_eq!(BihParams::default(), BihParams { max_depth: 32, leaf_size: 4 });
+    assert_eq!(LEAF, 3);
+    assert_eq!(std::mem::size_of::<BihNode>(), 12);
+}
+
+#[test]
+fn node_encoding() {
+    let inner = BihNode::inner(2, 5, 1.5, -2.0);
+    assert!(!inner.is_leaf());
+    assert_eq!((inner.axis(), inner.left_child(), inner.right_child()), (2, 5, 6));
+    assert_eq!(inner.header, (5 << 2) | 2);
+    assert_eq!((inner.left_max, inner.right_min), (1.5, -2.0));
+
+    let leaf = BihNode::leaf(7, 3);
+    assert!(leaf.is_leaf());
+    assert_eq!(leaf.axis(), LEAF);
+    assert_eq!((leaf.first_primitive(), leaf.primitive_count()), (7, 3));
+    assert_eq!(leaf.header, (3 << 2) | 3);
+    assert_eq!(leaf.left_max.to_bits(), 7);
+
+    let big = BihNode::leaf(123_456_789, (1 << 30) - 1);
+    assert_eq!((big.first_primitive(), big.primitive_count()), (123_456_789, (1 << 30) - 1));
+    for axis in 0..3 {
+        assert_eq!(BihNode::inner(axis, 0, 0.0, 0.0).axis(), axis);
+    }
+}
+
+#[test]
+fn random_soups_match_brute_force() {
+    for (n, seed) in [(1, 1), (2, 2), (7, 3), (1000, 4)] {
+        let tris = soup(n, seed);
+        let check = check_scene(&tris, &format!("soup {n}"), seed + 100);
+        // Triangles in general position never tie, so the BIH must give exactly brute force's
+        // triangle; and the rays must actually hit something for the test to mean anything.
+        assert_eq!(check.ties, 0, "soup {n}: unexpected ties");
+        assert!(check.hits > 20, "soup {n}: only {} hits", check.hits);
+    }
+}
+
+#[test]
+fn soup_20000() {
+    let tris = soup(20000, 5);
+    let prim_boxes = boxes(&tris);
+    let params = BihParams::default();
+    let bih = bih::build(&prim_boxes, &params);
+    eprintln!(
+        "soup 20000: build {:.2} ms, {} nodes ({} bytes), {} leaves, depth {}, largest leaf {}",
+        bih.stats.build_seconds * 1e3,
+        bih.stats.nodes,
+        bih.bytes(),
+        bih.stats.leaves,
+        bih.stats.depth,
+        bih.stats.largest_leaf
+    );
+    check_structure(&bih, &prim_boxes, &params);
+
+    let rays = rays(&tris, 105);
+    let expected: Vec<_> = rays.iter().map(|r| brute_force(&tris, r)).collect();
+    let check = check_rays(&tris, &bih, &params, &rays, &expected, "soup 20000");
+    assert_eq!(check.ties, 0);
+    assert!(check.hits > rays.len() / 4, "only {} of {} rays hit", check.hits, rays.len());
+    // The hierarchy must actually cull: a ray sees a small fraction of the leaves.
+    let mean_leaves = check.leaves_visited as f64 / rays.len() as f64;
+    let mean_nodes = check.nodes_visited as f64 / rays.len() as f64;
+    eprintln!("soup 20000: {mean_nodes:.1} nodes, {mean_leaves:.1} leaves visited per ray (any-hit-free full traversal)");
+    assert!(mean_leaves < 0.05 * bih.stats.leaves as f64, "{mean_leaves} leaves per ray of {}", bih.stats.leaves);
+}
+
+#[test]
+fn closest_hit_culls_work() {
+    // With a real closest-hit callback, far subtrees are skipped once a hit is found.
+    let tris = soup(20000, 6);
+    let prim_boxes = boxes(&tris);
+    let params = BihParams::default();
+    let bih = bih::build(&prim_boxes, &params);
+    let ordered = reordered(&tris, &bih);
+    let mut rng = Rng(99);
+    let (mut closest_nodes, mut all_nodes) = (0u64, 0u64);
+    for _ in 0..500 {
+        let origin = Vec3::splat(30.0) * rng.direction();
+        let ray = Ray::new(origin, (rng.in_box(&bih.bounds) - origin).normalize());
+        let full = bih::traverse(&bih.nodes, 0, &bih.bounds, &ray, params.max_depth, |_, _, t| t);
+        let culled = bih::traverse(&bih.nodes, 0, &bih.bounds, &ray, params.max_depth, |first, count, mut tmax| {
+            for i in first..first + count {
+                let [p0, p1, p2] = ordered[i as usize];
+                if let Some(h) = intersect_triangle(&ray, p0, p1, p2, tmax) {
+                    tmax = h.t;
+                }
+            }
+            tmax
+        });
+        assert!(culled.nodes_visited <= full.nodes_visited);
+        assert!(culled.leaves_visited <= culled.nodes_visited);
+        closest_nodes += culled.nodes_visited as u64;
+        all_nodes += full.nodes_visited as u64;
+    }
+    eprintln!("closest-hit traversal visits {closest_nodes} nodes, full traversal {all_nodes}");
+    assert!(closest_nodes * 2 < all_nodes, "closest-hit culling saves too little: {closest_nodes} vs {all_nodes}");
+
+    // An any-hit callback that returns -inf stops at the first leaf with a hit.
+    let ray = Ray::new(Vec3::new(-30.0, 0.1, 0.2), Vec3::X);
+    let mut calls = 0;
+    bih::traverse(&bih.nodes, 0, &bih.bounds, &ray, params.max_depth, |_, _, _| {
+        calls += 1;
+        f32::NEG_INFINITY
+    });
+    assert_eq!(calls, 1);
+}
+
+#[test]
+fn duplicates_match_brute_force() {
+    let tris = duplicates();
+    check_scene(&tris, "duplicates", 201);
+    // Identical centres can't be split: one leaf holds them all.
+    let bih = bih::build(&boxes(&tris), &BihParams::default());
+    assert_eq!(bih.nodes.len(), 1);
+    assert_eq!(bih.stats.largest_leaf, 500);
+}
+
+#[test]
+fn planar_matches_brute_force() {
+    let tris = planar();
+    let check = check_scene(&tris, "planar", 202);
+    assert!(check.hits > 100);
+}
+
+#[test]
+fn zero_area_matches_brute_force() {
+    let tris = zero_area();
+    let check = check_scene(&tris, "zero area", 203);
+    assert!(check.hits > 20);
+}
+
+#[test]
+fn slivers_match_brute_force() {
+    let tris = slivers();
+    let check = check_scene(&tris, "slivers", 204);
+    assert!(check.hits > 100);
+}
+
+#[test]
+fn grid_matches_brute_force() {
+    // Axis-aligned rays from grid coordinates run exactly along clip planes and hit shared edges:
+    // the 0 * inf = NaN and tie cases.
+    let tris = grid();
+    let check = check_scene(&tris, "grid", 205);
+    assert!(check.hits > 1000);
+    eprintln!("grid: {} hits, {} ties", check.hits, check.ties);
+}
+
+#[test]
+fn depth_limit_is_respected() {
+    let tris = soup(5000, 8);
+    let prim_boxes = boxes(&tris);
+    for max_depth in DEPTHS {
+        for leaf_size in [1, 2, 4, 16] {
+            let params = BihParams { max_depth, leaf_size };
+            let bih = bih::build(&prim_boxes, &params);
+            check_structure(&bih, &prim_boxes, &params);
+            assert!(bih.stats.depth <= max_depth);
+            if max_depth <= 6 {
+                // 5000 primitives can't fit leaves of <= 16 below depth 6: the limit must bind.
+                assert_eq!(bih.stats.depth, max_depth);
+            }
+        }
+    }
+}
+
+#[test]
+fn deterministic_across_runs_and_threads() {
+    let tris = soup(20000, 9);
+    let prim_boxes = boxes(&tris);
+    let params = BihParams::default();
+    let a = bih::build(&prim_boxes, &params);
+    let b = bih::build(&prim_boxes, &params);
+    let one = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap().install(|| bih::build(&prim_boxes, &params));
+    let three = rayon::ThreadPoolBuilder::new().num_threads(3).build().unwrap().install(|| bih::build(&prim_boxes, &params));
+    for (other, what) in [(&b, "second build"), (&one, "1 thread"), (&three, "3 threads")] {
+        assert!(node_bytes(&a.nodes) == node_bytes(&other.nodes), "{what}: nodes differ");
+        assert_eq!(a.order, other.order, "{what}: order differs");
+        assert_eq!(a.bounds, other.bounds);
+        assert_eq!(counts(&a.stats), counts(&other.stats), "{what}: stats differ");
+    }
+}
+
+/// Stats without the build time, which legitimately differs between builds.
+fn counts(s: &BihStats) -> BihStats {
+    BihStats { build_seconds: 0.0, ..s.clone() }
+}
+
+#[test]
+fn zero_primitives() {
+    let bih = bih::build(&[], &BihParams::default());
+    assert_eq!(bih.nodes.len(), 1);
+    let root = bih.nodes[0];
+    assert!(root.is_leaf());
+    assert_eq!(root.primitive_count(), 0);
+    assert!(bih.order.is_empty());
+    assert_eq!(bih.bounds, Aabb::EMPTY);
+    assert_eq!((bih.stats.nodes, bih.stats.leaves, bih.stats.empty_leaves, bih.stats.depth, bih.stats.largest_leaf), (1, 1, 1, 0, 0));
+    let ray = Ray::new(Vec3::ZERO, Vec3::X);
+    assert_eq!(bih::closest_triangle(&bih.nodes, &bih.bounds, &[], &ray, 32), None);
+    let stats = bih::traverse(&bih.nodes, 0, &bih.bounds, &ray, 32, |_, count, t| {
+        assert_eq!(count, 0);
+        t
+    });
+    assert!(stats.nodes_visited <= 1);
+}
+
+#[test]
+fn one_primitive() {
+    let tri = [Vec3::new(0.0, 0.0, 1.0), Vec3::new(1.0, 0.0, 1.0), Vec3::new(0.0, 1.0, 1.0)];
+    let prim_boxes = boxes(&[tri]);
+    let params = BihParams::default();
+    let bih = bih::build(&prim_boxes, &params);
+    check_structure(&bih, &prim_boxes, &params);
+    assert_eq!(bih.nodes, vec![BihNode::leaf(0, 1)]);
+    assert_eq!(bih.order, vec![0]);
+    assert_eq!(bih.bounds, prim_boxes[0]);
+
+    let hit = bih::closest_triangle(&bih.nodes, &bih.bounds, &[tri], &Ray::new(Vec3::new(0.25, 0.25, 0.0), Vec3::Z), 32);
+    let (pos, h) = hit.expect("ray through the triangle must hit");
+    assert_eq!(pos, 0);
+    assert!((h.t - 1.0).abs() < 1e-6);
+    let miss = bih::closest_triangle(&bih.nodes, &bih.bounds, &[tri], &Ray::new(Vec3::new(0.25, 0.25, 0.0), -Vec3::Z), 32);
+    assert_eq!(miss, None);
+}
+
+#[test]
+fn relocation_offsets_inner_children_only() {
+    let tris = soup(300, 10);
+    let prim_boxes = boxes(&tris);
+    let params = BihParams::default();
+    let bih = bih::build(&prim_boxes, &params);
+    assert!(bih.stats.leaves > 10);
+    let base = 1000;
+    let moved = bih.relocated_nodes(base);
+    assert_eq!(moved.len(), bih.nodes.len());
+    for (m, n) in moved.iter().zip(&bih.nodes) {
+        if n.is_leaf() {
+            assert_eq!(node_bytes(&[*m]), node_bytes(&[*n]), "leaves must not change");
+        } else {
+            assert_eq!(m.axis(), n.axis());
+            assert_eq!(m.left_child(), n.left_child() + base);
+            assert_eq!((m.left_max, m.right_min), (n.left_max, n.right_min));
+        }
+    }
+    assert_eq!(bih.relocated_nodes(0), bih.nodes);
+
+    // The relocated tree, placed at `base` in a shared buffer, traverses the same.
+    let mut shared = vec![BihNode::leaf(0, 0); base as usize];
+    shared.extend(&moved);
+    let mut rng = Rng(77);
+    for _ in 0..200 {
+        let origin = 30.0 * rng.direction();
+        let ray = Ray::new(origin, (rng.in_box(&bih.bounds) - origin).normalize());
+        let mut a = Vec::new();
+        let mut b = Vec::new();
+        let sa = bih::traverse(&bih.nodes, 0, &bih.bounds, &ray, 32, |f, c, t| {
+            a.push((f, c));
+            t
+        });
+        let sb = bih::traverse(&shared, base, &bih.bounds, &ray, 32, |f, c, t| {
+            b.push((f, c));
+            t
+        });
+        assert_eq!(a, b);
+        assert_eq!(sa, sb);
+    }
+}
+
+#[test]
+fn large_input_is_not_pathological() {
+    let tris = soup(200_000, 12);
+    let prim_boxes = boxes(&tris);
+    let params = BihParams::default();
+    let bih = bih::build(&prim_boxes, &params);
+    let s = &bih.stats;
+    eprintln!(
+        "soup 200000: build {:.2} ms, {} nodes ({} bytes), {} leaves, depth {}, largest leaf {}",
+        s.build_seconds * 1e3,
+        s.nodes,
+        bih.bytes(),
+        s.leaves,
+        s.depth,
+        s.largest_leaf
+    );
+    let w = check_structure(&bih, &prim_boxes, &params);
+    assert!(s.depth <= params.max_depth);
+    let mean_leaf = tris.len() as f64 / w.non_empty_leaves as f64;
+    eprintln!("soup 200000: mean leaf size {mean_leaf:.2}");
+    assert!(mean_leaf <= 2.0 * params.leaf_size as f64, "mean leaf size {mean_leaf}");
+}
+
+
+/// Rays lying exactly in a face plane of the root box, parallel to it (e.g. along the edge of a
+/// flat scene). They touch primitives on that face; `Aabb::clip` must treat the 0 * inf = NaN
+/// slab bound as unbounded rather than as a miss.
+#[test]
+fn rays_in_a_face_of_the_root_box() {
+    for (tris, what, seed) in [(soup(1, 1), "soup 1", 301), (soup(1000, 4), "soup 1000", 302), (grid(), "grid", 303), (planar(), "planar", 304)] {
+        let prim_boxes = boxes(&tris);
+        let scene = prim_boxes.iter().fold(Aabb::EMPTY, |a, b| a.union(*b));
+        let rays: Vec<Ray> = all_rays(&tris, seed).into_iter().filter(|r| in_root_face(r, &scene)).collect();
+        assert!(rays.len() > 50, "{what}: only {} face rays", rays.len());
+        let expected: Vec<_> = rays.iter().map(|r| brute_force(&tris, r)).collect();
+        let params = BihParams::default();
+        let bih = bih::build(&prim_boxes, &params);
+        check_rays(&tris, &bih, &params, &rays, &expected, &format!("{what} face rays"));
+    }
+}
+
+/// Next representable f32 above a positive finite `x`.
+fn next_up(x: f32) -> f32 {
+    f32::from_bits(x.to_bits() + 1)
+}
+
+#[test]
+fn centres_one_ulp_apart_still_split() {
+    // Two point primitives one ulp apart on x: the root candidate box spans just those two
+    // floats and, for half of them (even mantissa), the midpoint rounds onto the lower one, so
+    // "centre < plane" puts both on the right however often the split is retried. The build must
+    // still separate them (a 2-primitive leaf with leaf_size 1 would break the "oversized leaves
+    // only for identical centres" invariant that check_structure asserts).
+    let mut rng = Rng(31);
+    let params = BihParams { max_depth: 32, leaf_size: 1 };
+    for _ in 0..200 {
+        let x = rng.range(0.5, 1000.0);
+        let prim_boxes = [x, next_up(x)].map(|x| Aabb::from_points([Vec3::new(x, 2.0, 3.0)]));
+        let bih = bih::build(&prim_boxes, &params);
+        check_structure(&bih, &prim_boxes, &params);
+        assert_eq!((bih.stats.leaves, bih.stats.largest_leaf), (2, 1), "x = {x}");
+    }
+
+    // Centres far from the origin on x (coarse ulps there) that differ only slightly on y: x stays
+    // the candidate's longest axis unless the candidate is clamped to the centres.
+    for k in 0..50 {
+        let x = 1000.0 + k as f32;
+        let prim_boxes: Vec<Aabb> = (0..4)
+            .map(|i| Aabb { min: Vec3::new(x - 500.0, 1e-7 * i as f32, 0.0), max: Vec3::new(x + 500.0, 1e-7 * i as f32, 0.0) })
+            .collect();
+        let bih = bih::build(&prim_boxes, &params);
+        check_structure(&bih, &prim_boxes, &params);
+        assert_eq!((bih.stats.leaves, bih.stats.largest_leaf), (4, 1));
+    }
+}

@@ -1,0 +1,128 @@
+//! The `strahl` binary: renders, `info`, and one clear error line (never a panic, never a
+//! partial output file) for every kind of bad input.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn strahl(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_strahl")).args(args).output().expect("run strahl")
+}
+
+fn scene(name: &str) -> String {
+    format!("{}/scenes/{name}.toml", env!("CARGO_MANIFEST_DIR"))
+}
+
+fn temp_dir(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("strahl-cli-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+/// Exit code non-zero, exactly one line on stderr that starts with "strahl: error:", no panic.
+fn assert_clean_failure(out: &Output, mentions: &str) {
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "expected failure, got success; stderr: {stderr}");
+    assert!(!stderr.contains("panicked"), "panic: {stderr}");
+    let lines: Vec<&str> = stderr.lines().filter(|l| !l.trim().is_empty()).collect();
+    assert_eq!(lines.len(), 1, "one error line expected, got: {stderr}");
+    assert!(lines[0].starts_with("strahl: error:"), "{stderr}");
+    assert!(lines[0].to_lowercase().contains(&mentions.to_lowercase()), "error should mention {mentions:?}: {stderr}");
+}
+
+fn no_files_in(dir: &Path) {
+    let left: Vec<_> = std::fs::read_dir(dir).unwrap().map(|e| e.unwrap().file_name()).collect();
+    assert!(left.is_empty(), "left behind: {left:?}");
+}
+
+#[test]
+fn renders_spheres5_to_a_recognisable_png_and_exr() {
+    let dir = temp_dir("render");
+    let png = dir.join("spheres5.png");
+    let out = strahl(&["render", &scene("spheres5"), "-o", png.to_str().unwrap(), "--width", "64", "--height", "48", "--frames", "4"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let img = image::open(&png).unwrap().to_rgb8();
+    assert_eq!(img.dimensions(), (64, 48));
+    let lum: Vec<f32> = img.pixels().map(|p| (p[0] as f32 + p[1] as f32 + p[2] as f32) / 765.0).collect();
+    let mean = lum.iter().sum::<f32>() / lum.len() as f32;
+    let var = lum.iter().map(|l| (l - mean).powi(2)).sum::<f32>() / lum.len() as f32;
+    assert!(mean > 0.1 && mean < 0.9, "neither black nor white: mean {mean}");
+    assert!(var.sqrt() > 0.05, "has structure: std dev {}", var.sqrt());
+    // The red wall is on the left, the green one on the right.
+    let side = |x0: u32| {
+        let mut c = [0f32; 3];
+        for y in 4..28 {
+            for x in x0..x0 + 4 {
+                let p = img.get_pixel(x, y);
+                (0..3).for_each(|k| c[k] += p[k] as f32);
+            }
+        }
+        c
+    };
+    let (left, right) = (side(0), side(60));
+    assert!(left[0] > 1.5 * left[1], "left wall red: {left:?}");
+    assert!(right[1] > 1.3 * right[0], "right wall green: {right:?}");
+
+    let exr = dir.join("spheres5.exr");
+    let out = strahl(&["render", &scene("spheres5"), "-o", exr.to_str().unwrap(), "--width", "16", "--height", "12", "--frames", "1", "--accel", "linear"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let img = image::open(&exr).unwrap().to_rgb32f();
+    assert_eq!(img.dimensions(), (16, 12));
+    assert!(img.pixels().all(|p| p.0.iter().all(|c| c.is_finite() && *c >= 0.0)));
+}
+
+#[test]
+fn info_lists_devices_and_scene_statistics() {
+    let out = strahl(&["info", &scene("spheres5")]);
+    assert!(out.status.success());
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(text.contains("device 0:"), "{text}");
+    assert!(text.contains("9990"), "vertex count of spheres5: {text}");
+    assert!(text.contains("BIH over faces"), "{text}");
+}
+
+#[test]
+fn bad_input_gives_one_error_line_and_no_output_file() {
+    let dir = temp_dir("errors");
+    let out_png = dir.join("out.png");
+    let o = out_png.to_str().unwrap();
+
+    assert_clean_failure(&strahl(&["render", "/nonexistent/scene.glb", "-o", o]), "nonexistent");
+
+    let bad = dir.join("bad.gltf");
+    std::fs::write(&bad, "{ this is not json").unwrap();
+    assert_clean_failure(&strahl(&["render", bad.to_str().unwrap(), "-o", o]), "bad.gltf");
+
+    let draco = dir.join("draco.gltf");
+    std::fs::write(&draco, r#"{"asset":{"version":"2.0"},"extensionsUsed":["KHR_draco_mesh_compression"],"extensionsRequired":["KHR_draco_mesh_compression"]}"#).unwrap();
+    assert_clean_failure(&strahl(&["render", draco.to_str().unwrap(), "-o", o]), "KHR_draco_mesh_compression");
+
+    let nan = dir.join("nan.toml");
+    std::fs::write(&nan, "[[objects]]\nshape = \"box\"\nhalf_extents = [1.0, nan, 1.0]\n").unwrap();
+    assert_clean_failure(&strahl(&["render", nan.to_str().unwrap(), "-o", o]), "nan");
+
+    assert_clean_failure(&strahl(&["render", &scene("cube"), "-o", dir.join("out.jpg").to_str().unwrap()]), ".png or .exr");
+    assert_clean_failure(&strahl(&["render", &scene("cube"), "-o", "/nonexistent-dir/x.png"]), "does not exist");
+    assert_clean_failure(&strahl(&["render", &scene("cube"), "-o", o, "--device", "99"]), "--device 99");
+    assert_clean_failure(&strahl(&["render", &scene("cube"), "-o", o, "--camera", "5"]), "camera");
+    assert_clean_failure(&strahl(&["render", &scene("spheres5"), "-o", o, "--nodes", "uniform", "--width", "8", "--height", "8", "--frames", "1"]), "uniform");
+    // Drop the files the inputs above were written to; nothing else may remain.
+    for f in ["bad.gltf", "draco.gltf", "nan.toml"] {
+        std::fs::remove_file(dir.join(f)).unwrap();
+    }
+    no_files_in(&dir);
+}
+
+#[test]
+fn missing_vulkan_loader_is_a_clear_error() {
+    // An empty ICD list: the loader finds no driver at all.
+    let dir = temp_dir("noicd");
+    let out = Command::new(env!("CARGO_BIN_EXE_strahl"))
+        .args(["render", &scene("cube"), "-o", dir.join("x.png").to_str().unwrap()])
+        .env("VK_DRIVER_FILES", dir.join("none.json"))
+        .env("VK_ICD_FILENAMES", dir.join("none.json"))
+        .output()
+        .unwrap();
+    assert_clean_failure(&out, "Vulkan");
+    no_files_in(&dir);
+}
