@@ -114,3 +114,56 @@ fn renders_repeat_bit_for_bit_and_depend_on_the_seed() {
     let (d, _) = renderer.render(&s, |_| {}).unwrap();
     assert_eq!(bits(&a), bits(&d));
 }
+
+fn shared_model(rel: &str) -> Option<Scene> {
+    let path = format!("{}/../shared/models/{rel}", env!("CARGO_MANIFEST_DIR"));
+    if !std::path::Path::new(&path).exists() {
+        eprintln!("skipping {rel}: ../shared/models is not present");
+        return None;
+    }
+    Some(Scene::load(path.as_ref()).unwrap())
+}
+
+#[test]
+fn gpu_matches_cpu_reference_on_textured_and_instanced_models() {
+    // Textures (bilinear sRGB fetches), glTF cameras, the default environment, instancing.
+    for rel in ["Duck/glTF-Binary/Duck.glb", "BoxTextured/glTF/BoxTextured.gltf", "SimpleMeshes/glTF/SimpleMeshes.gltf"] {
+        if let Some(scene) = shared_model(rel) {
+            compare_with_reference(rel, &scene, 3, 2);
+        }
+    }
+}
+
+#[test]
+fn every_shared_model_renders_without_nan() {
+    let ctx = common::context();
+    let dir = format!("{}/../shared/models", env!("CARGO_MANIFEST_DIR"));
+    let Ok(models) = std::fs::read_dir(&dir) else {
+        eprintln!("skipping: {dir} is not present");
+        return;
+    };
+    let mut rendered = 0;
+    for model in models {
+        let model = model.unwrap().path();
+        for variant in ["glTF", "glTF-Binary", "glTF-Embedded"] {
+            let Ok(files) = std::fs::read_dir(model.join(variant)) else { continue };
+            for f in files {
+                let f = f.unwrap().path();
+                if !matches!(f.extension().and_then(|e| e.to_str()), Some("gltf") | Some("glb")) {
+                    continue;
+                }
+                let scene = Scene::load(&f).unwrap();
+                let camera = scene.camera(None).unwrap();
+                let mut r = Renderer::new(&ctx, SceneData::build(&scene, &strahl::bih::BihParams::default()).unwrap()).unwrap();
+                let s = RenderSettings { width: 16, height: 12, frames: 1, bounces: 3, seed: 0, accel: Accel::Bih, nodes: NodeMemory::Storage, camera, tile: (8, 8) };
+                let (img, stats) = r.render(&s, |_| {}).unwrap();
+                assert_eq!(stats.non_finite_samples, 0, "{}", f.display());
+                assert!(img.pixels.iter().all(|p| p.is_finite() && p.min_element() >= 0.0), "{}", f.display());
+                assert!(img.mean().max_element() > 0.0, "{}: black image", f.display());
+                rendered += 1;
+            }
+        }
+    }
+    assert!(rendered >= 20, "rendered {rendered} model files");
+    common::assert_validation_clean(&ctx);
+}

@@ -908,3 +908,23 @@ fn torus_knot_is_a_smooth_closed_tube_of_507_vertices() {
     let b = m.bounds();
     assert!(b.max.x <= k.radius + k.tube_radius + 1e-4, "{b:?}");
 }
+
+#[test]
+fn toml_material_textures_are_decoded_to_rgba8() {
+    let dir = temp_dir("toml-texture");
+    let mut img = image::RgbImage::new(2, 1);
+    img.put_pixel(0, 0, image::Rgb([255, 0, 0]));
+    img.put_pixel(1, 0, image::Rgb([10, 20, 30]));
+    img.save(dir.join("tex.png")).unwrap();
+    let text = "[materials.t]\ntexture = \"tex.png\"\n[materials.u]\ntexture = \"tex.png\"\n[[objects]]\nshape = \"plane\"\nmaterial = \"t\"\n";
+    let scene = load(&write(&dir, "textured.toml", text));
+    // Two materials, one decoded texture; values kept as stored (sRGB-encoded), alpha opaque.
+    assert_eq!(scene.textures.len(), 1);
+    let t = &scene.textures[0];
+    assert_eq!((t.width, t.height), (2, 1));
+    assert_eq!(t.texels, vec![[255, 0, 0, 255], [10, 20, 30, 255]]);
+    assert!(scene.materials.iter().all(|m| m.base_color_texture == Some(0)));
+
+    let msg = toml_error("missing-texture", "[materials.t]\ntexture = \"nope.png\"\n");
+    assert!(msg.contains("nope.png") && msg.contains("material 't'"), "{msg}");
+}

@@ -78,3 +78,34 @@ fn encode(img: image::DynamicImage, format: image::ImageFormat, path: &Path) -> 
     img.write_to(&mut bytes, format).map_err(|e| Error::Invalid(format!("{}: encoding failed: {e}", path.display())))?;
     Ok(bytes.into_inner())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn tone_map_scales_by_exposure_clamps_and_encodes_srgb() {
+        assert_eq!(tone_map(Vec3::ZERO, 0.0), [0, 0, 0]);
+        assert_eq!(tone_map(Vec3::ONE, 0.0), [255, 255, 255]);
+        assert_eq!(tone_map(Vec3::splat(7.0), 0.0), [255, 255, 255], "clamped");
+        // 0.5 linear is 0.7354 in sRGB: 187.5 rounds to 188. One stop down halves the input first.
+        assert_eq!(tone_map(Vec3::splat(0.5), 0.0), [188, 188, 188]);
+        assert_eq!(tone_map(Vec3::splat(1.0), -1.0), [188, 188, 188]);
+        assert_eq!(tone_map(Vec3::new(f32::NAN, 0.0, f32::INFINITY), 0.0), [0, 0, 0]);
+        assert!((linear_to_srgb(0.0031308) - 0.0404492).abs() < 1e-6);
+    }
+
+    #[test]
+    fn exr_round_trips_unclamped_linear_values_and_writes_atomically() {
+        let dir = std::env::temp_dir().join(format!("strahl-image-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let img = Image { width: 2, height: 1, pixels: vec![Vec3::new(0.25, 3.5, 100.0), Vec3::new(0.0, 1e-3, 0.5)] };
+        let path = dir.join("x.exr");
+        img.write(&path, 0.0).unwrap();
+        assert_eq!(Image::read(&path).unwrap(), img);
+        assert!(img.write(&dir.join("x.bmp"), 0.0).is_err());
+        let names: Vec<_> = std::fs::read_dir(&dir).unwrap().map(|e| e.unwrap().file_name()).collect();
+        assert_eq!(names, vec![std::ffi::OsString::from("x.exr")], "no temporary file left behind");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+}

@@ -57,12 +57,44 @@ enum Kernel {
     LayoutProbe,
 }
 
+/// Everything that selects a specialised pipeline; each field becomes specialization constants
+/// (`Variant::specialization`), so code for what a variant leaves out is compiled away.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub struct Variant {
+    pub accel: Accel,
+    pub nodes: NodeMemory,
+    pub tile: (u32, u32),
+}
+
+impl Default for Variant {
+    fn default() -> Self {
+        Variant { accel: Accel::Bih, nodes: NodeMemory::Storage, tile: (8, 8) }
+    }
+}
+
+impl Variant {
+    /// The variant a render with `settings` uses.
+    pub fn of(settings: &RenderSettings) -> Variant {
+        Variant { accel: settings.accel, nodes: settings.nodes, tile: settings.tile }
+    }
+
+    /// `(constant id, value)` pairs for a scene whose BIH has `max_depth`.
+    pub fn specialization(&self, max_depth: u32) -> Vec<(u32, u32)> {
+        vec![
+            (spec::MAX_DEPTH, max_depth),
+            (spec::OBJECT_BIH, self.accel.object_bih() as u32),
+            (spec::FACE_BIH, self.accel.face_bih() as u32),
+            (spec::NODES_IN_UNIFORM, (self.nodes == NodeMemory::Uniform) as u32),
+            (spec::TILE_X, self.tile.0),
+            (spec::TILE_Y, self.tile.1),
+        ]
+    }
+}
+
 #[derive(Clone, Copy, PartialEq, Eq, Hash)]
 struct PipelineKey {
     kernel: Kernel,
-    accel: Accel,
-    nodes: NodeMemory,
-    tile: (u32, u32),
+    variant: Variant,
 }
 
 /// The scene's buffers, in binding order.
@@ -213,7 +245,7 @@ impl<'c> Renderer<'c> {
         if let Some(&p) = self.pipelines.get(&key) {
             return Ok(p);
         }
-        if key.nodes == NodeMemory::Uniform && self.data.nodes.len() > limits::UNIFORM_NODES as usize {
+        if key.variant.nodes == NodeMemory::Uniform && self.data.nodes.len() > limits::UNIFORM_NODES as usize {
             return Err(Error::TooBig(format!(
                 "{} BIH nodes ({} bytes) exceed the uniform buffer's {} nodes; use --nodes storage",
                 self.data.nodes.len(), self.data.nodes.len() * 12, limits::UNIFORM_NODES
@@ -224,15 +256,8 @@ impl<'c> Renderer<'c> {
             Kernel::Trace => ("trace", pipeline::spirv::TRACE),
             Kernel::LayoutProbe => ("layout_probe", pipeline::spirv::LAYOUT_PROBE),
         };
-        let spec = [
-            (spec::MAX_DEPTH, self.data.max_depth),
-            (spec::OBJECT_BIH, key.accel.object_bih() as u32),
-            (spec::FACE_BIH, key.accel.face_bih() as u32),
-            (spec::NODES_IN_UNIFORM, (key.nodes == NodeMemory::Uniform) as u32),
-            (spec::TILE_X, key.tile.0),
-            (spec::TILE_Y, key.tile.1),
-        ];
-        let label = format!("{name} ({}, {:?} nodes, depth {})", key.accel.name(), key.nodes, self.data.max_depth);
+        let spec = key.variant.specialization(self.data.max_depth);
+        let label = format!("{name} {:?}, depth {}", key.variant, self.data.max_depth);
         let p = compute_pipeline(self.ctx, self.layouts.as_ref().unwrap(), &label, code, &spec)?;
         self.pipelines.insert(key, p);
         Ok(p)
@@ -272,7 +297,7 @@ impl<'c> Renderer<'c> {
         if pixels * 16 > self.ctx.info.max_storage_range as u64 {
             return Err(Error::TooBig(format!("{}x{} needs an accumulation buffer beyond maxStorageBufferRange", settings.width, settings.height)));
         }
-        let pipeline = self.pipeline(PipelineKey { kernel: Kernel::Render, accel: settings.accel, nodes: settings.nodes, tile: settings.tile })?;
+        let pipeline = self.pipeline(PipelineKey { kernel: Kernel::Render, variant: Variant::of(settings) })?;
         let params = self.data.frame_params(&settings.camera, settings.width, settings.height, settings.bounces, settings.seed);
         self.scene.buffers[binding::PARAMS as usize].upload(self.ctx, bytemuck::bytes_of(&params))?;
         self.replace_buffer(binding::ACCUMULATION, "accumulation", pixels * 16, None)?;
@@ -349,7 +374,7 @@ impl<'c> Renderer<'c> {
         if rays.is_empty() {
             return Ok(Vec::new());
         }
-        let pipeline = self.pipeline(PipelineKey { kernel: Kernel::Trace, accel, nodes, tile: (1, 1) })?;
+        let pipeline = self.pipeline(PipelineKey { kernel: Kernel::Trace, variant: Variant { accel, nodes, tile: (1, 1) } })?;
         // Only the scene constants matter to the trace kernel; the camera part is unused.
         let camera = Camera { position: glam::Vec3::ZERO, forward: glam::Vec3::NEG_Z, up: glam::Vec3::Y, yfov: 1.0 };
         let params = self.data.frame_params(&camera, 1, 1, 0, 0);
@@ -371,7 +396,7 @@ impl<'c> Renderer<'c> {
     /// `STRUCT_FIELDS` order, packed as the scalar layout packs them).
     pub fn layout_probe(&mut self) -> Result<Vec<u8>> {
         let size: usize = STRUCT_FIELDS.iter().map(|s| s.1).sum();
-        let pipeline = self.pipeline(PipelineKey { kernel: Kernel::LayoutProbe, accel: Accel::Bih, nodes: NodeMemory::Storage, tile: (1, 1) })?;
+        let pipeline = self.pipeline(PipelineKey { kernel: Kernel::LayoutProbe, variant: Variant { tile: (1, 1), ..Variant::default() } })?;
         self.replace_buffer(binding::PROBE, "layout probe", size as u64, None)?;
         self.ctx.submit_and_wait("layout probe", |cmd| unsafe {
             self.bind(cmd, pipeline);

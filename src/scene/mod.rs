@@ -386,7 +386,7 @@ impl Scene {
         } else {
             (bounds.center(), 0.5 * bounds.extent().length())
         };
-        if !(radius > 0.0) || !radius.is_finite() {
+        if radius <= 0.0 || !radius.is_finite() {
             // A single point (or absurd bounds) still deserves a usable camera.
             radius = 1.0;
         }

@@ -1,0 +1,5 @@
+#!/usr/bin/env bash
+# The test command the README gives, run from the project root.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+cargo test --release

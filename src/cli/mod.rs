@@ -1,0 +1,48 @@
+//! The `strahl` command line: argument parsing, and one module per command.
+//!
+//! Every command returns `strahl::Error`; `main` prints it as one line and exits non-zero.
+
+mod info;
+mod render;
+
+use clap::{Parser, Subcommand};
+use strahl::bih::BihParams;
+
+#[derive(Parser)]
+#[command(name = "strahl", version, about = "A Vulkan compute path tracer over a bounding interval hierarchy")]
+pub struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+/// BIH build parameters, shared by every command that builds one.
+#[derive(clap::Args, Clone, Debug)]
+pub struct BihArgs {
+    /// BIH max depth (the traversal stack size, a specialization constant).
+    #[arg(long = "bih-depth", default_value_t = BihParams::default().max_depth)]
+    pub depth: u32,
+    /// Largest number of primitives a BIH leaf holds above the max depth.
+    #[arg(long = "leaf-size", default_value_t = BihParams::default().leaf_size)]
+    pub leaf_size: u32,
+}
+
+impl BihArgs {
+    pub fn params(&self) -> BihParams {
+        BihParams { max_depth: self.depth, leaf_size: self.leaf_size }
+    }
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Render a scene (.toml, .gltf, .glb) to a PNG or EXR file.
+    Render(render::RenderArgs),
+    /// List Vulkan devices and their limits; with a scene, print its statistics and BIH build.
+    Info(info::InfoArgs),
+}
+
+pub fn run(cli: Cli) -> Result<(), strahl::Error> {
+    match cli.command {
+        Command::Render(args) => render::run(args),
+        Command::Info(args) => info::run(args),
+    }
+}
