@@ -91,7 +91,13 @@ vec3 offset_origin(Surface s, float side) {
     return s.position + side * params.ray_epsilon * s.geometric_normal;
 }
 
+// Rays this invocation cast, by kind; render.comp adds them to the RayCounters buffer.
+uint rays_camera = 0u;
+uint rays_bounce = 0u;
+uint rays_shadow = 0u;
+
 bool occluded(vec3 origin, vec3 direction, float tmax) {
+    rays_shadow++;
     Hit h = hit_init(tmax, true);
     trace_scene(origin, direction, 0.0, h);
     return h.triangle != LIMIT_NONE;
@@ -186,6 +192,11 @@ vec3 trace_path(vec3 origin, vec3 direction, inout uint rng) {
     float bsdf_pdf = 0.0;     // solid-angle pdf of the last diffuse scattering
     for (uint depth = 0u;; depth++) {
         Hit hit = hit_init(INFINITY, false);
+        if (depth == 0u) {
+            rays_camera++;
+        } else {
+            rays_bounce++;
+        }
         trace_scene(origin, direction, 0.0, hit);
         if (hit.triangle == LIMIT_NONE) {
             radiance += throughput * params.environment;

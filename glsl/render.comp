@@ -1,17 +1,34 @@
 #version 460
 // Megakernel: one invocation follows one path through all bounces; workgroups take 2D pixel tiles.
 #extension GL_GOOGLE_include_directive : require
+#extension GL_KHR_shader_subgroup_arithmetic : require
+#extension GL_KHR_shader_subgroup_basic : require
 #include "path.glsl"
 
 layout(local_size_x_id = SPEC_TILE_X, local_size_y_id = SPEC_TILE_Y) in;
 
 layout(set = 0, binding = BINDING_ACCUMULATION, scalar) buffer Accumulation { vec4 accumulation[]; };
 
+layout(set = 0, binding = BINDING_COUNTERS, scalar) buffer Counters { RayCounters counters; };
+
 layout(push_constant) uniform Push { uint frame; } push;
+
+// One atomic per subgroup and kind: counting every ray costs next to nothing.
+void count_rays() {
+    uint camera = subgroupAdd(rays_camera);
+    uint bounce = subgroupAdd(rays_bounce);
+    uint shadow = subgroupAdd(rays_shadow);
+    if (subgroupElect()) {
+        atomicAdd(counters.camera, camera);
+        atomicAdd(counters.bounce, bounce);
+        atomicAdd(counters.shadow, shadow);
+    }
+}
 
 void main() {
     uvec2 pixel = gl_GlobalInvocationID.xy;
     if (pixel.x >= params.width || pixel.y >= params.height) {
+        count_rays();  // every invocation takes part in the subgroup sum (with zeros here)
         return;
     }
     uint index = pixel.y * params.width + pixel.x;
@@ -26,4 +43,5 @@ void main() {
     bool finite = !any(isnan(radiance)) && !any(isinf(radiance));
     vec4 sample_value = finite ? vec4(radiance, 0.0) : vec4(0.0, 0.0, 0.0, 1.0);
     accumulation[index] = push.frame == 0u ? sample_value : accumulation[index] + sample_value;
+    count_rays();
 }

@@ -186,6 +186,16 @@ gpu_structs! {
         _pad: u32 => "uint",
     }
 
+    /// Rays the render kernel cast, by kind (every ray counted, for rays-per-second figures).
+    struct RayCounters (16 bytes) {
+        camera: u32 => "uint",
+        /// Continuation rays after a scattering event.
+        bounce: u32 => "uint",
+        /// Next-event-estimation shadow rays.
+        shadow: u32 => "uint",
+        _pad: u32 => "uint",
+    }
+
     /// A ray for the batch trace kernel (`trace.comp`).
     struct GpuRay (32 bytes) {
         origin: [f32; 3] => "vec3",
@@ -224,6 +234,8 @@ gpu_constants! {
         RAYS = 13,
         HITS = 14,
         PROBE = 15,
+        /// `RayCounters`: rays cast by the render kernel, by kind.
+        COUNTERS = 16,
     }
 
     /// Specialization constant ids.

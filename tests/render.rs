@@ -78,3 +78,30 @@ fn punctual_lights_give_the_analytic_radiance() {
     }
     common::assert_validation_clean(&ctx);
 }
+
+#[test]
+fn ray_counts_are_exact() {
+    use strahl::render::RayTotals;
+    let ctx = common::context();
+    let n = 32 * 24 * 3u64; // pixels x frames
+    // Closed furnace box: every path casts its camera ray and exactly B continuation rays.
+    let scene = common::furnace_box(0.5);
+    let mut r = Renderer::new(&ctx, SceneData::build(&scene, &BihParams::default()).unwrap()).unwrap();
+    let (_, stats) = r.render(&settings(&scene, 4, 3), |_| {}).unwrap();
+    assert_eq!((stats.rays.camera, stats.rays.bounce), (n, 4 * n));
+    assert!(stats.rays.shadow > 0 && stats.rays.shadow <= 4 * n);
+    drop(r);
+    // A floor under a point light, seen from above: camera ray, one shadow ray (never culled:
+    // the light is straight above), one bounce ray that escapes. Exactly 3 rays per sample.
+    let scene = lit_floor(strahl::scene::PunctualLight::Point { position: glam::Vec3::new(0.0, 2.0, 0.0), intensity: glam::Vec3::ONE }, 0.5);
+    let mut r = Renderer::new(&ctx, SceneData::build(&scene, &BihParams::default()).unwrap()).unwrap();
+    for bounces in [1, 3] {
+        let (_, stats) = r.render(&settings(&scene, bounces, 3), |_| {}).unwrap();
+        assert_eq!(stats.rays, RayTotals { camera: n, bounce: n, shadow: n }, "bounces {bounces}");
+    }
+    // Zero bounces: camera rays only.
+    let (_, stats) = r.render(&settings(&scene, 0, 3), |_| {}).unwrap();
+    assert_eq!(stats.rays, RayTotals { camera: n, bounce: 0, shadow: 0 });
+    drop(r);
+    common::assert_validation_clean(&ctx);
+}

@@ -5,5 +5,5 @@ pub mod renderer;
 pub mod scene_data;
 
 pub use image::Image;
-pub use renderer::{NodeMemory, RenderSettings, RenderStats, Renderer, Variant};
+pub use renderer::{NodeMemory, RayTotals, RenderSettings, RenderStats, Renderer, Variant};
 pub use scene_data::{Accel, BuildReport, SceneData};

@@ -48,6 +48,22 @@ pub struct RenderStats {
     pub gpu_seconds: Option<f64>,
     /// Samples that came out NaN or infinite (dropped from the average).
     pub non_finite_samples: u64,
+    /// Every ray the render cast, by kind.
+    pub rays: RayTotals,
+}
+
+/// Rays cast by a render, by kind (summed over frames from the GPU's `RayCounters`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct RayTotals {
+    pub camera: u64,
+    pub bounce: u64,
+    pub shadow: u64,
+}
+
+impl RayTotals {
+    pub fn total(&self) -> u64 {
+        self.camera + self.bounce + self.shadow
+    }
 }
 
 #[derive(Clone, Copy, PartialEq, Eq, Hash)]
@@ -192,6 +208,7 @@ impl<'c> Renderer<'c> {
             (binding::RAYS, "rays", vec![0u8; 16]),
             (binding::HITS, "hits", vec![0u8; 16]),
             (binding::PROBE, "layout probe", vec![0u8; 16]),
+            (binding::COUNTERS, "ray counters", bytemuck::bytes_of(&RayCounters::default()).to_vec()),
         ];
         for (b, name, bytes) in contents {
             debug_assert_eq!(b as usize, r.scene.buffers.len());
@@ -305,16 +322,26 @@ impl<'c> Renderer<'c> {
         let groups = (settings.width.div_ceil(settings.tile.0), settings.height.div_ceil(settings.tile.1));
         // Batches keep each submission short (driver watchdogs) and let the progress bar move.
         let per_frame_rays = pixels * (settings.bounces as u64 + 1);
+        // Also bounds each batch's 32-bit ray counters: 2 * 50M < 2^32 even with a shadow ray per bounce.
         let batch = ((50_000_000 / per_frame_rays.max(1)) as u32).clamp(1, 64);
         let start = std::time::Instant::now();
         let mut gpu_seconds = 0.0;
         let mut have_gpu_time = self.timestamps != vk::QueryPool::null();
         let mut frame = 0;
+        let mut rays = RayTotals::default();
+        let counters = self.scene.buffers[binding::COUNTERS as usize].raw;
         while frame < settings.frames {
             let count = batch.min(settings.frames - frame);
             let ts = self.timestamps;
             self.ctx.submit_and_wait("render frames", |cmd| unsafe {
                 let d = &self.ctx.device;
+                // 32-bit counters are zeroed per batch and summed in 64 bits on the host.
+                d.cmd_fill_buffer(cmd, counters, 0, vk::WHOLE_SIZE, 0);
+                let barrier = [vk::MemoryBarrier::default()
+                    .src_access_mask(vk::AccessFlags::TRANSFER_WRITE)
+                    .dst_access_mask(vk::AccessFlags::SHADER_READ | vk::AccessFlags::SHADER_WRITE)];
+                d.cmd_pipeline_barrier(cmd, vk::PipelineStageFlags::TRANSFER, vk::PipelineStageFlags::COMPUTE_SHADER,
+                    vk::DependencyFlags::empty(), &barrier, &[], &[]);
                 if ts != vk::QueryPool::null() {
                     d.cmd_reset_query_pool(cmd, ts, 0, 2);
                     d.cmd_write_timestamp(cmd, vk::PipelineStageFlags::TOP_OF_PIPE, ts, 0);
@@ -337,6 +364,10 @@ impl<'c> Renderer<'c> {
                     None => have_gpu_time = false,
                 }
             }
+            let c: RayCounters = bytemuck::pod_read_unaligned(&self.scene.buffers[binding::COUNTERS as usize].download(self.ctx, 16)?);
+            rays.camera += c.camera as u64;
+            rays.bounce += c.bounce as u64;
+            rays.shadow += c.shadow as u64;
             frame += count;
             progress(frame);
         }
@@ -353,7 +384,7 @@ impl<'c> Renderer<'c> {
             })
             .collect();
         let image = Image { width: settings.width, height: settings.height, pixels };
-        Ok((image, RenderStats { seconds, gpu_seconds: have_gpu_time.then_some(gpu_seconds), non_finite_samples: non_finite }))
+        Ok((image, RenderStats { seconds, gpu_seconds: have_gpu_time.then_some(gpu_seconds), non_finite_samples: non_finite, rays }))
     }
 
     /// GPU seconds between the two timestamps of the last submission, masked by
