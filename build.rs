@@ -19,6 +19,14 @@ fn main() {
     println!("cargo:rerun-if-changed=glsl");
     println!("cargo:rerun-if-changed=src/layout.rs");
 
+    // The revision `strahl bench` records; "-dirty" when the working tree had changes.
+    println!("cargo:rerun-if-changed=.git/HEAD");
+    println!("cargo:rerun-if-changed=.git/index");
+    let git = |args: &[&str]| std::process::Command::new("git").args(args).output().ok().filter(|o| o.status.success()).map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string());
+    let revision = git(&["rev-parse", "--short=12", "HEAD"]).unwrap_or_else(|| "unknown".into());
+    let dirty = git(&["status", "--porcelain", "--untracked-files=no"]).is_some_and(|s| !s.is_empty());
+    println!("cargo:rustc-env=STRAHL_GIT_REVISION={revision}{}", if dirty { "-dirty" } else { "" });
+
     let header = layout::glsl_header();
     std::fs::write(out.join("layout.glsl"), &header).unwrap();
 

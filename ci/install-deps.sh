@@ -1,10 +1,11 @@
 #!/usr/bin/env bash
 # Installs what a fresh Debian 12 machine lacks to build and test strahl headless:
 # lavapipe (Mesa's CPU Vulkan driver), the Vulkan loader and validation layer, and what
-# shaderc's vendored C++ build needs (cmake, ninja, python3, a C++ compiler).
+# shaderc's vendored C++ build needs (cmake, ninja, python3, a C++ compiler), and a font for
+# the labels of benchmark plots.
 set -euo pipefail
 
-packages=(mesa-vulkan-drivers libvulkan1 vulkan-validationlayers cmake ninja-build python3 g++ pkg-config)
+packages=(mesa-vulkan-drivers libvulkan1 vulkan-validationlayers cmake ninja-build python3 g++ pkg-config fonts-dejavu-core)
 missing=()
 for p in "${packages[@]}"; do
     dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")

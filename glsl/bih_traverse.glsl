@@ -39,8 +39,17 @@ void BIH_TRAVERSE(uint root, vec3 bmin, vec3 bmax, vec3 origin, vec3 direction, 
             bool positive = inv_dir[axis] >= 0.0;
             uint near_child = positive ? left : left + 1u;
             uint far_child = positive ? left + 1u : left;
-            float near_hi = min(tfar, positive ? tl : tr);
-            float far_lo = max(tnear, positive ? tr : tl);
+            float t_near_plane = positive ? tl : tr;
+            float t_far_plane = positive ? tr : tl;
+            if (SLAB_MARGIN) {
+                // Ize 2013: grow the near child's exit, shrink the far child's entry.
+                t_near_plane = widen_up(t_near_plane);
+                t_far_plane = widen_down(t_far_plane);
+            }
+            // 0 * inf = NaN when the origin lies on a plane with d = 0: the NaN-safe forms then
+            // leave the interval unclipped (conservative), whatever the driver's FMin does.
+            float near_hi = nan_safe_min(tfar, t_near_plane);
+            float far_lo = nan_safe_max(tnear, t_far_plane);
             bool near_ok = tnear <= near_hi;
             bool far_ok = far_lo <= tfar;
             if (near_ok && far_ok) {

@@ -14,6 +14,29 @@ layout(constant_id = SPEC_OBJECT_BIH) const bool OBJECT_BIH = true;
 layout(constant_id = SPEC_FACE_BIH) const bool FACE_BIH = true;
 layout(constant_id = SPEC_NODES_IN_UNIFORM) const bool NODES_IN_UNIFORM = false;
 
+// Scene effects (src/scene/effects.rs). The defaults are the über-kernel: every effect compiled
+// in. The renderer turns off what the scene lacks; being constants at pipeline creation, the
+// driver folds the `if`s and drops the dead code, so a glass-free scene never pays for glass.
+layout(constant_id = SPEC_HAS_DIFFUSE) const bool HAS_DIFFUSE = true;
+layout(constant_id = SPEC_HAS_MIRROR) const bool HAS_MIRROR = true;
+layout(constant_id = SPEC_HAS_DIELECTRIC) const bool HAS_DIELECTRIC = true;
+layout(constant_id = SPEC_HAS_TEXTURES) const bool HAS_TEXTURES = true;
+layout(constant_id = SPEC_HAS_SMOOTH_NORMALS) const bool HAS_SMOOTH_NORMALS = true;
+layout(constant_id = SPEC_HAS_AREA_LIGHTS) const bool HAS_AREA_LIGHTS = true;
+layout(constant_id = SPEC_HAS_POINT_LIGHTS) const bool HAS_POINT_LIGHTS = true;
+layout(constant_id = SPEC_HAS_DIRECTIONAL_LIGHTS) const bool HAS_DIRECTIONAL_LIGHTS = true;
+layout(constant_id = SPEC_HAS_ENVIRONMENT) const bool HAS_ENVIRONMENT = true;
+layout(constant_id = SPEC_SINGLE_LIGHT) const bool SINGLE_LIGHT = false;
+layout(constant_id = SPEC_PROBE_DIELECTRIC) const bool PROBE_DIELECTRIC = false;
+// Derived, so they can never disagree with the flags above. Light is only gathered by hitting an
+// emitter (surface or environment) or by next-event estimation, which runs at diffuse vertices.
+// Macros, not `const bool`s, and negations spelt out by De Morgan down to the plain constants:
+// shaderc's optimiser loses the operand of a LogicalNot applied to a compound OpSpecConstantOp.
+#define NO_PUNCTUAL_LIGHTS (!HAS_POINT_LIGHTS && !HAS_DIRECTIONAL_LIGHTS)
+#define NO_HIT_EMITTER (!HAS_AREA_LIGHTS && !HAS_ENVIRONMENT)
+#define NO_NEE (!HAS_DIFFUSE || (!HAS_AREA_LIGHTS && NO_PUNCTUAL_LIGHTS))
+#define NO_RADIANCE (NO_HIT_EMITTER && NO_NEE)
+
 layout(set = 0, binding = BINDING_PARAMS, scalar) uniform ParamsBlock { FrameParams params; };
 layout(set = 0, binding = BINDING_NODES, scalar) readonly buffer NodeBuffer { BihNode nodes[]; };
 // 65532 bytes: fits the 64 KiB uniform range of every device (the seed kept its tree in constant memory).

@@ -1,10 +1,95 @@
-// Ray/triangle and ray/box tests. Mirrors src/geometry.rs operation for operation.
+// Ray/triangle and ray/box tests, and the robustness helpers they need.
+// Mirrors src/geometry.rs and src/robust/mod.rs operation for operation.
+//
+// The robustness knobs are specialization constants (ids 32..47, src/robust/mod.rs), so each
+// variant's cost can be measured; the defaults are the robust choices.
+// References: Woop, Benthin & Wald 2013 (watertight test); Ize 2013 (robust slab margins);
+// pbrt-v4 sections 6.5.3 and 6.8 (error bounds, OffsetRayOrigin).
 #ifndef STRAHL_INTERSECT_GLSL
 #define STRAHL_INTERSECT_GLSL
 
+layout(constant_id = SPEC_WATERTIGHT) const bool WATERTIGHT = true;
+layout(constant_id = SPEC_WATERTIGHT_F64) const bool WATERTIGHT_F64 = true;
+layout(constant_id = SPEC_SLAB_MARGIN) const bool SLAB_MARGIN = true;
+layout(constant_id = SPEC_RAY_OFFSET) const uint RAY_OFFSET = 2;
+layout(constant_id = SPEC_REJECT_NON_FINITE) const bool REJECT_NON_FINITE = true;
+
+const uint RAY_OFFSET_NONE = 0u;
+const uint RAY_OFFSET_FIXED = 1u;
+const uint RAY_OFFSET_ERROR_BOUND = 2u;
+
+// gamma(n) = n u / (1 - n u), u = 2^-24 (Higham; pbrt-v4 eq. 6.28), as src/robust/mod.rs computes it.
+float gamma_n(float n) {
+    float nu = n * 5.9604645e-8;
+    return nu / (1.0 - nu);
+}
+
+// gamma(8): 4 ulp per side, for GPU division's 2.5 ulp plus the subtraction and product (Ize 2013).
+#define SLAB_MARGIN_VALUE gamma_n(8.0)
+
+// NaN-safe min/max: SPIR-V FMin/FMax return an undefined operand when one is NaN, so these
+// are written so that a NaN second operand yields the first (as Rust's f32::min/max do).
+float nan_safe_min(float a, float b) { return b < a ? b : a; }
+float nan_safe_max(float a, float b) { return b > a ? b : a; }
+
+// Multiplicative widening keeps +-inf and NaN as they are.
+float widen_down(float t) { return t * (t > 0.0 ? 1.0 - SLAB_MARGIN_VALUE : 1.0 + SLAB_MARGIN_VALUE); }
+float widen_up(float t) { return t * (t > 0.0 ? 1.0 + SLAB_MARGIN_VALUE : 1.0 - SLAB_MARGIN_VALUE); }
+
+bool finite3(vec3 v) {
+    return !any(isnan(v)) && !any(isinf(v));
+}
+
+float next_float_up(float v) {
+    if (isinf(v) && v > 0.0) {
+        return v;
+    }
+    if (v == 0.0) {
+        v = 0.0;  // -0 -> +0
+    }
+    uint bits = floatBitsToUint(v);
+    return uintBitsToFloat(v >= 0.0 ? bits + 1u : bits - 1u);
+}
+
+float next_float_down(float v) {
+    if (isinf(v) && v < 0.0) {
+        return v;
+    }
+    if (v == 0.0) {
+        v = -0.0;
+    }
+    uint bits = floatBitsToUint(v);
+    return uintBitsToFloat(v > 0.0 ? bits - 1u : bits + 1u);
+}
+
+// pbrt-v4 OffsetRayOrigin: p with absolute error err, pushed along unit n to `side`, rounded away.
+vec3 offset_ray_origin(vec3 p, vec3 err, vec3 n, float side) {
+    precise float d = dot(abs(n), err);
+    precise vec3 offset = d * side * n;
+    precise vec3 po = p + offset;
+    for (int i = 0; i < 3; i++) {
+        if (offset[i] > 0.0) {
+            po[i] = next_float_up(po[i]);
+        } else if (offset[i] < 0.0) {
+            po[i] = next_float_down(po[i]);
+        }
+    }
+    return po;
+}
+
+// Absolute error bound of an affine transform (rows r0..r2) applied to p, whose own bound is e
+// (pbrt-v4 Transform::operator()(Point3fi)): gamma(3) per row, plus e grown by 1 + gamma(3).
+vec3 transform_error(vec4 r0, vec4 r1, vec4 r2, vec3 p, vec3 e) {
+    float g = gamma_n(3.0);
+    vec3 ap = abs(p);
+    return vec3(g * (dot(abs(r0.xyz), ap) + abs(r0.w)) + (1.0 + g) * dot(abs(r0.xyz), e),
+                g * (dot(abs(r1.xyz), ap) + abs(r1.w)) + (1.0 + g) * dot(abs(r1.xyz), e),
+                g * (dot(abs(r2.xyz), ap) + abs(r2.w)) + (1.0 + g) * dot(abs(r2.xyz), e));
+}
+
 // Möller & Trumbore 1997, two-sided; accepts t in (tmin, tmax); u, v weight p1 and p2.
-bool intersect_triangle(vec3 origin, vec3 direction, float tmin, float tmax, vec3 p0, vec3 p1, vec3 p2,
-                        out float t, out float u, out float v) {
+bool intersect_triangle_mt(vec3 origin, vec3 direction, float tmin, float tmax, vec3 p0, vec3 p1, vec3 p2,
+                           out float t, out float u, out float v) {
     vec3 e1 = p1 - p0;
     vec3 e2 = p2 - p0;
     vec3 pvec = cross(direction, e2);
@@ -28,7 +113,91 @@ bool intersect_triangle(vec3 origin, vec3 direction, float tmin, float tmax, vec
     return t > tmin && t < tmax;
 }
 
-// Slab test: the interval [t0, t1] within [tmin, tmax] where the ray is inside the box.
+// Watertight test (Woop, Benthin & Wald 2013, in pbrt-v4's form): see src/geometry.rs for the
+// reasoning. `precise` keeps every product and sum rounded separately (no FMA contraction), so the
+// two triangles sharing an edge compute bit-identical edge functions and the CPU agrees.
+bool intersect_triangle_watertight(vec3 origin, vec3 direction, float tmin, float tmax, vec3 p0, vec3 p1, vec3 p2,
+                                   out float t, out float u, out float v) {
+    t = 0.0; u = 0.0; v = 0.0;
+    // Zero area (collinear or repeated vertices): never hit (pbrt-v4).
+    if (all(equal(cross(p2 - p0, p1 - p0), vec3(0.0)))) {
+        return false;
+    }
+    vec3 ad = abs(direction);
+    int kz = ad.x > ad.y ? (ad.x > ad.z ? 0 : 2) : (ad.y > ad.z ? 1 : 2);
+    int kx = kz == 2 ? 0 : kz + 1;
+    int ky = kx == 2 ? 0 : kx + 1;
+    vec3 d = vec3(direction[kx], direction[ky], direction[kz]);
+    precise vec3 a = p0 - origin;
+    precise vec3 b = p1 - origin;
+    precise vec3 c = p2 - origin;
+    precise float sx = -d.x / d.z;
+    precise float sy = -d.y / d.z;
+    precise float sz = 1.0 / d.z;
+    precise float ax = a[kx] + sx * a[kz];
+    precise float ay = a[ky] + sy * a[kz];
+    precise float bx = b[kx] + sx * b[kz];
+    precise float by = b[ky] + sy * b[kz];
+    precise float cx = c[kx] + sx * c[kz];
+    precise float cy = c[ky] + sy * c[kz];
+    precise float e0 = bx * cy - by * cx;
+    precise float e1 = cx * ay - cy * ax;
+    precise float e2 = ax * by - ay * bx;
+    if (WATERTIGHT_F64 && (e0 == 0.0 || e1 == 0.0 || e2 == 0.0)) {
+        // Products of two floats are exact in double; one rounding for the difference.
+        precise double d0 = double(bx) * double(cy) - double(by) * double(cx);
+        precise double d1 = double(cx) * double(ay) - double(cy) * double(ax);
+        precise double d2 = double(ax) * double(by) - double(ay) * double(bx);
+        e0 = float(d0);
+        e1 = float(d1);
+        e2 = float(d2);
+    }
+    if ((e0 < 0.0 || e1 < 0.0 || e2 < 0.0) && (e0 > 0.0 || e1 > 0.0 || e2 > 0.0)) {
+        return false;
+    }
+    precise float det = e0 + e1 + e2;
+    if (!(abs(det) > 0.0)) {
+        return false;  // zero, or NaN from degenerate or non-finite input
+    }
+    precise float az = a[kz] * sz;
+    precise float bz = b[kz] * sz;
+    precise float cz = c[kz] * sz;
+    precise float t_scaled = e0 * az + e1 * bz + e2 * cz;
+    precise float inv_det = 1.0 / det;
+    t = t_scaled * inv_det;
+    if (!(t > tmin && t < tmax)) {
+        return false;
+    }
+    // pbrt-v4's conservative bound on t's rounding error: never report a hit at or behind the origin.
+    // (Refined shear term, see src/geometry.rs.)
+    float max_z_raw = max(max(abs(a[kz]), abs(b[kz])), abs(c[kz]));
+    float max_zt = max(max(abs(az), abs(bz)), abs(cz));
+    float delta_z = gamma_n(3.0) * max_zt;
+    float max_xt = max(max(abs(ax), abs(bx)), abs(cx));
+    float max_yt = max(max(abs(ay), abs(by)), abs(cy));
+    float delta_x = gamma_n(8.0) * (max_xt + 2.0 * abs(sx) * max_z_raw);
+    float delta_y = gamma_n(8.0) * (max_yt + 2.0 * abs(sy) * max_z_raw);
+    float delta_e = 2.0 * (gamma_n(2.0) * max_xt * max_yt + delta_y * max_xt + delta_x * max_yt);
+    float max_e = max(max(abs(e0), abs(e1)), abs(e2));
+    float delta_t = 3.0 * (gamma_n(3.0) * max_e * max_zt + delta_e * max_zt + delta_z * max_e) * abs(inv_det);
+    if (!(t > delta_t)) {
+        return false;
+    }
+    u = e1 * inv_det;
+    v = e2 * inv_det;
+    return true;
+}
+
+bool intersect_triangle(vec3 origin, vec3 direction, float tmin, float tmax, vec3 p0, vec3 p1, vec3 p2,
+                        out float t, out float u, out float v) {
+    if (WATERTIGHT) {
+        return intersect_triangle_watertight(origin, direction, tmin, tmax, p0, p1, p2, t, u, v);
+    }
+    return intersect_triangle_mt(origin, direction, tmin, tmax, p0, p1, p2, t, u, v);
+}
+
+// Slab test: the interval [t0, t1] within [tmin, tmax] where the ray is inside the box; with
+// SLAB_MARGIN the per-axis entry shrinks and exit grows by gamma(8) (Ize 2013).
 bool clip_box(vec3 bmin, vec3 bmax, vec3 origin, vec3 inv_dir, float tmin, float tmax, out float t0, out float t1) {
     vec3 a = (bmin - origin) * inv_dir;
     vec3 b = (bmax - origin) * inv_dir;
@@ -37,6 +206,10 @@ bool clip_box(vec3 bmin, vec3 bmax, vec3 origin, vec3 inv_dir, float tmin, float
     bvec3 on_face = bvec3(uvec3(isnan(a)) | uvec3(isnan(b)));
     vec3 lo = mix(min(a, b), vec3(-INFINITY), on_face);
     vec3 hi = mix(max(a, b), vec3(INFINITY), on_face);
+    if (SLAB_MARGIN) {
+        lo = vec3(widen_down(lo.x), widen_down(lo.y), widen_down(lo.z));
+        hi = vec3(widen_up(hi.x), widen_up(hi.y), widen_up(hi.z));
+    }
     t0 = max(max(max(lo.x, lo.y), lo.z), tmin);
     t1 = min(min(min(hi.x, hi.y), hi.z), tmax);
     return t0 <= t1;

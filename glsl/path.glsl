@@ -11,6 +11,7 @@
 
 struct Surface {
     vec3 position;
+    vec3 position_error;    // absolute error bound of position per axis (RAY_OFFSET_ERROR_BOUND)
     vec3 geometric_normal;  // unit, world space, facing the incoming ray
     vec3 shading_normal;    // unit, world space, on the geometric normal's side
     bool front_face;        // the ray arrived on the side the winding calls front
@@ -50,6 +51,16 @@ Surface surface_at(Hit hit, vec3 origin, vec3 direction) {
     GpuMaterial mat = materials[tri.material];
     Surface s;
     s.position = origin + hit.t * direction;
+    s.position_error = vec3(0.0);
+    if (RAY_OFFSET == RAY_OFFSET_ERROR_BOUND) {
+        // pbrt-v4: the point from barycentrics with its bound gamma(7) sum |b_i p_i|, then through
+        // the instance transform (bound gamma(3) per row, plus the input's grown by 1 + gamma(3)).
+        float bw = 1.0 - hit.u - hit.v;
+        precise vec3 po = bw * tp.p0 + hit.u * tp.p1 + hit.v * tp.p2;
+        vec3 eo = gamma_n(7.0) * (abs(bw * tp.p0) + abs(hit.u * tp.p1) + abs(hit.v * tp.p2));
+        s.position = transform_point(inst.object_to_world_0, inst.object_to_world_1, inst.object_to_world_2, po);
+        s.position_error = transform_error(inst.object_to_world_0, inst.object_to_world_1, inst.object_to_world_2, po, eo);
+    }
     // Normals transform by the inverse transpose: n_world = transpose(W2O) n = sum_i n_i W2O_row_i.
     vec3 ng = cross(tp.p1 - tp.p0, tp.p2 - tp.p0);
     ng = ng.x * inst.world_to_object_0.xyz + ng.y * inst.world_to_object_1.xyz + ng.z * inst.world_to_object_2.xyz;
@@ -61,8 +72,12 @@ Surface surface_at(Hit hit, vec3 origin, vec3 direction) {
     GpuVertex a = vertices[tri.v0];
     GpuVertex b = vertices[tri.v1];
     GpuVertex c = vertices[tri.v2];
-    vec3 ns = w * a.normal + hit.u * b.normal + hit.v * c.normal;
-    ns = ns.x * inst.world_to_object_0.xyz + ns.y * inst.world_to_object_1.xyz + ns.z * inst.world_to_object_2.xyz;
+    // Without smooth normals every mesh is flat: a zero normal falls through to ng below.
+    vec3 ns = vec3(0.0);
+    if (HAS_SMOOTH_NORMALS) {
+        ns = w * a.normal + hit.u * b.normal + hit.v * c.normal;
+        ns = ns.x * inst.world_to_object_0.xyz + ns.y * inst.world_to_object_1.xyz + ns.z * inst.world_to_object_2.xyz;
+    }
     s.front_face = dot(ng, direction) < 0.0;
     if (!s.front_face) {
         ng = -ng;
@@ -76,11 +91,12 @@ Surface surface_at(Hit hit, vec3 origin, vec3 direction) {
     s.geometric_normal = ng;
     s.shading_normal = ns;
     s.base_color = mat.base_color;
-    if (mat.base_color_texture != LIMIT_NONE) {
+    if (HAS_TEXTURES && mat.base_color_texture != LIMIT_NONE) {
         vec2 uv = w * a.uv + hit.u * b.uv + hit.v * c.uv;
         s.base_color *= sample_texture(mat.base_color_texture, uv);
     }
-    s.emission = mat.emission;
+    // No emissive triangle in the scene: every material's emission is zero anyway.
+    s.emission = HAS_AREA_LIGHTS ? mat.emission : vec3(0.0);
     s.kind = mat.kind;
     s.ior = mat.ior;
     return s;
@@ -88,6 +104,12 @@ Surface surface_at(Hit hit, vec3 origin, vec3 direction) {
 
 // A point offset off the surface along the geometric normal, to the side `side` (+1 or -1).
 vec3 offset_origin(Surface s, float side) {
+    if (RAY_OFFSET == RAY_OFFSET_NONE) {
+        return s.position;
+    }
+    if (RAY_OFFSET == RAY_OFFSET_ERROR_BOUND) {
+        return offset_ray_origin(s.position, s.position_error, s.geometric_normal, side);
+    }
     return s.position + side * params.ray_epsilon * s.geometric_normal;
 }
 
@@ -128,16 +150,19 @@ float light_pdf(vec3 emission, float dist, float cos_light) {
 
 // Direct light at a diffuse surface: one light sample, MIS-weighted against BSDF sampling.
 vec3 direct_light(Surface s, inout uint rng) {
-    if (params.light_count == 0u) {
+    if (NO_NEE || params.light_count == 0u) {
         return vec3(0.0);
     }
-    uint li = choose_light(rng_next(rng));
+    // Drawn even for a single light, so the random stream stays the über-kernel's.
+    float u_light = rng_next(rng);
+    uint li = SINGLE_LIGHT ? 0u : choose_light(u_light);
     GpuLight light = lights[li];
     float u1 = rng_next(rng);
     float u2 = rng_next(rng);
     vec3 origin = offset_origin(s, 1.0);
     vec3 f = s.base_color / PI;
-    if (light.kind == LIGHT_TRIANGLE) {
+    // A kind the scene lacks is compiled out; with only one kind left its test folds to true.
+    if (HAS_AREA_LIGHTS && (NO_PUNCTUAL_LIGHTS || light.kind == LIGHT_TRIANGLE)) {
         GpuInstance inst = instances[light.instance];
         TrianglePositions tp = triangle_positions[light.triangle];
         vec2 b = sample_triangle(u1, u2);
@@ -154,7 +179,18 @@ vec3 direct_light(Surface s, inout uint rng) {
         if (cos_surface <= 0.0 || dot(s.geometric_normal, wi) <= 0.0 || cos_light <= 0.0) {
             return vec3(0.0);
         }
-        if (occluded(origin, wi, dist * (1.0 - 1e-4))) {
+        bool blocked;
+        if (RAY_OFFSET == RAY_OFFSET_ERROR_BOUND) {
+            // pbrt-v4 SpawnRayTo: the sampled light point carries rounding error too; offset it
+            // towards the shading point by its bound, so the shadow ray can't hit the light itself.
+            vec3 e_obj = gamma_n(7.0) * (abs((1.0 - b.x - b.y) * tp.p0) + abs(b.x * tp.p1) + abs(b.y * tp.p2));
+            vec3 e_w = transform_error(inst.object_to_world_0, inst.object_to_world_1, inst.object_to_world_2, p_obj, e_obj);
+            vec3 target = offset_ray_origin(p, e_w, nl, dot(nl, origin - p) >= 0.0 ? 1.0 : -1.0);
+            blocked = occluded(origin, target - origin, 1.0 - 1e-4);
+        } else {
+            blocked = occluded(origin, wi, dist * (1.0 - 1e-4));
+        }
+        if (blocked) {
             return vec3(0.0);
         }
         vec3 emission = materials[triangles[light.triangle].material].emission;
@@ -165,7 +201,7 @@ vec3 direct_light(Surface s, inout uint rng) {
     vec3 wi;
     float tmax;
     vec3 radiance;
-    if (light.kind == LIGHT_POINT) {
+    if (HAS_POINT_LIGHTS && (!HAS_DIRECTIONAL_LIGHTS || light.kind == LIGHT_POINT)) {
         vec3 to_light = light.vector - origin;
         float dist = length(to_light);
         wi = to_light / dist;
@@ -190,6 +226,11 @@ vec3 trace_path(vec3 origin, vec3 direction, inout uint rng) {
     vec3 throughput = vec3(1.0);
     bool specular = true;     // the last scattering was a delta lobe (or the camera)
     float bsdf_pdf = 0.0;     // solid-angle pdf of the last diffuse scattering
+    // Rule 1 of docs/effects.md: nothing emits and the environment is black, so every path
+    // carries exactly zero radiance; casting no ray at all gives the same (black) image.
+    if (NO_RADIANCE) {
+        return vec3(0.0);
+    }
     for (uint depth = 0u;; depth++) {
         Hit hit = hit_init(INFINITY, false);
         if (depth == 0u) {
@@ -199,11 +240,13 @@ vec3 trace_path(vec3 origin, vec3 direction, inout uint rng) {
         }
         trace_scene(origin, direction, 0.0, hit);
         if (hit.triangle == LIMIT_NONE) {
-            radiance += throughput * params.environment;
+            if (HAS_ENVIRONMENT) {
+                radiance += throughput * params.environment;
+            }
             break;
         }
         Surface s = surface_at(hit, origin, direction);
-        if (s.emission != vec3(0.0)) {
+        if (HAS_AREA_LIGHTS && s.emission != vec3(0.0)) {
             float weight = 1.0;
             if (!specular) {
                 float dist = hit.t * length(direction);
@@ -215,9 +258,17 @@ vec3 trace_path(vec3 origin, vec3 direction, inout uint rng) {
         if (depth >= params.bounces) {
             break;
         }
+        // Rule 2 of docs/effects.md: with no emissive surface and a black environment, a ray
+        // leaving this vertex gathers light only through next-event estimation where it lands,
+        // which needs another bounce; on the last bounce that ray can add nothing, so it is not cast.
+        bool last = NO_HIT_EMITTER && depth + 1u >= params.bounces;
         vec3 d = normalize(direction);
-        if (s.kind == MATERIAL_DIFFUSE) {
+        // Kinds the scene lacks are compiled out; the last kind left needs no test.
+        if (HAS_DIFFUSE && ((!HAS_MIRROR && !HAS_DIELECTRIC) || s.kind == MATERIAL_DIFFUSE)) {
             radiance += throughput * direct_light(s, rng);
+            if (last) {
+                break;
+            }
             float u1 = rng_next(rng);
             float u2 = rng_next(rng);
             vec3 wi = sample_cosine(s.shading_normal, u1, u2);
@@ -231,7 +282,10 @@ vec3 trace_path(vec3 origin, vec3 direction, inout uint rng) {
             specular = false;
             origin = offset_origin(s, 1.0);
             direction = wi;
-        } else if (s.kind == MATERIAL_MIRROR) {
+        } else if (HAS_MIRROR && (!HAS_DIELECTRIC || s.kind == MATERIAL_MIRROR)) {
+            if (last) {
+                break;
+            }
             throughput *= s.base_color;
             specular = true;
             origin = offset_origin(s, 1.0);
@@ -239,7 +293,15 @@ vec3 trace_path(vec3 origin, vec3 direction, inout uint rng) {
             if (dot(direction, s.geometric_normal) <= 0.0) {
                 break;
             }
-        } else {
+        } else if (HAS_DIELECTRIC) {
+            // The would-be-hit probe of tests/effects.rs: a NaN sample is counted by render.comp,
+            // so a non-zero count proves this code is in the pipeline and was reached.
+            if (PROBE_DIELECTRIC) {
+                return vec3(uintBitsToFloat(0x7fc00000u));
+            }
+            if (last) {
+                break;
+            }
             // Smooth dielectric; the winding says which side is inside.
             float eta = s.front_face ? 1.0 / s.ior : s.ior;
             float cos_i = -dot(d, s.shading_normal);
@@ -254,6 +316,8 @@ vec3 trace_path(vec3 origin, vec3 direction, inout uint rng) {
                 origin = offset_origin(s, -1.0);
                 direction = normalize(eta * d + (eta * cos_i - cos_t) * s.shading_normal);
             }
+        } else {
+            break;  // unreachable: the flags cover every material kind the scene uses
         }
         if (throughput == vec3(0.0)) {
             break;

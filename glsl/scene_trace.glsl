@@ -91,6 +91,10 @@ void trace_scene(vec3 origin, vec3 direction, float tmin, inout Hit hit) {
     if (params.instance_count == 0u) {
         return;
     }
+    // Non-finite rays report a miss without traversal (Embree's NaN/Inf tests; src/robust).
+    if (REJECT_NON_FINITE && !(finite3(origin) && finite3(direction))) {
+        return;
+    }
     if (OBJECT_BIH) {
         traverse_objects(params.object_root, params.scene_min, params.scene_max, origin, direction, tmin, 0u, hit);
     } else {

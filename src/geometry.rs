@@ -1,6 +1,12 @@
-//! Rays, boxes and the ray/triangle test shared (line by line) with `glsl/intersect.glsl`.
+//! Rays, boxes and the ray/triangle tests shared (line by line) with `glsl/intersect.glsl`.
+//!
+//! Two triangle tests exist (see [`crate::robust`]): Möller–Trumbore and the watertight test of
+//! Woop, Benthin & Wald (2013) in pbrt-v4's form. [`intersect_triangle`] and [`Aabb::clip`] use the
+//! robust defaults; the `_with` forms take the knobs explicitly.
 
 use glam::{Mat4, Vec3};
+
+use crate::robust::{gamma, Robustness, TriangleTest, SLAB_MARGIN};
 
 /// A ray `origin + t * direction` for `t` in `[tmin, tmax]`. The direction need not be unit length.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -81,16 +87,29 @@ impl Aabb {
         }))
     }
 
-    /// The parametric interval `[t0, t1]` in which `ray` is inside the box (slab test), if any.
+    /// The parametric interval `[t0, t1]` in which `ray` is inside the box (slab test), if any,
+    /// with the default (robust) slab margin.
     pub fn clip(&self, ray: &Ray) -> Option<(f32, f32)> {
+        self.clip_with(ray, Robustness::default().slab_margin)
+    }
+
+    /// The slab test; with `margin`, each axis' entry distance shrinks and exit distance grows by
+    /// [`SLAB_MARGIN`] (Ize 2013, sized for the GPU's 2.5-ulp division). The distances are
+    /// `(b − o)·(1/d)`, never an FMA form, as Ize requires.
+    pub fn clip_with(&self, ray: &Ray, margin: bool) -> Option<(f32, f32)> {
         let inv = ray.direction.recip();
         let a = (self.min - ray.origin) * inv;
         let b = (self.max - ray.origin) * inv;
         // 0 * inf = NaN: the direction is zero on an axis and the origin lies in a face plane,
         // so the ray runs inside the (closed) slab: that axis does not bound t at all.
         let on_face = a.is_nan_mask() | b.is_nan_mask();
-        let lo = Vec3::select(on_face, Vec3::NEG_INFINITY, a.min(b));
-        let hi = Vec3::select(on_face, Vec3::INFINITY, a.max(b));
+        let (mut lo, mut hi) = (a.min(b), a.max(b));
+        if margin {
+            lo = Vec3::new(widen_down(lo.x), widen_down(lo.y), widen_down(lo.z));
+            hi = Vec3::new(widen_up(hi.x), widen_up(hi.y), widen_up(hi.z));
+        }
+        let lo = Vec3::select(on_face, Vec3::NEG_INFINITY, lo);
+        let hi = Vec3::select(on_face, Vec3::INFINITY, hi);
         let t0 = lo.max_element().max(ray.tmin);
         let t1 = hi.min_element().min(ray.tmax);
         (t0 <= t1).then_some((t0, t1))
@@ -105,11 +124,136 @@ pub struct TriangleHit {
     pub v: f32,
 }
 
+/// `t` moved down by the relative slab margin (multiplicative, so ±∞ stay ±∞ and NaN stays NaN).
+#[inline]
+pub fn widen_down(t: f32) -> f32 {
+    t * if t > 0.0 { 1.0 - SLAB_MARGIN } else { 1.0 + SLAB_MARGIN }
+}
+
+/// `t` moved up by the relative slab margin.
+#[inline]
+pub fn widen_up(t: f32) -> f32 {
+    t * if t > 0.0 { 1.0 + SLAB_MARGIN } else { 1.0 - SLAB_MARGIN }
+}
+
+/// The default (robust) ray/triangle test: watertight with the f64 fallback.
+pub fn intersect_triangle(ray: &Ray, p0: Vec3, p1: Vec3, p2: Vec3, tmax: f32) -> Option<TriangleHit> {
+    intersect_triangle_with(&Robustness::default(), ray, p0, p1, p2, tmax)
+}
+
+/// The ray/triangle test `r` selects.
+#[inline]
+pub fn intersect_triangle_with(r: &Robustness, ray: &Ray, p0: Vec3, p1: Vec3, p2: Vec3, tmax: f32) -> Option<TriangleHit> {
+    match r.triangle {
+        TriangleTest::MollerTrumbore => intersect_triangle_mt(ray, p0, p1, p2, tmax),
+        TriangleTest::Watertight => intersect_triangle_watertight(ray, p0, p1, p2, tmax, r.f64_fallback),
+    }
+}
+
+/// Index of the largest component (pbrt-v4 `MaxComponentIndex`; ties go to the later axis).
+#[inline]
+fn max_component_index(v: Vec3) -> usize {
+    if v.x > v.y {
+        if v.x > v.z { 0 } else { 2 }
+    } else if v.y > v.z {
+        1
+    } else {
+        2
+    }
+}
+
+/// Watertight ray/triangle test (Woop, Benthin & Wald 2013; pbrt-v4 `IntersectTriangle`),
+/// two-sided, accepting `t` in `(tmin, tmax)`; u, v weight p1 and p2.
+///
+/// The triangle is moved into a frame where the ray starts at the origin and runs along +z
+/// (translate by −o, permute so z is the dominant axis, shear x and y). The 2D edge functions of
+/// that frame are computed from the same two vertices, in the same order, by both triangles that
+/// share an edge, so a ray can't slip between them. An edge function that rounds to exactly 0 is
+/// recomputed in f64 when `f64_fallback` (the products of two floats are exact there); without it
+/// a zero counts as "on the edge", which is conservative: both neighbours report the hit.
+/// The final `t > ΔT` test is pbrt-v4's conservative bound on t's rounding error, so that a hit
+/// behind or at the origin is never reported (this is what lets error-bound ray offsets work).
+///
+/// `glsl/intersect.glsl` mirrors this operation for operation (`precise` forbids contraction).
+pub fn intersect_triangle_watertight(ray: &Ray, p0: Vec3, p1: Vec3, p2: Vec3, tmax: f32, f64_fallback: bool) -> Option<TriangleHit> {
+    let o = ray.origin;
+    let dir = ray.direction;
+    // pbrt-v4: a triangle of zero area (collinear or repeated vertices) is never hit. Without
+    // this, rounding can give such a triangle a tiny non-zero det in the sheared frame.
+    if (p2 - p0).cross(p1 - p0) == Vec3::ZERO {
+        return None;
+    }
+    let kz = max_component_index(dir.abs());
+    let kx = if kz == 2 { 0 } else { kz + 1 };
+    let ky = if kx == 2 { 0 } else { kx + 1 };
+    let d = Vec3::new(dir[kx], dir[ky], dir[kz]);
+    let a = p0 - o;
+    let b = p1 - o;
+    let c = p2 - o;
+    let (mut ax, mut ay, mut az) = (a[kx], a[ky], a[kz]);
+    let (mut bx, mut by, mut bz) = (b[kx], b[ky], b[kz]);
+    let (mut cx, mut cy, mut cz) = (c[kx], c[ky], c[kz]);
+    let max_z_raw = az.abs().max(bz.abs()).max(cz.abs());
+    let sx = -d.x / d.z;
+    let sy = -d.y / d.z;
+    let sz = 1.0 / d.z;
+    ax += sx * az;
+    ay += sy * az;
+    bx += sx * bz;
+    by += sy * bz;
+    cx += sx * cz;
+    cy += sy * cz;
+    let mut e0 = bx * cy - by * cx;
+    let mut e1 = cx * ay - cy * ax;
+    let mut e2 = ax * by - ay * bx;
+    if f64_fallback && (e0 == 0.0 || e1 == 0.0 || e2 == 0.0) {
+        let f = |v: f32| v as f64;
+        e0 = (f(bx) * f(cy) - f(by) * f(cx)) as f32;
+        e1 = (f(cx) * f(ay) - f(cy) * f(ax)) as f32;
+        e2 = (f(ax) * f(by) - f(ay) * f(bx)) as f32;
+    }
+    if (e0 < 0.0 || e1 < 0.0 || e2 < 0.0) && (e0 > 0.0 || e1 > 0.0 || e2 > 0.0) {
+        return None;
+    }
+    let det = e0 + e1 + e2;
+    // Also rejects NaN (degenerate or non-finite input): the comparison is false.
+    if !(det.abs() > 0.0) {
+        return None;
+    }
+    az *= sz;
+    bz *= sz;
+    cz *= sz;
+    let t_scaled = e0 * az + e1 * bz + e2 * cz;
+    let inv_det = 1.0 / det;
+    let t = t_scaled * inv_det;
+    if !(t > ray.tmin && t < tmax) {
+        return None;
+    }
+    // pbrt-v4's conservative error bound on t (its section 6.8.4), with one refinement: pbrt
+    // bounds the shear term |s·z| of x' = x + s·z by max|z'| (assuming |d| <= 1), which for rays
+    // grazing a triangle exceeds the triangle's whole projected size and rejects real hits (case
+    // 5 of HARD_CASES.md). We bound it by |s|·max|z| directly, doubled because |x| <= |x'| + |s·z|,
+    // and use γ(8) for the GPU's 2.5-ulp division of s.
+    let max_zt = az.abs().max(bz.abs()).max(cz.abs());
+    let delta_z = gamma(3) * max_zt;
+    let max_xt = ax.abs().max(bx.abs()).max(cx.abs());
+    let max_yt = ay.abs().max(by.abs()).max(cy.abs());
+    let delta_x = gamma(8) * (max_xt + 2.0 * sx.abs() * max_z_raw);
+    let delta_y = gamma(8) * (max_yt + 2.0 * sy.abs() * max_z_raw);
+    let delta_e = 2.0 * (gamma(2) * max_xt * max_yt + delta_y * max_xt + delta_x * max_yt);
+    let max_e = e0.abs().max(e1.abs()).max(e2.abs());
+    let delta_t = 3.0 * (gamma(3) * max_e * max_zt + delta_e * max_zt + delta_z * max_e) * inv_det.abs();
+    if !(t > delta_t) {
+        return None;
+    }
+    Some(TriangleHit { t, u: e1 * inv_det, v: e2 * inv_det })
+}
+
 /// Möller–Trumbore (1997) ray/triangle test, two-sided, accepting `t` in `(tmin, tmax)`.
 ///
-/// Mirrors `intersect_triangle` in `glsl/intersect.glsl` operation for operation so that the CPU
-/// reference and the GPU agree to rounding.
-pub fn intersect_triangle(ray: &Ray, p0: Vec3, p1: Vec3, p2: Vec3, tmax: f32) -> Option<TriangleHit> {
+/// Mirrors `intersect_triangle_mt` in `glsl/intersect.glsl` operation for operation so that the
+/// CPU reference and the GPU agree to rounding.
+pub fn intersect_triangle_mt(ray: &Ray, p0: Vec3, p1: Vec3, p2: Vec3, tmax: f32) -> Option<TriangleHit> {
     let e1 = p1 - p0;
     let e2 = p2 - p0;
     let pvec = ray.direction.cross(e2);

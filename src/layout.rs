@@ -236,6 +236,8 @@ gpu_constants! {
         PROBE = 15,
         /// `RayCounters`: rays cast by the render kernel, by kind.
         COUNTERS = 16,
+        /// The embedding API's target image (`glsl/resolve.comp`), alone in descriptor set 1.
+        TARGET = 17,
     }
 
     /// Specialization constant ids.
@@ -251,6 +253,39 @@ gpu_constants! {
         /// Workgroup width and height (2D tiles of pixels).
         TILE_X = 4,
         TILE_Y = 5,
+        // Robustness knobs (ids 32..47; see src/robust/mod.rs).
+        /// 1: watertight ray/triangle test (Woop et al. 2013); 0: Möller–Trumbore.
+        WATERTIGHT = 32,
+        /// 1: recompute zero edge functions in f64 (needs shaderFloat64); 0: conservative f32.
+        WATERTIGHT_F64 = 33,
+        /// 1: widen slab/BIH plane intervals by the Ize (2013) margin sized for GPU division.
+        SLAB_MARGIN = 34,
+        /// Ray-origin offset: 0 none, 1 fixed epsilon, 2 error bound (pbrt-v4).
+        RAY_OFFSET = 35,
+        /// 1: rays with a non-finite origin or direction are rejected before traversal.
+        REJECT_NON_FINITE = 36,
+        // Scene effects (ids 16..31; see src/scene/effects.rs): 1 compiles the code path in, 0
+        // removes it. The GLSL defaults are all 1 (SINGLE_LIGHT, PROBE_DIELECTRIC 0): the über-kernel.
+        /// Diffuse (Lambertian) surfaces: next-event estimation and cosine sampling.
+        HAS_DIFFUSE = 16,
+        /// Perfect mirrors.
+        HAS_MIRROR = 17,
+        /// Smooth dielectrics (Fresnel reflection and refraction).
+        HAS_DIELECTRIC = 18,
+        /// Base-colour texture fetches.
+        HAS_TEXTURES = 19,
+        /// Interpolated vertex normals (0: the geometric normal shades).
+        HAS_SMOOTH_NORMALS = 20,
+        /// Emissive triangles: emission on hit, MIS, triangle-light sampling.
+        HAS_AREA_LIGHTS = 21,
+        HAS_POINT_LIGHTS = 22,
+        HAS_DIRECTIONAL_LIGHTS = 23,
+        /// A non-black environment: escaping rays gain radiance.
+        HAS_ENVIRONMENT = 24,
+        /// At most one light: next-event estimation skips the CDF search.
+        SINGLE_LIGHT = 25,
+        /// Test only: a path reaching the dielectric code returns NaN, so RenderStats counts it.
+        PROBE_DIELECTRIC = 26,
     }
 
     /// Material kinds.

@@ -4,15 +4,23 @@
 //! compute shaders ([`render`]) on a Vulkan context it creates or one a host engine owns ([`gpu`]).
 //! [`reference`] is a CPU tracer over the same BIH and intersection code, the tests' oracle.
 
+pub mod bench;
 pub mod bih;
 pub mod error;
+/// Embedding strahl in a host engine: required features, recording into the host's frames.
+pub mod embed;
 pub mod geometry;
 /// Every struct, binding and constant that crosses to the GPU: the single source of truth that
 /// `build.rs` turns into `layout.glsl` (see the file's header).
 pub mod layout;
+pub mod plot;
 pub mod scene;
 pub mod gpu;
 pub mod reference;
 pub mod render;
+/// `strahl view`: a live window onto a progressive render (the `viewer` cargo feature).
+#[cfg(feature = "viewer")]
+pub mod view;
+pub mod robust;
 
 pub use error::{Error, Result};

@@ -64,7 +64,7 @@ fn renders_spheres5_to_a_recognisable_png_and_exr() {
     assert!(right[1] > 1.3 * right[0], "right wall green: {right:?}");
 
     let exr = dir.join("spheres5.exr");
-    let out = strahl(&["render", &scene("spheres5"), "-o", exr.to_str().unwrap(), "--width", "16", "--height", "12", "--frames", "1", "--accel", "linear"]);
+    let out = strahl(&["render", &scene("spheres5"), "-o", exr.to_str().unwrap(), "--width", "16", "--height", "12", "--frames", "1", "--accel", "linear", "--bounces", "1"]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let img = image::open(&exr).unwrap().to_rgb32f();
     assert_eq!(img.dimensions(), (16, 12));
@@ -106,6 +106,11 @@ fn bad_input_gives_one_error_line_and_no_output_file() {
     assert_clean_failure(&strahl(&["render", &scene("cube"), "-o", o, "--device", "99"]), "--device 99");
     assert_clean_failure(&strahl(&["render", &scene("cube"), "-o", o, "--camera", "5"]), "camera");
     assert_clean_failure(&strahl(&["render", &scene("spheres5"), "-o", o, "--nodes", "uniform", "--width", "8", "--height", "8", "--frames", "1"]), "uniform");
+    // On lavapipe, a linear scan that would run past the driver's loop limit is refused, not truncated.
+    let lavapipe = String::from_utf8_lossy(&strahl(&["info"]).stdout).contains("llvmpipe");
+    if lavapipe {
+        assert_clean_failure(&strahl(&["render", &scene("spheres5"), "-o", o, "--accel", "linear", "--width", "8", "--height", "8", "--frames", "1"]), "65535");
+    }
     // Drop the files the inputs above were written to; nothing else may remain.
     for f in ["bad.gltf", "draco.gltf", "nan.toml"] {
         std::fs::remove_file(dir.join(f)).unwrap();

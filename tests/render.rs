@@ -95,6 +95,9 @@ fn ray_counts_are_exact() {
     // the light is straight above), one bounce ray that escapes. Exactly 3 rays per sample.
     let scene = lit_floor(strahl::scene::PunctualLight::Point { position: glam::Vec3::new(0.0, 2.0, 0.0), intensity: glam::Vec3::ONE }, 0.5);
     let mut r = Renderer::new(&ctx, SceneData::build(&scene, &BihParams::default()).unwrap()).unwrap();
+    // The über-pipeline casts every ray the estimator defines; the specialised default may skip
+    // a final bounce ray that cannot reach an emitter (tests/effects.rs covers that).
+    r.set_effect_mode(strahl::scene::effects::EffectMode::All);
     for bounces in [1, 3] {
         let (_, stats) = r.render(&settings(&scene, bounces, 3), |_| {}).unwrap();
         assert_eq!(stats.rays, RayTotals { camera: n, bounce: n, shadow: n }, "bounces {bounces}");

@@ -21,7 +21,8 @@ fn render_and_teardown_are_validation_clean() {
     let data = SceneData::build(&scene, &BihParams::default()).unwrap();
     let mut renderer = Renderer::new(&ctx, data).unwrap();
     for (accel, nodes) in [(Accel::Bih, NodeMemory::Storage), (Accel::Bih, NodeMemory::Uniform), (Accel::Linear, NodeMemory::Storage)] {
-        let s = RenderSettings { width: 16, height: 12, frames: 2, bounces: 5, seed: 1, accel, nodes, camera, tile: (8, 8) };
+        // Two bounces keep the linear scan under lavapipe's 65535 loop iterations per invocation.
+        let s = RenderSettings { width: 16, height: 12, frames: 2, bounces: 2, seed: 1, accel, nodes, camera, tile: (8, 8) };
         renderer.render(&s, |_| {}).unwrap();
     }
     drop(renderer);

@@ -11,7 +11,8 @@
 use glam::Vec3;
 
 use super::BihNode;
-use crate::geometry::{intersect_triangle, Aabb, Ray, TriangleHit};
+use crate::geometry::{intersect_triangle, widen_down, widen_up, Aabb, Ray, TriangleHit};
+use crate::robust::Robustness;
 
 /// What one traversal did, for statistics and tests.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -79,16 +80,33 @@ impl Stack {
 /// below `ray.tmin` (e.g. `f32::NEG_INFINITY`) ends the traversal, for any-hit queries.
 ///
 /// `max_depth` is the tree's build parameter: the stack size the GPU has.
+/// Uses the default (robust) slab margin; [`traverse_with`] takes it as an argument.
 pub fn traverse(
     nodes: &[BihNode],
     root: u32,
     bounds: &Aabb,
     ray: &Ray,
     max_depth: u32,
+    leaf: impl FnMut(u32, u32, f32) -> f32,
+) -> TraversalStats {
+    traverse_with(nodes, root, bounds, ray, max_depth, Robustness::default().slab_margin, leaf)
+}
+
+/// [`traverse`] with the slab margin chosen: with `margin`, the root box clip and every clip
+/// plane distance are widened conservatively (Ize 2013, see `crate::robust::SLAB_MARGIN`): the
+/// near child's exit grows, the far child's entry shrinks, so a rounding error in a plane
+/// distance can never cull a child the ray really enters.
+pub fn traverse_with(
+    nodes: &[BihNode],
+    root: u32,
+    bounds: &Aabb,
+    ray: &Ray,
+    max_depth: u32,
+    margin: bool,
     mut leaf: impl FnMut(u32, u32, f32) -> f32,
 ) -> TraversalStats {
     let mut stats = TraversalStats::default();
-    let Some((mut tnear, mut tfar)) = bounds.clip(ray) else {
+    let Some((mut tnear, mut tfar)) = bounds.clip_with(ray, margin) else {
         return stats;
     };
     let origin = ray.origin;
@@ -112,14 +130,26 @@ pub fn traverse(
             // argument: Rust's f32::min/max ignore a NaN and GLSL's min(x, y) = y < x ? y : x
             // then returns x too, so a NaN plane leaves the interval unclipped on both sides
             // (conservative: the ray lies in the plane, on the boundary of both children).
-            let t_left = (node.left_max - origin[axis]) * inv[axis];
-            let t_right = (node.right_min - origin[axis]) * inv[axis];
+            let mut t_left = (node.left_max - origin[axis]) * inv[axis];
+            let mut t_right = (node.right_min - origin[axis]) * inv[axis];
             let left = node.left_child();
             let right = left + 1;
+            let positive = inv[axis] >= 0.0;
+            if margin {
+                // The near plane bounds the near child's exit (grow it), the far plane the far
+                // child's entry (shrink it). NaN stays NaN and is ignored by min/max below.
+                if positive {
+                    t_left = widen_up(t_left);
+                    t_right = widen_down(t_right);
+                } else {
+                    t_right = widen_up(t_right);
+                    t_left = widen_down(t_left);
+                }
+            }
             // The sign of inv, not of the direction: a -0.0 component has inv = -inf and the
             // ray then travels (infinitely slowly) towards -axis, which is what the plane
             // distances above assume.
-            let (near, near_lo, near_hi, far, far_lo, far_hi) = if inv[axis] >= 0.0 {
+            let (near, near_lo, near_hi, far, far_lo, far_hi) = if positive {
                 (left, tnear, tfar.min(t_left), right, tnear.max(t_right), tfar)
             } else {
                 (right, tnear, tfar.min(t_right), left, tnear.max(t_left), tfar)

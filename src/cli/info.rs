@@ -30,6 +30,7 @@ pub fn run(args: InfoArgs) -> Result<(), strahl::Error> {
         println!("\n{}:\n{}", path.display(), scene.stats());
         let data = SceneData::build(&scene, &args.bih.params())?;
         println!("{}", data.report);
+        println!("{}", strahl::scene::effects::Effects::of(&data));
     }
     Ok(())
 }

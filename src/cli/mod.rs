@@ -2,8 +2,12 @@
 //!
 //! Every command returns `strahl::Error`; `main` prints it as one line and exits non-zero.
 
+mod bench;
 mod info;
 mod render;
+mod selftest;
+#[cfg(feature = "viewer")]
+mod view;
 
 use clap::{Parser, Subcommand};
 use strahl::bih::BihParams;
@@ -38,11 +42,23 @@ enum Command {
     Render(render::RenderArgs),
     /// List Vulkan devices and their limits; with a scene, print its statistics and BIH build.
     Info(info::InfoArgs),
+    /// Open a window onto a live progressive render of a scene (the `viewer` feature).
+    #[cfg(feature = "viewer")]
+    View(view::ViewArgs),
+    /// The seed's benchmark table (seconds for 200 frames per scene and setup), or with
+    /// --trace, trace-only throughput in Mrays/s.
+    Bench(bench::BenchArgs),
+    /// The hard-case suite (numerical robustness, HARD_CASES.md 1-24) on the CPU and this GPU.
+    Selftest(selftest::SelftestArgs),
 }
 
 pub fn run(cli: Cli) -> Result<(), strahl::Error> {
     match cli.command {
         Command::Render(args) => render::run(args),
         Command::Info(args) => info::run(args),
+        #[cfg(feature = "viewer")]
+        Command::View(args) => view::run(args),
+        Command::Bench(args) => bench::run(args),
+        Command::Selftest(args) => selftest::run(args),
     }
 }

@@ -5,6 +5,7 @@ use std::time::Instant;
 
 use strahl::gpu::{Context, ContextOptions};
 use strahl::render::{Accel, NodeMemory, RenderSettings, Renderer, SceneData};
+use strahl::scene::effects::EffectMode;
 use strahl::scene::Scene;
 
 use super::BihArgs;
@@ -43,6 +44,9 @@ pub struct RenderArgs {
     /// PNG exposure in stops: pixels are scaled by 2^exposure before the tone map.
     #[arg(long)]
     exposure: Option<f32>,
+    /// Effects compiled into the render kernel: `auto` only the scene's, `all` the über-kernel.
+    #[arg(long, value_enum, default_value_t = EffectMode::Auto)]
+    effects: EffectMode,
 }
 
 pub fn run(a: RenderArgs) -> Result<(), strahl::Error> {
@@ -66,6 +70,15 @@ pub fn run(a: RenderArgs) -> Result<(), strahl::Error> {
     log::info!("{}", data.report);
     let ctx = Context::new(&ContextOptions { device_index: a.device, validation: false })?;
     let mut renderer = Renderer::new(&ctx, data)?;
+    renderer.set_effect_mode(a.effects);
+    log::info!("effects: {}", renderer.effects().names().join(" "));
+    // A persistent pipeline cache makes the next run skip compilation; failing to open one only
+    // costs time, so it is a warning, not an error.
+    if let Some(dir) = strahl::gpu::pipeline_cache::default_dir() {
+        if let Err(e) = renderer.use_disk_cache(&dir) {
+            log::warn!("pipeline cache in {}: {e}", dir.display());
+        }
+    }
     let start = Instant::now();
     let mut bar: Option<indicatif::ProgressBar> = None;
     let (image, stats) = renderer.render(&settings, |done| {
@@ -85,8 +98,11 @@ pub fn run(a: RenderArgs) -> Result<(), strahl::Error> {
     image.write(&a.output, exposure)?;
     let gpu = stats.gpu_seconds.map(|g| format!(", GPU {g:.3} s")).unwrap_or_default();
     let dropped = if stats.non_finite_samples > 0 { format!(" ({} non-finite samples dropped)", stats.non_finite_samples) } else { String::new() };
+    // ms/frame at full precision: ci/effects-gain.sh compares the two effect modes with it.
+    let per_frame = stats.gpu_seconds.map(|g| format!(" (GPU {:.4} ms/frame)", g * 1e3 / frames as f64)).unwrap_or_default();
+    let effects = format!(", effects {}{per_frame}, pipelines {:.1} ms", a.effects.name(), renderer.pipeline_seconds() * 1e3);
     eprintln!(
-        "{}: {}x{}, {} frames, {} bounces, accel {} on {}: {:.3} s{gpu}{dropped}",
+        "{}: {}x{}, {} frames, {} bounces, accel {} on {}: {:.3} s{gpu}{effects}{dropped}",
         a.output.display(), settings.width, settings.height, frames, settings.bounces, a.accel.name(), ctx.info.name, stats.seconds
     );
     Ok(())

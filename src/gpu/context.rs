@@ -1,12 +1,12 @@
 //! The Vulkan context: instance, device, one compute queue and a gpu-allocator `Allocator`.
 //!
-//! [`Context::new`] creates all of it headless (no surface). Everything strahl creates is named
-//! through VK_EXT_debug_utils when present and destroyed in reverse order by `Drop`. The fields
-//! that a host engine would own (instance, device, queue, allocator) are kept behind an ownership
-//! flag so the renderer can later run on a host's device without destroying what it didn't create.
+//! [`Context::new`] creates all of it headless (no surface); [`Context::with_extensions`] adds
+//! instance and device extensions (the viewer's surface and swapchain). Everything strahl creates
+//! is named through VK_EXT_debug_utils when present and destroyed in reverse order by `Drop`.
+//! [`Context::from_raw`] runs strahl on a host engine's instance, device, queue and (optionally)
+//! allocator instead: ownership flags then keep `Drop` from destroying what strahl did not create.
 
 use std::ffi::{c_void, CStr, CString};
-use std::mem::ManuallyDrop;
 use std::sync::atomic::{AtomicU32, Ordering};
 use std::sync::{Arc, Mutex};
 
@@ -26,6 +26,51 @@ pub struct ContextOptions {
     pub validation: bool,
 }
 
+/// Extra extensions for a context strahl creates (e.g. a window's surface and swapchain).
+///
+/// Both lists are additive: strahl's own instance extensions (debug utils, portability
+/// enumeration, when present) are always enabled too. A missing extension is an error.
+#[derive(Clone, Debug, Default)]
+pub struct ContextExtensions {
+    /// Instance extensions, e.g. what `ash_window::enumerate_required_extensions` returns.
+    pub instance: Vec<&'static CStr>,
+    /// Device extensions, e.g. `ash::khr::swapchain::NAME`.
+    pub device: Vec<&'static CStr>,
+}
+
+/// A host engine's Vulkan objects, handed to [`Context::from_raw`].
+///
+/// strahl keeps clones of the handles and never destroys any of them: the host destroys its
+/// device and instance after dropping the [`Context`] (and every `Renderer` on it).
+pub struct RawContext {
+    /// The host's loader entry. strahl keeps a clone, which keeps libvulkan loaded.
+    pub entry: ash::Entry,
+    /// The host's instance (Vulkan 1.2 or newer).
+    pub instance: ash::Instance,
+    /// The physical device `device` was created on.
+    pub physical_device: vk::PhysicalDevice,
+    /// The host's device, created with at least [`crate::embed::required_features`] enabled.
+    pub device: ash::Device,
+    /// The features the host enabled on `device` (at least the required ones). strahl uses the
+    /// optional ones only when they are set here, e.g. f64 fallbacks only with `shader_float64`.
+    pub features: crate::embed::DeviceFeatures,
+    /// A queue family of `device` with compute support.
+    pub queue_family: u32,
+    /// A queue of `queue_family` that strahl submits its uploads to, and that the host submits
+    /// command buffers recorded by `Renderer::record` to.
+    pub queue: vk::Queue,
+    /// The host's allocator, shared: strahl allocates its buffers from it and frees them before
+    /// the context drops, but never drops the allocator itself. `None`: strahl creates and owns
+    /// an allocator of its own on the host's device.
+    pub allocator: Option<Arc<Mutex<Allocator>>>,
+    /// Whether the host enabled `VK_EXT_debug_utils` on `instance`. strahl then names its
+    /// objects and labels its passes.
+    pub debug_utils: bool,
+    /// Whether the host enabled the Khronos validation layer; with `debug_utils`, strahl then
+    /// registers a messenger of its own that counts messages ([`Context::validation_counter`]).
+    pub validation: bool,
+}
+
 /// What strahl needs to know about the chosen physical device.
 #[derive(Clone, Debug)]
 pub struct DeviceInfo {
@@ -41,6 +86,10 @@ pub struct DeviceInfo {
     pub timestamp_period_ns: f32,
     pub timestamp_valid_bits: u32,
     pub shader_float64: bool,
+    /// Loop iterations the driver allows one shader invocation before it ends the loop by
+    /// force: llvmpipe/lavapipe stops after 65535 iterations shared by all loops of a shader
+    /// (`LP_MAX_TGSI_LOOP_ITERATIONS` in Mesa's gallivm). `None`: no such limit known.
+    pub loop_iteration_limit: Option<u64>,
     pub device_local_bytes: u64,
 }
 
@@ -67,16 +116,32 @@ pub struct ValidationCounter {
     pub warnings: AtomicU32,
 }
 
+/// A Vulkan device, one compute queue and an allocator that strahl's renderers run on.
+///
+/// Created by strahl ([`Context::new`], [`Context::with_extensions`]), which then owns and
+/// destroys everything, or wrapped around a host's objects ([`Context::from_raw`]), which then
+/// destroys only what strahl itself created (its command pool, debug messenger and, when the host
+/// gave none, its allocator).
 pub struct Context {
     // Field order is not drop order: `Drop` tears down explicitly, in reverse creation order.
+    /// The loader entry; kept alive as long as the context.
     pub entry: ash::Entry,
+    /// The instance (strahl's own, or the host's).
     pub instance: ash::Instance,
+    /// The physical device the device was created on.
     pub physical_device: vk::PhysicalDevice,
+    /// The logical device.
     pub device: ash::Device,
+    /// The queue family of `queue`.
     pub queue_family: u32,
+    /// The compute queue strahl submits to.
     pub queue: vk::Queue,
+    /// Properties and limits of the physical device.
     pub info: DeviceInfo,
-    allocator: ManuallyDrop<Mutex<Allocator>>,
+    /// Always `Some` until `Drop`; taken there so an owned allocator drops before the device.
+    allocator: Option<Arc<Mutex<Allocator>>>,
+    /// Whether strahl created (and so drops) the allocator.
+    owns_allocator: bool,
     debug_instance: Option<ash::ext::debug_utils::Instance>,
     debug_device: Option<ash::ext::debug_utils::Device>,
     messenger: vk::DebugUtilsMessengerEXT,
@@ -97,7 +162,7 @@ fn validation_requested(options: &ContextOptions) -> bool {
     options.validation || std::env::var("STRAHL_VALIDATION").is_ok_and(|v| v != "0" && !v.is_empty())
 }
 
-fn create_instance(entry: &ash::Entry, validation: bool) -> Result<(ash::Instance, bool, bool)> {
+fn create_instance(entry: &ash::Entry, validation: bool, extra: &[&'static CStr]) -> Result<(ash::Instance, bool, bool)> {
     // SAFETY: plain queries on a loaded entry.
     let layers = unsafe { entry.enumerate_instance_layer_properties() }.vk("vkEnumerateInstanceLayerProperties")?;
     let has_validation = layers.iter().any(|l| l.layer_name_as_c_str() == Ok(VALIDATION_LAYER));
@@ -116,6 +181,14 @@ fn create_instance(entry: &ash::Entry, validation: bool) -> Result<(ash::Instanc
     let has_portability = extensions.iter().any(|e| e.extension_name_as_c_str() == Ok(ash::khr::portability_enumeration::NAME));
     if has_portability {
         ext_ptrs.push(ash::khr::portability_enumeration::NAME.as_ptr());
+    }
+    for &name in extra {
+        if !extensions.iter().any(|e| e.extension_name_as_c_str() == Ok(name)) {
+            return Err(Error::NoDevice(format!("the Vulkan instance lacks {}", name.to_string_lossy())));
+        }
+        if !ext_ptrs.contains(&name.as_ptr()) {
+            ext_ptrs.push(name.as_ptr());
+        }
     }
     let app = vk::ApplicationInfo::default()
         .application_name(c"strahl")
@@ -186,6 +259,7 @@ fn device_info(instance: &ash::Instance, pd: vk::PhysicalDevice) -> DeviceInfo {
         timestamp_period_ns: p.limits.timestamp_period,
         timestamp_valid_bits,
         shader_float64: features.shader_float64 == vk::TRUE,
+        loop_iteration_limit: (driver.driver_id == vk::DriverId::MESA_LLVMPIPE).then_some(65535),
         device_local_bytes,
     }
 }
@@ -193,7 +267,7 @@ fn device_info(instance: &ash::Instance, pd: vk::PhysicalDevice) -> DeviceInfo {
 /// Every Vulkan device the loader reports, in its order (the order `--device N` indexes).
 pub fn list_devices() -> Result<Vec<DeviceInfo>> {
     let entry = load_entry()?;
-    let (instance, _, _) = create_instance(&entry, false)?;
+    let (instance, _, _) = create_instance(&entry, false, &[])?;
     // SAFETY: the instance is destroyed after its last use below.
     let devices = unsafe { instance.enumerate_physical_devices() }.vk("vkEnumeratePhysicalDevices");
     let infos = devices.map(|ds| ds.into_iter().map(|pd| device_info(&instance, pd)).collect());
@@ -204,9 +278,15 @@ pub fn list_devices() -> Result<Vec<DeviceInfo>> {
 impl Context {
     /// Creates a headless context on the chosen device.
     pub fn new(options: &ContextOptions) -> Result<Context> {
+        Context::with_extensions(options, &ContextExtensions::default())
+    }
+
+    /// Creates a context as [`Context::new`] does, with `extensions` enabled on top of strahl's
+    /// own (the viewer passes its surface and swapchain extensions here).
+    pub fn with_extensions(options: &ContextOptions, extensions: &ContextExtensions) -> Result<Context> {
         let entry = load_entry()?;
         let validation = validation_requested(options);
-        let (instance, validation, debug_utils) = create_instance(&entry, validation)?;
+        let (instance, validation, debug_utils) = create_instance(&entry, validation, &extensions.instance)?;
         // From here on, a failure must destroy what was created: `Partial` does that on drop.
         let mut partial = Partial { instance: Some(instance.clone()), device: None, debug: None };
 
@@ -216,22 +296,8 @@ impl Context {
         if debug_utils {
             let di = ash::ext::debug_utils::Instance::new(&entry, &instance);
             if validation {
-                let c = Arc::new(ValidationCounter::default());
-                let info = vk::DebugUtilsMessengerCreateInfoEXT::default()
-                    .message_severity(
-                        vk::DebugUtilsMessageSeverityFlagsEXT::ERROR
-                            | vk::DebugUtilsMessageSeverityFlagsEXT::WARNING
-                            | vk::DebugUtilsMessageSeverityFlagsEXT::INFO,
-                    )
-                    .message_type(
-                        vk::DebugUtilsMessageTypeFlagsEXT::GENERAL
-                            | vk::DebugUtilsMessageTypeFlagsEXT::VALIDATION
-                            | vk::DebugUtilsMessageTypeFlagsEXT::PERFORMANCE,
-                    )
-                    .pfn_user_callback(Some(debug_callback))
-                    .user_data(Arc::as_ptr(&c) as *mut c_void);
-                // SAFETY: the counter outlives the messenger (both are torn down in Drop, messenger first).
-                messenger = unsafe { di.create_debug_utils_messenger(&info, None) }.vk("vkCreateDebugUtilsMessengerEXT")?;
+                let (m, c) = create_messenger(&di)?;
+                messenger = m;
                 partial.debug = Some((di.clone(), messenger));
                 counter = Some(c);
             }
@@ -265,36 +331,33 @@ impl Context {
             .ok_or_else(|| Error::NoDevice(format!("{} has no compute queue", info.name)))? as u32;
 
         let required = required_features(&instance, physical_device, &info)?;
+        let available = unsafe { instance.enumerate_device_extension_properties(physical_device) }.vk("vkEnumerateDeviceExtensionProperties")?;
+        for &name in &extensions.device {
+            if !available.iter().any(|e| e.extension_name_as_c_str() == Ok(name)) {
+                return Err(Error::NoDevice(format!("{} lacks {}", info.name, name.to_string_lossy())));
+            }
+        }
+        let device_ext_ptrs: Vec<*const i8> = extensions.device.iter().map(|n| n.as_ptr()).collect();
         let priorities = [1.0f32];
         let queue_info = [vk::DeviceQueueCreateInfo::default().queue_family_index(queue_family).queue_priorities(&priorities)];
         let mut features12 = vk::PhysicalDeviceVulkan12Features::default()
             .scalar_block_layout(true)
             .host_query_reset(required.host_query_reset);
-        let features = vk::PhysicalDeviceFeatures::default().shader_float64(info.shader_float64).pipeline_statistics_query(required.pipeline_statistics);
+        let features = vk::PhysicalDeviceFeatures::default()
+            .shader_float64(info.shader_float64)
+            .pipeline_statistics_query(required.pipeline_statistics)
+            .shader_storage_image_write_without_format(required.storage_image_write_without_format);
         let device_info_ci = vk::DeviceCreateInfo::default()
             .queue_create_infos(&queue_info)
+            .enabled_extension_names(&device_ext_ptrs)
             .enabled_features(&features)
             .push_next(&mut features12);
         let device = unsafe { instance.create_device(physical_device, &device_info_ci, None) }.vk("vkCreateDevice")?;
         partial.device = Some(device.clone());
         let queue = unsafe { device.get_device_queue(queue_family, 0) };
 
-        let mut debug_settings = gpu_allocator::AllocatorDebugSettings::default();
-        debug_settings.log_leaks_on_shutdown = true;
-        let allocator = Allocator::new(&AllocatorCreateDesc {
-            instance: instance.clone(),
-            device: device.clone(),
-            physical_device,
-            debug_settings,
-            buffer_device_address: false,
-            allocation_sizes: Default::default(),
-        })
-        .map_err(|e| Error::Allocation { name: "allocator".into(), message: e.to_string() })?;
-
-        let pool_info = vk::CommandPoolCreateInfo::default()
-            .queue_family_index(queue_family)
-            .flags(vk::CommandPoolCreateFlags::RESET_COMMAND_BUFFER);
-        let command_pool = unsafe { device.create_command_pool(&pool_info, None) }.vk("vkCreateCommandPool")?;
+        let allocator = create_allocator(&instance, &device, physical_device)?;
+        let command_pool = create_command_pool(&device, queue_family)?;
 
         std::mem::forget(partial);
         let debug_device = debug_instance.as_ref().map(|_| ash::ext::debug_utils::Device::new(&instance, &device));
@@ -306,7 +369,8 @@ impl Context {
             queue_family,
             queue,
             info,
-            allocator: ManuallyDrop::new(Mutex::new(allocator)),
+            allocator: Some(Arc::new(Mutex::new(allocator))),
+            owns_allocator: true,
             debug_instance,
             debug_device,
             messenger,
@@ -317,6 +381,107 @@ impl Context {
         ctx.name(ctx.command_pool, "strahl command pool");
         ctx.name(ctx.queue, "strahl compute queue");
         Ok(ctx)
+    }
+
+    /// Wraps a host engine's instance, device, queue and (optionally) allocator.
+    ///
+    /// strahl creates only a command pool (for its uploads), a debug messenger (when
+    /// `raw.validation && raw.debug_utils`) and, when `raw.allocator` is `None`, an allocator;
+    /// dropping the context destroys exactly those. The host's objects stay the host's.
+    ///
+    /// # Errors
+    /// [`Error::NoDevice`] when the physical device is older than Vulkan 1.2 or lacks a feature
+    /// of [`crate::embed::required_features`]; Vulkan errors of strahl's own object creation.
+    ///
+    /// # Safety
+    /// - Every handle in `raw` must be valid, and `device` must have been created from
+    ///   `instance` on `physical_device` with (at least) the features `raw.features` says
+    ///   enabled (strahl can query what the device supports, not what the host enabled).
+    /// - `queue` must be a queue of `queue_family` on `device`, and that family must support
+    ///   compute. Vulkan requires queue submissions to be externally synchronised: while strahl
+    ///   submits (in `Renderer::new`, `render`, `trace`, uploads and scene updates), no other
+    ///   thread may submit to `queue`.
+    /// - `raw.debug_utils` may be true only if `VK_EXT_debug_utils` is enabled on `instance`.
+    /// - A shared `raw.allocator` must have been created for this same instance, device and
+    ///   physical device.
+    /// - The host must keep `instance` and `device` alive until this context (and every renderer
+    ///   on it) has been dropped, and destroy them itself afterwards.
+    pub unsafe fn from_raw(raw: RawContext) -> Result<Context> {
+        let RawContext { entry, instance, physical_device, device, features, queue_family, queue, allocator, debug_utils, validation } = raw;
+        let mut info = device_info(&instance, physical_device);
+        // What the device supports is not what the host enabled: only enabled features count.
+        info.shader_float64 = features.shader_float64;
+        if !crate::embed::required_features().is_subset_of(&features) {
+            return Err(Error::NoDevice(format!("the host's device lacks features strahl needs: {:?} are required, {features:?} are enabled",
+                crate::embed::required_features())));
+        }
+        if info.api_version < vk::API_VERSION_1_2 {
+            return Err(Error::NoDevice(format!("{} supports Vulkan {}.{}; strahl needs 1.2", info.name,
+                vk::api_version_major(info.api_version), vk::api_version_minor(info.api_version))));
+        }
+        required_features(&instance, physical_device, &info)?;
+        let families = unsafe { instance.get_physical_device_queue_family_properties(physical_device) };
+        let compute = families.get(queue_family as usize).is_some_and(|f| f.queue_flags.contains(vk::QueueFlags::COMPUTE));
+        if !compute {
+            return Err(Error::NoDevice(format!("queue family {queue_family} of {} has no compute support", info.name)));
+        }
+
+        let (allocator, owns_allocator) = match allocator {
+            Some(shared) => (shared, false),
+            None => (Arc::new(Mutex::new(create_allocator(&instance, &device, physical_device)?)), true),
+        };
+        let (debug_instance, debug_device) = if debug_utils {
+            (Some(ash::ext::debug_utils::Instance::new(&entry, &instance)), Some(ash::ext::debug_utils::Device::new(&instance, &device)))
+        } else {
+            (None, None)
+        };
+        let (messenger, counter) = match (&debug_instance, validation) {
+            (Some(di), true) => {
+                let (m, c) = create_messenger(di)?;
+                (m, Some(c))
+            }
+            _ => (vk::DebugUtilsMessengerEXT::null(), None),
+        };
+        let command_pool = match create_command_pool(&device, queue_family) {
+            Ok(p) => p,
+            Err(e) => {
+                if let Some(di) = &debug_instance {
+                    if messenger != vk::DebugUtilsMessengerEXT::null() {
+                        unsafe { di.destroy_debug_utils_messenger(messenger, None) };
+                    }
+                }
+                return Err(e);
+            }
+        };
+        let ctx = Context {
+            entry,
+            instance,
+            physical_device,
+            device,
+            queue_family,
+            queue,
+            info,
+            allocator: Some(allocator),
+            owns_allocator,
+            debug_instance,
+            debug_device,
+            messenger,
+            validation: counter,
+            command_pool,
+            owns_device: false,
+        };
+        ctx.name(ctx.command_pool, "strahl command pool (embedded)");
+        Ok(ctx)
+    }
+
+    /// Whether strahl created (and so destroys) the instance and device.
+    pub fn owns_device(&self) -> bool {
+        self.owns_device
+    }
+
+    /// Whether strahl created (and so drops) the allocator; false for a host-shared allocator.
+    pub fn owns_allocator(&self) -> bool {
+        self.owns_allocator
     }
 
     /// Names a Vulkan object for validation messages, RenderDoc and Nsight (no-op without debug utils).
@@ -337,14 +502,17 @@ impl Context {
         }
     }
 
+    /// Closes the innermost label region opened by [`Context::begin_label`] on `cmd`.
     pub fn end_label(&self, cmd: vk::CommandBuffer) {
         if let Some(d) = &self.debug_device {
             unsafe { d.cmd_end_debug_utils_label(cmd) };
         }
     }
 
+    /// Locks the allocator (strahl's own or the host's shared one).
     pub fn allocator(&self) -> std::sync::MutexGuard<'_, Allocator> {
-        self.allocator.lock().unwrap_or_else(|e| e.into_inner())
+        let allocator = self.allocator.as_ref().expect("the allocator lives until Drop");
+        allocator.lock().unwrap_or_else(|e| e.into_inner())
     }
 
     /// Validation messages so far as (errors, warnings), or `None` when the layer is not enabled.
@@ -403,6 +571,50 @@ impl Context {
 struct RequiredFeatures {
     host_query_reset: bool,
     pipeline_statistics: bool,
+    storage_image_write_without_format: bool,
+}
+
+/// The allocator strahl creates when the host gives none (leaks are logged by name on drop).
+fn create_allocator(instance: &ash::Instance, device: &ash::Device, physical_device: vk::PhysicalDevice) -> Result<Allocator> {
+    let mut debug_settings = gpu_allocator::AllocatorDebugSettings::default();
+    debug_settings.log_leaks_on_shutdown = true;
+    Allocator::new(&AllocatorCreateDesc {
+        instance: instance.clone(),
+        device: device.clone(),
+        physical_device,
+        debug_settings,
+        buffer_device_address: false,
+        allocation_sizes: Default::default(),
+    })
+    .map_err(|e| Error::Allocation { name: "allocator".into(), message: e.to_string() })
+}
+
+fn create_command_pool(device: &ash::Device, queue_family: u32) -> Result<vk::CommandPool> {
+    let pool_info = vk::CommandPoolCreateInfo::default()
+        .queue_family_index(queue_family)
+        .flags(vk::CommandPoolCreateFlags::RESET_COMMAND_BUFFER);
+    unsafe { device.create_command_pool(&pool_info, None) }.vk("vkCreateCommandPool")
+}
+
+/// A messenger that counts validation errors and warnings into a fresh counter.
+fn create_messenger(di: &ash::ext::debug_utils::Instance) -> Result<(vk::DebugUtilsMessengerEXT, Arc<ValidationCounter>)> {
+    let c = Arc::new(ValidationCounter::default());
+    let info = vk::DebugUtilsMessengerCreateInfoEXT::default()
+        .message_severity(
+            vk::DebugUtilsMessageSeverityFlagsEXT::ERROR
+                | vk::DebugUtilsMessageSeverityFlagsEXT::WARNING
+                | vk::DebugUtilsMessageSeverityFlagsEXT::INFO,
+        )
+        .message_type(
+            vk::DebugUtilsMessageTypeFlagsEXT::GENERAL
+                | vk::DebugUtilsMessageTypeFlagsEXT::VALIDATION
+                | vk::DebugUtilsMessageTypeFlagsEXT::PERFORMANCE,
+        )
+        .pfn_user_callback(Some(debug_callback))
+        .user_data(Arc::as_ptr(&c) as *mut c_void);
+    // SAFETY: the counter outlives the messenger (both are torn down in Drop, messenger first).
+    let messenger = unsafe { di.create_debug_utils_messenger(&info, None) }.vk("vkCreateDebugUtilsMessengerEXT")?;
+    Ok((messenger, c))
 }
 
 fn required_features(instance: &ash::Instance, pd: vk::PhysicalDevice, info: &DeviceInfo) -> Result<RequiredFeatures> {
@@ -410,10 +622,15 @@ fn required_features(instance: &ash::Instance, pd: vk::PhysicalDevice, info: &De
     let mut f2 = vk::PhysicalDeviceFeatures2::default().push_next(&mut f12);
     unsafe { instance.get_physical_device_features2(pd, &mut f2) };
     let pipeline_statistics = f2.features.pipeline_statistics_query == vk::TRUE;
+    let storage_image_write_without_format = f2.features.shader_storage_image_write_without_format == vk::TRUE;
     if f12.scalar_block_layout != vk::TRUE {
         return Err(Error::NoDevice(format!("{} lacks scalarBlockLayout, which strahl's buffer layouts need", info.name)));
     }
-    Ok(RequiredFeatures { host_query_reset: f12.host_query_reset == vk::TRUE, pipeline_statistics })
+    Ok(RequiredFeatures {
+        host_query_reset: f12.host_query_reset == vk::TRUE,
+        pipeline_statistics,
+        storage_image_write_without_format,
+    })
 }
 
 /// Destroys a half-built context when `Context::new` fails part way.
@@ -444,8 +661,9 @@ impl Drop for Context {
         unsafe {
             let _ = self.device.device_wait_idle();
             self.device.destroy_command_pool(self.command_pool, None);
-            // The allocator frees its memory blocks (and logs any leaked allocation by name).
-            ManuallyDrop::drop(&mut self.allocator);
+            // An owned allocator frees its memory blocks here (and logs any leaked allocation by
+            // name); a host-shared one only loses strahl's reference.
+            drop(self.allocator.take());
             if self.owns_device {
                 self.device.destroy_device(None);
             }

@@ -68,6 +68,14 @@ impl Layouts {
 
 /// A compute pipeline built from embedded SPIR-V with `(constant id, value)` specializations.
 pub fn compute_pipeline(ctx: &Context, layouts: &Layouts, name: &str, spirv: &[u8], specialization: &[(u32, u32)]) -> Result<vk::Pipeline> {
+    compute_pipeline_cached(ctx, layouts, name, spirv, specialization, vk::PipelineCache::null())
+}
+
+/// [`compute_pipeline`] through a `VkPipelineCache` (null: none), so a pipeline the driver has
+/// compiled before, in this run or a saved one (`super::pipeline_cache`), is not compiled again.
+pub fn compute_pipeline_cached(
+    ctx: &Context, layouts: &Layouts, name: &str, spirv: &[u8], specialization: &[(u32, u32)], cache: vk::PipelineCache,
+) -> Result<vk::Pipeline> {
     let code = ash::util::read_spv(&mut Cursor::new(spirv)).map_err(|e| Error::Invalid(format!("embedded SPIR-V of {name}: {e}")))?;
     let module = unsafe { ctx.device.create_shader_module(&vk::ShaderModuleCreateInfo::default().code(&code), None) }.vk("vkCreateShaderModule")?;
     ctx.name(module, name);
@@ -84,7 +92,7 @@ pub fn compute_pipeline(ctx: &Context, layouts: &Layouts, name: &str, spirv: &[u
         .name(c"main")
         .specialization_info(&spec);
     let info = [vk::ComputePipelineCreateInfo::default().stage(stage).layout(layouts.pipeline)];
-    let result = unsafe { ctx.device.create_compute_pipelines(vk::PipelineCache::null(), &info, None) };
+    let result = unsafe { ctx.device.create_compute_pipelines(cache, &info, None) };
     unsafe { ctx.device.destroy_shader_module(module, None) };
     let pipeline = result.map_err(|(_, e)| Error::Vulkan { what: "vkCreateComputePipelines", result: e })?[0];
     ctx.name(pipeline, name);

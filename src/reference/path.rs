@@ -5,13 +5,16 @@ use rayon::prelude::*;
 use std::f32::consts::PI;
 
 use super::sampling::*;
-use super::trace::{trace_scene, RefHit};
+use super::trace::{trace_scene_with, RefHit};
+use crate::robust::{gamma, offset_ray_origin, RayOffset, Robustness};
 use crate::geometry::Ray;
 use crate::layout::{instance_flag, light, limits, material, FrameParams, GpuTexture};
 use crate::render::{Accel, Image, SceneData};
 
 struct Surface {
     position: Vec3,
+    /// Absolute error bound of `position` per axis (error-bound ray offsets only).
+    position_error: Vec3,
     geometric_normal: Vec3,
     shading_normal: Vec3,
     front_face: bool,
@@ -56,7 +59,7 @@ fn sample_texture(data: &SceneData, index: u32, uv: Vec2) -> Vec3 {
     c00.lerp(c10, f.x).lerp(c01.lerp(c11, f.x), f.y)
 }
 
-fn surface_at(data: &SceneData, hit: &RefHit, origin: Vec3, direction: Vec3) -> Surface {
+fn surface_at(data: &SceneData, hit: &RefHit, origin: Vec3, direction: Vec3, offset: RayOffset) -> Surface {
     let inst = &data.instances[hit.instance as usize];
     let w2o = rows([inst.world_to_object_0, inst.world_to_object_1, inst.world_to_object_2]);
     let tp = &data.triangle_positions[hit.triangle as usize];
@@ -86,8 +89,22 @@ fn surface_at(data: &SceneData, hit: &RefHit, origin: Vec3, direction: Vec3) -> 
         let uv = w * Vec2::from(a.uv) + hit.u * Vec2::from(b.uv) + hit.v * Vec2::from(c.uv);
         base_color *= sample_texture(data, mat.base_color_texture, uv);
     }
+    let (mut position, mut position_error) = (origin + hit.t * direction, Vec3::ZERO);
+    if offset == RayOffset::ErrorBound {
+        // pbrt-v4: the barycentric point with its bound γ(7)·Σ|bᵢpᵢ|, then through the transform.
+        let o2w = rows([inst.object_to_world_0, inst.object_to_world_1, inst.object_to_world_2]);
+        let bw = 1.0 - hit.u - hit.v;
+        let po = bw * p0 + hit.u * p1 + hit.v * p2;
+        let eo = gamma(7) * ((bw * p0).abs() + (hit.u * p1).abs() + (hit.v * p2).abs());
+        position = transform_point(&o2w, po);
+        for i in 0..3 {
+            let m = o2w[i].truncate().abs();
+            position_error[i] = gamma(3) * (m.dot(po.abs()) + o2w[i].w.abs()) + (1.0 + gamma(3)) * m.dot(eo);
+        }
+    }
     Surface {
-        position: origin + hit.t * direction,
+        position,
+        position_error,
         geometric_normal: ng,
         shading_normal: ns,
         front_face,
@@ -105,13 +122,20 @@ pub struct PathTracer<'a> {
     pub accel: Accel,
 }
 
+/// The robustness knobs a CPU render uses (the GPU's `Variant::robustness`).
+type Knobs<'r> = &'r Robustness;
+
 impl PathTracer<'_> {
-    fn offset(&self, s: &Surface, side: f32) -> Vec3 {
-        s.position + side * self.params.ray_epsilon * s.geometric_normal
+    fn offset(&self, s: &Surface, side: f32, r: Knobs) -> Vec3 {
+        match r.ray_offset {
+            RayOffset::None => s.position,
+            RayOffset::Fixed => s.position + side * self.params.ray_epsilon * s.geometric_normal,
+            RayOffset::ErrorBound => offset_ray_origin(s.position, s.position_error, s.geometric_normal, side),
+        }
     }
 
-    fn occluded(&self, origin: Vec3, direction: Vec3, tmax: f32) -> bool {
-        trace_scene(self.data, &Ray { origin, direction, tmin: 0.0, tmax }, self.accel, true).0.is_some()
+    fn occluded(&self, origin: Vec3, direction: Vec3, tmax: f32, r: Knobs) -> bool {
+        trace_scene_with(self.data, &Ray { origin, direction, tmin: 0.0, tmax }, self.accel, true, r).0.is_some()
     }
 
     fn choose_light(&self, u: f32) -> usize {
@@ -123,14 +147,14 @@ impl PathTracer<'_> {
         area_pdf * dist * dist / cos_light.max(1e-12)
     }
 
-    fn direct_light(&self, s: &Surface, rng: &mut u32) -> Vec3 {
+    fn direct_light(&self, s: &Surface, rng: &mut u32, r: Knobs) -> Vec3 {
         if self.data.lights.is_empty() {
             return Vec3::ZERO;
         }
         let l = &self.data.lights[self.choose_light(rng_next(rng))];
         let u1 = rng_next(rng);
         let u2 = rng_next(rng);
-        let origin = self.offset(s, 1.0);
+        let origin = self.offset(s, 1.0, r);
         let f = s.base_color / PI;
         if l.kind == light::TRIANGLE {
             let inst = &self.data.instances[l.instance as usize];
@@ -138,7 +162,8 @@ impl PathTracer<'_> {
             let tp = &self.data.triangle_positions[l.triangle as usize];
             let (p0, p1, p2) = (Vec3::from(tp.p0), Vec3::from(tp.p1), Vec3::from(tp.p2));
             let (b1, b2) = sample_triangle(u1, u2);
-            let p = transform_point(&o2w, (1.0 - b1 - b2) * p0 + b1 * p1 + b2 * p2);
+            let p_obj = (1.0 - b1 - b2) * p0 + b1 * p1 + b2 * p2;
+            let p = transform_point(&o2w, p_obj);
             let nl = transform_vector(&o2w, p1 - p0).cross(transform_vector(&o2w, p2 - p0)).normalize();
             let to_light = p - origin;
             let dist = to_light.length();
@@ -148,7 +173,21 @@ impl PathTracer<'_> {
             if cos_surface <= 0.0 || s.geometric_normal.dot(wi) <= 0.0 || cos_light <= 0.0 {
                 return Vec3::ZERO;
             }
-            if self.occluded(origin, wi, dist * (1.0 - 1e-4)) {
+            let blocked = if r.ray_offset == RayOffset::ErrorBound {
+                // pbrt-v4 SpawnRayTo: offset the light point by its own error bound too.
+                let e_obj = gamma(7) * (((1.0 - b1 - b2) * p0).abs() + (b1 * p1).abs() + (b2 * p2).abs());
+                let mut e_w = Vec3::ZERO;
+                for i in 0..3 {
+                    let m = o2w[i].truncate().abs();
+                    e_w[i] = gamma(3) * (m.dot(p_obj.abs()) + o2w[i].w.abs()) + (1.0 + gamma(3)) * m.dot(e_obj);
+                }
+                let side = if nl.dot(origin - p) >= 0.0 { 1.0 } else { -1.0 };
+                let target = offset_ray_origin(p, e_w, nl, side);
+                self.occluded(origin, target - origin, 1.0 - 1e-4, r)
+            } else {
+                self.occluded(origin, wi, dist * (1.0 - 1e-4), r)
+            };
+            if blocked {
                 return Vec3::ZERO;
             }
             let emission = Vec3::from(self.data.materials[self.data.triangles[l.triangle as usize].material as usize].emission);
@@ -164,26 +203,31 @@ impl PathTracer<'_> {
             (-Vec3::from(l.vector), f32::INFINITY, Vec3::from(l.power))
         };
         let cos_surface = s.shading_normal.dot(wi);
-        if cos_surface <= 0.0 || s.geometric_normal.dot(wi) <= 0.0 || self.occluded(origin, wi, tmax) {
+        if cos_surface <= 0.0 || s.geometric_normal.dot(wi) <= 0.0 || self.occluded(origin, wi, tmax, r) {
             return Vec3::ZERO;
         }
         f * radiance * cos_surface / l.select_pdf
     }
 
     /// One path sample, as `trace_path` in `glsl/path.glsl`.
-    pub fn trace_path(&self, mut origin: Vec3, mut direction: Vec3, rng: &mut u32) -> Vec3 {
+    pub fn trace_path(&self, origin: Vec3, direction: Vec3, rng: &mut u32) -> Vec3 {
+        self.trace_path_with(origin, direction, rng, &Robustness::default())
+    }
+
+    /// [`PathTracer::trace_path`] with the robustness knobs `r`.
+    pub fn trace_path_with(&self, mut origin: Vec3, mut direction: Vec3, rng: &mut u32, r: Knobs) -> Vec3 {
         let mut radiance = Vec3::ZERO;
         let mut throughput = Vec3::ONE;
         let mut specular = true;
         let mut bsdf_pdf = 0.0;
         let mut depth = 0;
         loop {
-            let (hit, _) = trace_scene(self.data, &Ray { origin, direction, tmin: 0.0, tmax: f32::INFINITY }, self.accel, false);
+            let (hit, _) = trace_scene_with(self.data, &Ray { origin, direction, tmin: 0.0, tmax: f32::INFINITY }, self.accel, false, r);
             let Some(hit) = hit else {
                 radiance += throughput * Vec3::from(self.params.environment);
                 break;
             };
-            let s = surface_at(self.data, &hit, origin, direction);
+            let s = surface_at(self.data, &hit, origin, direction, r.ray_offset);
             if s.emission != Vec3::ZERO {
                 let mut weight = 1.0;
                 if !specular {
@@ -198,7 +242,7 @@ impl PathTracer<'_> {
             }
             let d = direction.normalize();
             if s.kind == material::DIFFUSE {
-                radiance += throughput * self.direct_light(&s, rng);
+                radiance += throughput * self.direct_light(&s, rng, r);
                 let u1 = rng_next(rng);
                 let u2 = rng_next(rng);
                 let wi = sample_cosine(s.shading_normal, u1, u2);
@@ -208,12 +252,12 @@ impl PathTracer<'_> {
                 throughput *= s.base_color;
                 bsdf_pdf = wi.dot(s.shading_normal) / PI;
                 specular = false;
-                origin = self.offset(&s, 1.0);
+                origin = self.offset(&s, 1.0, r);
                 direction = wi;
             } else if s.kind == material::MIRROR {
                 throughput *= s.base_color;
                 specular = true;
-                origin = self.offset(&s, 1.0);
+                origin = self.offset(&s, 1.0, r);
                 direction = d - 2.0 * d.dot(s.shading_normal) * s.shading_normal;
                 if direction.dot(s.geometric_normal) <= 0.0 {
                     break;
@@ -225,10 +269,10 @@ impl PathTracer<'_> {
                 throughput *= s.base_color;
                 specular = true;
                 if rng_next(rng) < reflectance {
-                    origin = self.offset(&s, 1.0);
+                    origin = self.offset(&s, 1.0, r);
                     direction = d - 2.0 * d.dot(s.shading_normal) * s.shading_normal;
                 } else {
-                    origin = self.offset(&s, -1.0);
+                    origin = self.offset(&s, -1.0, r);
                     direction = (eta * d + (eta * cos_i - cos_t) * s.shading_normal).normalize();
                 }
             }
@@ -243,6 +287,11 @@ impl PathTracer<'_> {
     /// Renders `frames` frames as `render.comp` does (same pixel jitter and random streams),
     /// in parallel over rows; non-finite samples are dropped and counted.
     pub fn render(&self, frames: u32) -> (Image, u64) {
+        self.render_with(frames, &Robustness::default())
+    }
+
+    /// [`PathTracer::render`] with the robustness knobs `r`.
+    pub fn render_with(&self, frames: u32, r: Knobs) -> (Image, u64) {
         let (w, h) = (self.params.width, self.params.height);
         let p = &self.params;
         let rows: Vec<(Vec<Vec3>, u64)> = (0..h)
@@ -259,7 +308,7 @@ impl PathTracer<'_> {
                             let jy = rng_next(&mut rng);
                             let ndc = Vec2::new((x as f32 + jx) / w as f32, (y as f32 + jy) / h as f32) * 2.0 - 1.0;
                             let dir = Vec3::from(p.camera_forward) + ndc.x * Vec3::from(p.camera_right) - ndc.y * Vec3::from(p.camera_up);
-                            let l = self.trace_path(p.camera_origin.into(), dir, &mut rng);
+                            let l = self.trace_path_with(p.camera_origin.into(), dir, &mut rng, r);
                             if l.is_finite() { sum += l } else { bad += 1 }
                         }
                         sum / frames as f32

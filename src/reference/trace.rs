@@ -3,7 +3,8 @@
 use glam::{Vec3, Vec4};
 
 use crate::bih;
-use crate::geometry::{intersect_triangle, Aabb, Ray};
+use crate::geometry::{intersect_triangle_with, Aabb, Ray};
+use crate::robust::Robustness;
 use crate::render::{Accel, SceneData};
 
 /// A hit as the GPU's `Hit` reports it.
@@ -32,6 +33,7 @@ struct Query<'a> {
     data: &'a SceneData,
     accel: Accel,
     any: bool,
+    robust: Robustness,
     best: Option<RefHit>,
     work: u32,
 }
@@ -44,7 +46,7 @@ impl Query<'_> {
             let tri = mesh.first_triangle + i;
             let p = &self.data.triangle_positions[tri as usize];
             self.work += 1;
-            if let Some(h) = intersect_triangle(ray, p.p0.into(), p.p1.into(), p.p2.into(), tmax) {
+            if let Some(h) = intersect_triangle_with(&self.robust, ray, p.p0.into(), p.p1.into(), p.p2.into(), tmax) {
                 tmax = h.t;
                 self.best = Some(RefHit { t: h.t, triangle: tri, instance, u: h.u, v: h.v });
                 if self.any {
@@ -63,7 +65,8 @@ impl Query<'_> {
         if self.accel.face_bih() {
             let bounds = Aabb { min: mesh.bounds_min.into(), max: mesh.bounds_max.into() };
             let mut result = tmax;
-            let stats = bih::traverse(&self.data.nodes, mesh.root_node, &bounds, &ray, self.data.max_depth, |first, count, t| {
+            let margin = self.robust.slab_margin;
+            let stats = bih::traverse::traverse_with(&self.data.nodes, mesh.root_node, &bounds, &ray, self.data.max_depth, margin, |first, count, t| {
                 result = self.faces(instance, &ray, first, count, t);
                 result
             });
@@ -88,13 +91,24 @@ impl Query<'_> {
 
 /// The closest hit (or with `any`, the first hit found) of `ray` in `data`, traversing the levels
 /// `accel` selects, and the work done (nodes visited plus triangles tested).
+/// Uses the robust defaults ([`Robustness::default`]), as the GPU's default variant does.
 pub fn trace_scene(data: &SceneData, ray: &Ray, accel: Accel, any: bool) -> (Option<RefHit>, u32) {
-    let mut q = Query { data, accel, any, best: None, work: 0 };
-    if data.instances.is_empty() {
+    trace_scene_with(data, ray, accel, any, &Robustness::default())
+}
+
+/// `true` when every component of the ray's origin and direction is finite.
+pub fn ray_is_finite(ray: &Ray) -> bool {
+    ray.origin.is_finite() && ray.direction.is_finite()
+}
+
+/// [`trace_scene`] with the robustness knobs `r` (the GPU's `SPEC_WATERTIGHT` … constants).
+pub fn trace_scene_with(data: &SceneData, ray: &Ray, accel: Accel, any: bool, r: &Robustness) -> (Option<RefHit>, u32) {
+    let mut q = Query { data, accel, any, robust: *r, best: None, work: 0 };
+    if data.instances.is_empty() || (r.reject_non_finite && !ray_is_finite(ray)) {
         return (None, 0);
     }
     if accel.object_bih() {
-        let stats = bih::traverse(&data.nodes, data.object_root, &data.bounds, ray, data.max_depth, |first, count, t| q.objects(ray, first, count, t));
+        let stats = bih::traverse::traverse_with(&data.nodes, data.object_root, &data.bounds, ray, data.max_depth, r.slab_margin, |first, count, t| q.objects(ray, first, count, t));
         q.work += stats.nodes_visited;
     } else {
         q.objects(ray, 0, data.instances.len() as u32, ray.tmax);

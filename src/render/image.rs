@@ -51,17 +51,7 @@ impl Image {
             }
             _ => return Err(Error::Invalid(format!("{}: the output must end in .png or .exr", path.display()))),
         };
-        let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
-        let tmp = dir.join(format!(".{}.tmp{}", path.file_name().unwrap().to_string_lossy(), std::process::id()));
-        let io = |source| Error::Io { path: path.to_path_buf(), source };
-        std::fs::write(&tmp, &encoded).map_err(|e| {
-            let _ = std::fs::remove_file(&tmp);
-            io(e)
-        })?;
-        std::fs::rename(&tmp, path).map_err(|e| {
-            let _ = std::fs::remove_file(&tmp);
-            io(e)
-        })
+        write_atomically(path, &encoded)
     }
 
     /// Reads an EXR or PNG back (PNG decoded from sRGB); used by tests.
@@ -71,6 +61,29 @@ impl Image {
         let pixels = rgb.pixels().map(|p| Vec3::new(p[0], p[1], p[2])).collect();
         Ok(Image { width: rgb.width(), height: rgb.height(), pixels })
     }
+}
+
+/// Writes `bytes` to a temporary file beside `path`, then renames it: readers see the whole file
+/// or none, and a failure leaves nothing behind.
+pub fn write_atomically(path: &Path, bytes: &[u8]) -> Result<()> {
+    let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    let tmp = dir.join(format!(".{name}.tmp{}", std::process::id()));
+    let io = |source| Error::Io { path: path.to_path_buf(), source };
+    std::fs::write(&tmp, bytes).map_err(|e| {
+        let _ = std::fs::remove_file(&tmp);
+        io(e)
+    })?;
+    std::fs::rename(&tmp, path).map_err(|e| {
+        let _ = std::fs::remove_file(&tmp);
+        io(e)
+    })
+}
+
+/// PNG-encodes 8-bit sRGB pixels (row-major RGB) and writes them atomically.
+pub fn write_png_rgb8(path: &Path, width: u32, height: u32, rgb: Vec<u8>) -> Result<()> {
+    let img = image::RgbImage::from_raw(width, height, rgb).ok_or_else(|| Error::Invalid(format!("{}: pixel count", path.display())))?;
+    write_atomically(path, &encode(image::DynamicImage::ImageRgb8(img), image::ImageFormat::Png, path)?)
 }
 
 fn encode(img: image::DynamicImage, format: image::ImageFormat, path: &Path) -> Result<Vec<u8>> {

@@ -8,9 +8,11 @@ use gpu_allocator::MemoryLocation;
 use super::image::Image;
 use super::scene_data::{Accel, SceneData};
 use crate::error::{Error, Result, VkContext};
-use crate::gpu::pipeline::{self, compute_pipeline, descriptor_type, Layouts, BINDING_COUNT};
+use crate::gpu::pipeline::{self, compute_pipeline_cached, descriptor_type, Layouts, BINDING_COUNT};
 use crate::gpu::{Buffer, Context};
 use crate::layout::*;
+use crate::gpu::pipeline_cache::PipelineCache;
+use crate::scene::effects::{EffectMode, Effects};
 use crate::scene::Camera;
 
 /// Where the BIH nodes live on the GPU.
@@ -80,18 +82,23 @@ pub struct Variant {
     pub accel: Accel,
     pub nodes: NodeMemory,
     pub tile: (u32, u32),
+    /// The effects compiled into the render kernel (other kernels ignore them). The renderer
+    /// fills this in from its effect set when it builds a render pipeline.
+    pub effects: Effects,
+    /// Robustness knobs (src/robust): the renderer sets them from `Renderer::set_robustness`.
+    pub robustness: crate::robust::Robustness,
 }
 
 impl Default for Variant {
     fn default() -> Self {
-        Variant { accel: Accel::Bih, nodes: NodeMemory::Storage, tile: (8, 8) }
+        Variant { accel: Accel::Bih, nodes: NodeMemory::Storage, tile: (8, 8), effects: Effects::all(), robustness: Default::default() }
     }
 }
 
 impl Variant {
     /// The variant a render with `settings` uses.
     pub fn of(settings: &RenderSettings) -> Variant {
-        Variant { accel: settings.accel, nodes: settings.nodes, tile: settings.tile }
+        Variant { accel: settings.accel, nodes: settings.nodes, tile: settings.tile, effects: Effects::all(), robustness: Default::default() }
     }
 
     /// `(constant id, value)` pairs for a scene whose BIH has `max_depth`.
@@ -104,6 +111,10 @@ impl Variant {
             (spec::TILE_X, self.tile.0),
             (spec::TILE_Y, self.tile.1),
         ]
+        .into_iter()
+        .chain(self.effects.specialization())
+        .chain(self.robustness.specialization())
+        .collect()
     }
 }
 
@@ -128,6 +139,18 @@ pub struct Renderer<'c> {
     scene: SceneBuffers,
     pipelines: HashMap<PipelineKey, vk::Pipeline>,
     timestamps: vk::QueryPool,
+    /// What the scene contains (`Effects::of(&data)`), and what render pipelines compile in:
+    /// the same unless `set_effect_mode` / `set_effects` asked otherwise.
+    scene_effects: Effects,
+    effects: Effects,
+    /// Every pipeline goes through it; `use_disk_cache` makes it persistent.
+    cache: Option<PipelineCache>,
+    /// Wall time spent creating pipelines (compiling, or fetching from the cache).
+    pipeline_seconds: f64,
+    /// The embedding API's state (`src/embed.rs`): resolve pipeline, target sets, live frames.
+    pub(crate) live: Option<crate::embed::Live>,
+    /// The robustness knobs every later pipeline compiles in (`set_robustness`).
+    robustness: crate::robust::Robustness,
 }
 
 fn usage_for(b: u32) -> vk::BufferUsageFlags {
@@ -163,18 +186,26 @@ impl<'c> Renderer<'c> {
             return Err(Error::TooBig(format!("the scene needs {} MiB, the device has {} MiB", data.device_bytes() >> 20, ctx.info.device_local_bytes >> 20)));
         }
 
+        let scene_effects = Effects::of(&data);
         let mut r = Renderer {
             ctx,
             data,
+            scene_effects,
+            effects: scene_effects,
+            cache: None,
+            pipeline_seconds: 0.0,
             layouts: None,
             pool: vk::DescriptorPool::null(),
             set: vk::DescriptorSet::null(),
             scene: SceneBuffers { buffers: Vec::new() },
             pipelines: HashMap::new(),
             timestamps: vk::QueryPool::null(),
+            live: None,
+            robustness: crate::robust::Robustness { f64_fallback: ctx.info.shader_float64, ..Default::default() },
         };
         // From here `r`'s Drop cleans up whatever exists if a step fails.
         r.layouts = Some(Layouts::new(ctx)?);
+        r.cache = Some(PipelineCache::in_memory(ctx)?);
         let sizes = [
             vk::DescriptorPoolSize { ty: vk::DescriptorType::UNIFORM_BUFFER, descriptor_count: 2 },
             vk::DescriptorPoolSize { ty: vk::DescriptorType::STORAGE_BUFFER, descriptor_count: BINDING_COUNT },
@@ -229,6 +260,81 @@ impl<'c> Renderer<'c> {
         &self.data
     }
 
+    /// The effects the scene contains.
+    pub fn scene_effects(&self) -> Effects {
+        self.scene_effects
+    }
+
+    /// The effects render pipelines compile in (the scene's, by default).
+    pub fn effects(&self) -> Effects {
+        self.effects
+    }
+
+    /// `Auto`: compile only the scene's effects (the default); `All`: the über-kernel.
+    pub fn set_effect_mode(&mut self, mode: EffectMode) {
+        self.effects = self.scene_effects.for_mode(mode);
+    }
+
+    /// Compiles exactly `effects` into later renders. Turning off an effect the scene has gives
+    /// a wrong image; tests do it on purpose, to show the code is really gone.
+    pub fn set_effects(&mut self, effects: Effects) {
+        self.effects = effects;
+    }
+
+    /// Seconds spent creating pipelines so far (compiling, or fetching from the cache).
+    pub fn pipeline_seconds(&self) -> f64 {
+        self.pipeline_seconds
+    }
+
+    /// Backs the pipeline cache by this device's file in `dir` (see `gpu::pipeline_cache`): it is
+    /// loaded now, if usable, and saved when the renderer drops. Call it before rendering.
+    /// Returns the bytes of cache data loaded (0 for none or an ignored file).
+    pub fn use_disk_cache(&mut self, dir: &std::path::Path) -> Result<usize> {
+        let cache = PipelineCache::open(self.ctx, dir)?;
+        let loaded = cache.loaded_bytes;
+        if let Some(old) = self.cache.replace(cache) {
+            old.destroy(self.ctx);
+        }
+        Ok(loaded)
+    }
+
+    // Crate-internal access for the embedding API (src/embed.rs), which records the same
+    // pipelines, descriptor set and buffers into a host's command buffer.
+    pub(crate) fn context(&self) -> &'c Context {
+        self.ctx
+    }
+
+    pub(crate) fn layouts(&self) -> &Layouts {
+        self.layouts.as_ref().expect("layouts exist after Renderer::new")
+    }
+
+    pub(crate) fn scene_set(&self) -> vk::DescriptorSet {
+        self.set
+    }
+
+    pub(crate) fn buffer(&self, b: u32) -> &Buffer {
+        &self.scene.buffers[b as usize]
+    }
+
+    pub(crate) fn data_mut(&mut self) -> &mut SceneData {
+        &mut self.data
+    }
+
+    pub(crate) fn render_pipeline(&mut self, variant: Variant) -> Result<vk::Pipeline> {
+        self.pipeline(PipelineKey { kernel: Kernel::Render, variant })
+    }
+
+    /// Compiles the robustness knobs `r` into every later render and trace (robust by default).
+    /// The f64 fallback is dropped where the device lacks shaderFloat64.
+    pub fn set_robustness(&mut self, r: crate::robust::Robustness) {
+        self.robustness = crate::robust::Robustness { f64_fallback: r.f64_fallback && self.ctx.info.shader_float64, ..r };
+    }
+
+    /// The robustness knobs in use (after `set_robustness`'s device check).
+    pub fn robustness(&self) -> crate::robust::Robustness {
+        self.robustness
+    }
+
     fn write_descriptors(&self) {
         let infos: Vec<[vk::DescriptorBufferInfo; 1]> = self.scene.buffers.iter().map(|b| [b.descriptor()]).collect();
         let writes: Vec<vk::WriteDescriptorSet> = infos
@@ -246,7 +352,7 @@ impl<'c> Renderer<'c> {
     }
 
     /// Replaces the buffer at `binding` by one of `size` bytes (for per-call inputs and outputs).
-    fn replace_buffer(&mut self, b: u32, name: &str, size: u64, data: Option<&[u8]>) -> Result<()> {
+    pub(crate) fn replace_buffer(&mut self, b: u32, name: &str, size: u64, data: Option<&[u8]>) -> Result<()> {
         let usage = usage_for(b) | vk::BufferUsageFlags::TRANSFER_SRC | vk::BufferUsageFlags::TRANSFER_DST;
         let buffer = match data {
             Some(bytes) => Buffer::with_data(self.ctx, name, bytes, usage)?,
@@ -258,7 +364,11 @@ impl<'c> Renderer<'c> {
         Ok(())
     }
 
-    fn pipeline(&mut self, key: PipelineKey) -> Result<vk::Pipeline> {
+    fn pipeline(&mut self, mut key: PipelineKey) -> Result<vk::Pipeline> {
+        // Every render pipeline gets the renderer's effect set, whoever asks (render, embedding);
+        // the other kernels don't read the effect constants, so one pipeline serves all sets.
+        key.variant.effects = if key.kernel == Kernel::Render { self.effects } else { Effects::all() };
+        key.variant.robustness = self.robustness;
         if let Some(&p) = self.pipelines.get(&key) {
             return Ok(p);
         }
@@ -274,13 +384,19 @@ impl<'c> Renderer<'c> {
             Kernel::LayoutProbe => ("layout_probe", pipeline::spirv::LAYOUT_PROBE),
         };
         let spec = key.variant.specialization(self.data.max_depth);
-        let label = format!("{name} {:?}, depth {}", key.variant, self.data.max_depth);
-        let p = compute_pipeline(self.ctx, self.layouts.as_ref().unwrap(), &label, code, &spec)?;
+        let v = &key.variant;
+        let effects = if key.kernel == Kernel::Render { v.effects.names().join(" ") } else { "-".into() };
+        let label = format!("{name} {:?} {:?} tile {:?}, depth {}, effects {effects}", v.accel, v.nodes, v.tile, self.data.max_depth);
+        let cache = self.cache.as_ref().map_or(vk::PipelineCache::null(), |c| c.handle);
+        let start = std::time::Instant::now();
+        let p = compute_pipeline_cached(self.ctx, self.layouts.as_ref().unwrap(), &label, code, &spec, cache)?;
+        self.pipeline_seconds += start.elapsed().as_secs_f64();
+        log::debug!("pipeline {label}: {:.1} ms", start.elapsed().as_secs_f64() * 1e3);
         self.pipelines.insert(key, p);
         Ok(p)
     }
 
-    fn bind(&self, cmd: vk::CommandBuffer, pipeline: vk::Pipeline) {
+    pub(crate) fn bind(&self, cmd: vk::CommandBuffer, pipeline: vk::Pipeline) {
         let d = &self.ctx.device;
         unsafe {
             d.cmd_bind_pipeline(cmd, vk::PipelineBindPoint::COMPUTE, pipeline);
@@ -288,7 +404,7 @@ impl<'c> Renderer<'c> {
         }
     }
 
-    fn push(&self, cmd: vk::CommandBuffer, words: &[u32]) {
+    pub(crate) fn push(&self, cmd: vk::CommandBuffer, words: &[u32]) {
         let mut bytes = [0u8; pipeline::PUSH_CONSTANT_BYTES as usize];
         bytes[..words.len() * 4].copy_from_slice(bytemuck::cast_slice(words));
         unsafe { self.ctx.device.cmd_push_constants(cmd, self.layouts.as_ref().unwrap().pipeline, vk::ShaderStageFlags::COMPUTE, 0, &bytes) };
@@ -314,6 +430,7 @@ impl<'c> Renderer<'c> {
         if pixels * 16 > self.ctx.info.max_storage_range as u64 {
             return Err(Error::TooBig(format!("{}x{} needs an accumulation buffer beyond maxStorageBufferRange", settings.width, settings.height)));
         }
+        self.check_loop_limit(settings)?;
         let pipeline = self.pipeline(PipelineKey { kernel: Kernel::Render, variant: Variant::of(settings) })?;
         let params = self.data.frame_params(&settings.camera, settings.width, settings.height, settings.bounces, settings.seed);
         self.scene.buffers[binding::PARAMS as usize].upload(self.ctx, bytemuck::bytes_of(&params))?;
@@ -387,6 +504,25 @@ impl<'c> Renderer<'c> {
         Ok((image, RenderStats { seconds, gpu_seconds: have_gpu_time.then_some(gpu_seconds), non_finite_samples: non_finite, rays }))
     }
 
+    /// Refuses a render the driver would silently cut short: a linear face scan tests every
+    /// triangle of every reached object once per ray, and a path casts up to 2B + 1 rays, so
+    /// the loops of one invocation can run (2B + 1) × triangles times — beyond lavapipe's 65535.
+    fn check_loop_limit(&self, settings: &RenderSettings) -> Result<()> {
+        let Some(limit) = self.ctx.info.loop_iteration_limit else { return Ok(()) };
+        if settings.accel.face_bih() {
+            return Ok(());
+        }
+        let triangles: u64 = self.data.instances.iter().map(|i| self.data.meshes[i.mesh as usize].triangle_count as u64).sum();
+        let worst = (2 * settings.bounces as u64 + 1) * (triangles + self.data.instances.len() as u64);
+        if worst > limit {
+            return Err(Error::TooBig(format!(
+                "{} ends shader loops after {limit} iterations per invocation; --accel {} over {triangles} triangles with {} bounces may need {worst}, so the image would be wrong: use --accel bih or faces, fewer bounces, or another device",
+                self.ctx.info.name, settings.accel.name(), settings.bounces
+            )));
+        }
+        Ok(())
+    }
+
     /// GPU seconds between the two timestamps of the last submission, masked by
     /// `timestampValidBits` and scaled by `timestampPeriod`.
     fn elapsed_gpu_seconds(&self) -> Option<f64> {
@@ -405,7 +541,13 @@ impl<'c> Renderer<'c> {
         if rays.is_empty() {
             return Ok(Vec::new());
         }
-        let pipeline = self.pipeline(PipelineKey { kernel: Kernel::Trace, variant: Variant { accel, nodes, tile: (1, 1) } })?;
+        if let (Some(limit), false) = (self.ctx.info.loop_iteration_limit, accel.face_bih()) {
+            let worst: u64 = self.data.instances.iter().map(|i| self.data.meshes[i.mesh as usize].triangle_count as u64 + 1).sum();
+            if worst > limit {
+                return Err(Error::TooBig(format!("{} ends shader loops after {limit} iterations; a linear scan of {worst} triangles exceeds it", self.ctx.info.name)));
+            }
+        }
+        let pipeline = self.pipeline(PipelineKey { kernel: Kernel::Trace, variant: Variant { accel, nodes, tile: (1, 1), ..Variant::default() } })?;
         // Only the scene constants matter to the trace kernel; the camera part is unused.
         let camera = Camera { position: glam::Vec3::ZERO, forward: glam::Vec3::NEG_Z, up: glam::Vec3::Y, yfov: 1.0 };
         let params = self.data.frame_params(&camera, 1, 1, 0, 0);
@@ -421,6 +563,32 @@ impl<'c> Renderer<'c> {
         })?;
         let bytes = self.scene.buffers[binding::HITS as usize].download(self.ctx, hit_bytes)?;
         Ok(bytemuck::cast_slice(&bytes).to_vec())
+    }
+
+    /// Traces the same batch `repeats` times and returns the hits and the GPU seconds of each
+    /// repeat's dispatch alone (upload and readback excluded), for throughput measurements.
+    pub fn trace_timed(&mut self, rays: &[GpuRay], accel: Accel, nodes: NodeMemory, any_hit: bool, repeats: u32) -> Result<(Vec<GpuHit>, Vec<f64>)> {
+        if self.timestamps == vk::QueryPool::null() {
+            return Err(Error::NoDevice(format!("{} has no timestamp queries on its compute queue", self.ctx.info.name)));
+        }
+        let hits = self.trace(rays, accel, nodes, any_hit)?;
+        let pipeline = self.pipeline(PipelineKey { kernel: Kernel::Trace, variant: Variant { accel, nodes, tile: (1, 1), ..Variant::default() } })?;
+        let groups = (rays.len() as u32).div_ceil(limits::GROUP_1D);
+        let ts = self.timestamps;
+        let mut times = Vec::new();
+        for _ in 0..repeats {
+            self.ctx.submit_and_wait("trace rays (timed)", |cmd| unsafe {
+                let d = &self.ctx.device;
+                d.cmd_reset_query_pool(cmd, ts, 0, 2);
+                self.bind(cmd, pipeline);
+                self.push(cmd, &[rays.len() as u32, any_hit as u32]);
+                d.cmd_write_timestamp(cmd, vk::PipelineStageFlags::TOP_OF_PIPE, ts, 0);
+                d.cmd_dispatch(cmd, groups, 1, 1);
+                d.cmd_write_timestamp(cmd, vk::PipelineStageFlags::BOTTOM_OF_PIPE, ts, 1);
+            })?;
+            times.push(self.elapsed_gpu_seconds().ok_or(Error::Vulkan { what: "vkGetQueryPoolResults", result: vk::Result::NOT_READY })?);
+        }
+        Ok((hits, times))
     }
 
     /// Runs the generated layout probe and returns the bytes it wrote (every shared struct in
@@ -445,12 +613,24 @@ impl Drop for Renderer<'_> {
             for (_, p) in self.pipelines.drain() {
                 ctx.device.destroy_pipeline(p, None);
             }
+        }
+        if let Some(cache) = self.cache.take() {
+            // A cache that can't be saved only costs the next run its compile time: warn, go on.
+            if let Err(e) = cache.save(ctx) {
+                log::warn!("{e}");
+            }
+            cache.destroy(ctx);
+        }
+        unsafe {
             if self.timestamps != vk::QueryPool::null() {
                 ctx.device.destroy_query_pool(self.timestamps, None);
             }
             if self.pool != vk::DescriptorPool::null() {
                 ctx.device.destroy_descriptor_pool(self.pool, None);
             }
+        }
+        if let Some(live) = self.live.take() {
+            live.destroy(ctx);
         }
         for b in self.scene.buffers.drain(..) {
             b.destroy(ctx);

@@ -3,6 +3,7 @@
 //! Loaders (`gltf`, the TOML scene format in `file`, procedural `shapes`) all produce a [`Scene`];
 //! the renderers only ever read this form.
 
+pub mod effects;
 pub mod file;
 pub mod gltf;
 pub mod shapes;

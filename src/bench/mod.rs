@@ -1,0 +1,362 @@
+//! `strahl bench`: the seed's methodology (seconds to render 200 frames, every seed scene under
+//! the seed's setups), with GPU timestamps, exact ray counts, warm-up and medians of repeats.
+//!
+//! Results go to a folder as JSON (machine-readable, with device, driver, settings and git
+//! revision), CSV, a Markdown table and PNG charts.
+
+pub mod trace;
+
+use std::path::{Path, PathBuf};
+
+use serde::Serialize;
+
+use crate::bih::BihParams;
+use crate::error::{Error, Result};
+use crate::gpu::Context;
+use crate::render::{Accel, NodeMemory, RenderSettings, Renderer, SceneData};
+use crate::scene::Scene;
+
+/// The git revision the binary was built from (`build.rs`), `-dirty` when the tree had changes.
+pub const GIT_REVISION: &str = env!("STRAHL_GIT_REVISION");
+
+/// One of the seed's setups: which hierarchy levels are traversed.
+#[derive(Clone, Debug, Serialize)]
+pub struct Setup {
+    /// The seed's number (1-7).
+    pub number: u32,
+    pub name: String,
+    #[serde(serialize_with = "accel_name")]
+    pub accel: Accel,
+}
+
+fn accel_name<S: serde::Serializer>(a: &Accel, s: S) -> std::result::Result<S::Ok, S::Error> {
+    s.serialize_str(a.name())
+}
+
+/// The seed's setups that do not reassign rays: (1) BIH; and its "no BIH", faces-only and
+/// objects-only hierarchies. The seed ran (4)-(6) with bit-path reassignment; strahl's ray
+/// reassignment is issue 3's work, so here they run with 2D pixel tiles.
+pub fn seed_setups() -> Vec<Setup> {
+    let s = |number, name: &str, accel| Setup { number, name: name.into(), accel };
+    vec![
+        s(1, "BIH, tiles", Accel::Bih),
+        s(4, "no BIH (linear), tiles", Accel::Linear),
+        s(5, "BIH over faces only, tiles", Accel::Faces),
+        s(6, "BIH over objects only, tiles", Accel::Objects),
+        s(7, "repeat of (1): run-to-run noise", Accel::Bih),
+    ]
+}
+
+pub const SEED_SCENES: [&str; 8] = ["base", "cube", "monkey", "spheres1", "spheres2", "spheres3", "spheres4", "spheres5"];
+
+/// What a benchmark run does.
+#[derive(Clone, Debug, Serialize)]
+pub struct BenchOptions {
+    pub width: u32,
+    pub height: u32,
+    /// Frames per timed render (the seed's metric is seconds for 200 frames).
+    pub frames: u32,
+    pub bounces: u32,
+    /// Timed renders per (scene, setup); the median is reported.
+    pub repeats: u32,
+    /// Untimed frames rendered first (pipeline creation, caches, clocks).
+    pub warmup_frames: u32,
+    pub bih: BihDesc,
+    /// Skip `linear` renders of scenes with more triangles than this (they take hours on a CPU
+    /// driver); 0 = never skip.
+    pub linear_triangle_limit: u64,
+    /// Frames per timed render for the setups that scan faces linearly (`linear`, `objects`),
+    /// which are tens of times slower; their 200-frame time is scaled from these frames.
+    pub slow_frames: u32,
+    pub scenes: Vec<PathBuf>,
+}
+
+#[derive(Clone, Copy, Debug, Serialize)]
+pub struct BihDesc {
+    pub max_depth: u32,
+    pub leaf_size: u32,
+}
+
+impl BenchOptions {
+    /// Defaults for a GPU: the seed's 200 frames at 1920×1080, 5 bounces, 5 repeats.
+    pub fn gpu(scene_dir: &Path) -> BenchOptions {
+        let p = BihParams::default();
+        BenchOptions {
+            width: 1920,
+            height: 1080,
+            frames: 200,
+            bounces: 5,
+            repeats: 5,
+            warmup_frames: 20,
+            bih: BihDesc { max_depth: p.max_depth, leaf_size: p.leaf_size },
+            linear_triangle_limit: 0,
+            slow_frames: 20,
+            scenes: SEED_SCENES.iter().map(|s| scene_dir.join(format!("{s}.toml"))).collect(),
+        }
+    }
+
+    /// `--quick`: small enough for lavapipe in a minute or two.
+    pub fn quick(scene_dir: &Path) -> BenchOptions {
+        BenchOptions { width: 64, height: 48, frames: 4, repeats: 3, warmup_frames: 1, linear_triangle_limit: 5000, slow_frames: 2, ..BenchOptions::gpu(scene_dir) }
+    }
+}
+
+/// One (scene, setup) measurement.
+#[derive(Clone, Debug, Serialize)]
+pub struct BenchRow {
+    pub scene: String,
+    pub setup: u32,
+    pub setup_name: String,
+    pub accel: String,
+    pub triangles: u64,
+    pub vertices: u64,
+    /// Frames per timed render.
+    pub frames: u32,
+    /// Median GPU seconds for `frames` frames (timestamps around the frame loop).
+    pub seconds: f64,
+    pub ms_per_frame: f64,
+    /// Every GPU-timed repeat, seconds.
+    pub repeat_seconds: Vec<f64>,
+    /// Exact counts from the kernel's ray counters, per render.
+    pub camera_rays: u64,
+    pub bounce_rays: u64,
+    pub shadow_rays: u64,
+    pub rays_per_second: f64,
+    /// Median per-pass GPU time, ms per frame (the megakernel has one pass: `render`).
+    pub pass_ms_per_frame: Vec<(String, f64)>,
+    /// Seconds for the seed's 200 frames at this rate.
+    pub seconds_for_200_frames: f64,
+    pub bih_build_ms: f64,
+    pub bih_nodes: u32,
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct BenchReport {
+    pub tool: String,
+    pub git_revision: String,
+    pub date_utc: String,
+    pub device: String,
+    pub driver: String,
+    pub vulkan_api: String,
+    pub options: BenchOptions,
+    pub setups: Vec<Setup>,
+    pub rows: Vec<BenchRow>,
+    /// (scene, setup) pairs skipped and why.
+    pub skipped: Vec<(String, u32, String)>,
+}
+
+fn median(v: &[f64]) -> f64 {
+    let mut s = v.to_vec();
+    s.sort_by(|a, b| a.total_cmp(b));
+    let n = s.len();
+    if n == 0 { f64::NAN } else if n % 2 == 1 { s[n / 2] } else { 0.5 * (s[n / 2 - 1] + s[n / 2]) }
+}
+
+/// The current UTC date and time, from the system clock (no time-zone database needed).
+pub fn utc_now() -> String {
+    let secs = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs()).unwrap_or(0);
+    let (days, rem) = (secs / 86400, secs % 86400);
+    // Civil-from-days (Howard Hinnant's algorithm), valid for the Gregorian calendar.
+    let z = days as i64 + 719468;
+    let era = z.div_euclid(146097);
+    let doe = z - era * 146097;
+    let yoe = (doe - doe / 1460 + doe / 36524 - doe / 146096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let d = doy - (153 * mp + 2) / 5 + 1;
+    let m = if mp < 10 { mp + 3 } else { mp - 9 };
+    let y = yoe + era * 400 + if m <= 2 { 1 } else { 0 };
+    format!("{y:04}-{m:02}-{d:02} {:02}:{:02}:{:02} UTC", rem / 3600, rem % 3600 / 60, rem % 60)
+}
+
+/// Runs the benchmark. `progress(done, total, what)` is called before each measurement.
+pub fn run(ctx: &Context, options: &BenchOptions, setups: &[Setup], mut progress: impl FnMut(usize, usize, &str)) -> Result<BenchReport> {
+    if options.frames == 0 || options.repeats == 0 {
+        return Err(Error::Invalid("frames and repeats must be at least 1".into()));
+    }
+    let total = options.scenes.len() * setups.len();
+    let mut rows = Vec::new();
+    let mut skipped = Vec::new();
+    let params = BihParams { max_depth: options.bih.max_depth, leaf_size: options.bih.leaf_size };
+    for (si, path) in options.scenes.iter().enumerate() {
+        let scene = Scene::load(path)?;
+        let name = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+        let stats = scene.stats();
+        let camera = scene.camera(None)?;
+        let data = SceneData::build(&scene, &params)?;
+        let build_ms = data.report.total_seconds * 1e3;
+        let nodes = data.report.faces.nodes + data.report.objects.nodes;
+        let mut renderer = Renderer::new(ctx, data)?;
+        for (k, setup) in setups.iter().enumerate() {
+            progress(si * setups.len() + k, total, &format!("{name}: ({}) {}", setup.number, setup.name));
+            if setup.accel == Accel::Linear && options.linear_triangle_limit > 0 && stats.triangles > options.linear_triangle_limit {
+                skipped.push((name.clone(), setup.number, format!("linear scan of {} triangles skipped (limit {})", stats.triangles, options.linear_triangle_limit)));
+                continue;
+            }
+            let frames = if matches!(setup.accel, Accel::Linear | Accel::Objects) { options.slow_frames.min(options.frames).max(1) } else { options.frames };
+            let settings = RenderSettings {
+                width: options.width,
+                height: options.height,
+                frames,
+                bounces: options.bounces,
+                seed: 0,
+                accel: setup.accel,
+                nodes: NodeMemory::Storage,
+                camera,
+                tile: (8, 8),
+            };
+            if options.warmup_frames > 0 {
+                renderer.render(&RenderSettings { frames: options.warmup_frames, ..settings.clone() }, |_| {})?;
+            }
+            // A render the driver can't do right (lavapipe's loop limit) is skipped, with the reason.
+            if let Err(Error::TooBig(why)) = renderer.render(&RenderSettings { frames: 1, ..settings.clone() }, |_| {}) {
+                skipped.push((name.clone(), setup.number, why));
+                continue;
+            }
+            let mut times = Vec::new();
+            let mut rays = None;
+            for _ in 0..options.repeats {
+                let (_, s) = renderer.render(&settings, |_| {})?;
+                times.push(s.gpu_seconds.unwrap_or(s.seconds));
+                rays = Some(s.rays);
+            }
+            let rays = rays.unwrap_or_default();
+            let seconds = median(&times);
+            rows.push(BenchRow {
+                scene: name.clone(),
+                setup: setup.number,
+                setup_name: setup.name.clone(),
+                accel: setup.accel.name().into(),
+                triangles: stats.triangles,
+                vertices: stats.vertices,
+                frames,
+                seconds,
+                ms_per_frame: seconds * 1e3 / frames as f64,
+                repeat_seconds: times,
+                camera_rays: rays.camera,
+                bounce_rays: rays.bounce,
+                shadow_rays: rays.shadow,
+                rays_per_second: rays.total() as f64 / seconds,
+                pass_ms_per_frame: vec![("render".into(), seconds * 1e3 / frames as f64)],
+                seconds_for_200_frames: seconds * 200.0 / frames as f64,
+                bih_build_ms: build_ms,
+                bih_nodes: nodes,
+            });
+        }
+    }
+    progress(total, total, "done");
+    let v = ctx.info.api_version;
+    Ok(BenchReport {
+        tool: format!("strahl {}", env!("CARGO_PKG_VERSION")),
+        git_revision: GIT_REVISION.into(),
+        date_utc: utc_now(),
+        device: ctx.info.name.clone(),
+        driver: ctx.info.driver.clone(),
+        vulkan_api: format!("{}.{}.{}", ash::vk::api_version_major(v), ash::vk::api_version_minor(v), ash::vk::api_version_patch(v)),
+        options: options.clone(),
+        setups: setups.to_vec(),
+        rows,
+        skipped,
+    })
+}
+
+impl BenchReport {
+    pub fn markdown(&self, command: &str) -> String {
+        let o = &self.options;
+        let mut s = format!(
+            "# strahl bench: the seed's table\n\n{} — {} (driver {}, Vulkan {}), {}, git {}.\n\n\
+             {}×{}, {} bounces, {} frames per render ({} for the face-scanning setups `linear` and `objects`, scaled to 200), \
+             median of {} GPU-timed repeats after {} warm-up frames; BIH depth {}, leaf size {}. \
+             Times are GPU timestamps around the frame loop; rays are the kernel's exact counts.\n\n\
+             Reproduce: `{command}`\n\n",
+            self.tool, self.device, self.driver, self.vulkan_api, self.date_utc, self.git_revision,
+            o.width, o.height, o.bounces, o.frames, o.slow_frames, o.repeats, o.warmup_frames, o.bih.max_depth, o.bih.leaf_size
+        );
+        s += "## Seconds for 200 frames\n\n| scene | triangles |";
+        for st in &self.setups {
+            s += &format!(" ({}) {} |", st.number, st.name);
+        }
+        s += "\n|---|---|";
+        s += &"---|".repeat(self.setups.len());
+        s += "\n";
+        let scenes: Vec<&String> = self.rows.iter().map(|r| &r.scene).fold(Vec::new(), |mut v, n| {
+            if !v.contains(&n) {
+                v.push(n);
+            }
+            v
+        });
+        for scene in &scenes {
+            let tri = self.rows.iter().find(|r| &r.scene == *scene).map_or(0, |r| r.triangles);
+            s += &format!("| {scene} | {tri} |");
+            for (k, st) in self.setups.iter().enumerate() {
+                let cell = self.rows.iter().filter(|r| &r.scene == *scene && r.setup == st.number).nth(self.setups[..k].iter().filter(|x| x.number == st.number).count());
+                s += &match cell {
+                    Some(r) => format!(" {:.3} |", r.seconds_for_200_frames),
+                    None => " skipped |".into(),
+                };
+            }
+            s += "\n";
+        }
+        s += "\n## Every measurement\n\n| scene | setup | frames | ms/frame | Mrays/s | camera rays | bounce rays | shadow rays | repeats (s) | BIH build ms | BIH nodes |\n|---|---|---|---|---|---|---|---|---|---|---|\n";
+        for r in &self.rows {
+            let reps: Vec<String> = r.repeat_seconds.iter().map(|t| format!("{t:.4}")).collect();
+            s += &format!(
+                "| {} | ({}) {} | {} | {:.3} | {:.1} | {} | {} | {} | {} | {:.3} | {} |\n",
+                r.scene, r.setup, r.setup_name, r.frames, r.ms_per_frame, r.rays_per_second / 1e6, r.camera_rays, r.bounce_rays, r.shadow_rays, reps.join(", "), r.bih_build_ms, r.bih_nodes
+            );
+        }
+        for (scene, setup, why) in &self.skipped {
+            s += &format!("\nSkipped: {scene} ({setup}): {why}.");
+        }
+        s + "\n"
+    }
+
+    pub fn csv(&self) -> String {
+        let mut s = String::from("scene,setup,setup_name,accel,triangles,vertices,seconds,ms_per_frame,seconds_for_200_frames,camera_rays,bounce_rays,shadow_rays,rays_per_second,bih_build_ms,bih_nodes\n");
+        for r in &self.rows {
+            s += &format!(
+                "{},{},\"{}\",{},{},{},{:.6},{:.6},{:.6},{},{},{},{:.1},{:.4},{}\n",
+                r.scene, r.setup, r.setup_name, r.accel, r.triangles, r.vertices, r.seconds, r.ms_per_frame, r.seconds_for_200_frames, r.camera_rays, r.bounce_rays, r.shadow_rays, r.rays_per_second, r.bih_build_ms, r.bih_nodes
+            );
+        }
+        s
+    }
+
+    /// Writes `bench.json`, `bench.csv`, `bench.md` and `bench.png` into `dir`.
+    pub fn write(&self, dir: &Path, command: &str) -> Result<Vec<PathBuf>> {
+        std::fs::create_dir_all(dir).map_err(|source| Error::Io { path: dir.to_path_buf(), source })?;
+        let mut written = Vec::new();
+        let json = serde_json::to_string_pretty(self).map_err(|e| Error::Invalid(format!("serialising the report: {e}")))?;
+        for (name, text) in [("bench.json", json), ("bench.csv", self.csv()), ("bench.md", self.markdown(command))] {
+            let path = dir.join(name);
+            crate::render::image::write_atomically(&path, text.as_bytes())?;
+            written.push(path);
+        }
+        let scenes: Vec<String> = self.rows.iter().map(|r| r.scene.clone()).fold(Vec::new(), |mut v, n| {
+            if !v.contains(&n) {
+                v.push(n);
+            }
+            v
+        });
+        let series: Vec<(String, Vec<f64>)> = self
+            .setups
+            .iter()
+            .enumerate()
+            .map(|(k, st)| {
+                let nth = self.setups[..k].iter().filter(|x| x.number == st.number).count();
+                let vals = scenes
+                    .iter()
+                    .map(|sc| self.rows.iter().filter(|r| &r.scene == sc && r.setup == st.number).nth(nth).map_or(f64::NAN, |r| r.seconds_for_200_frames))
+                    .collect();
+                (format!("({}) {}", st.number, st.name), vals)
+            })
+            .collect();
+        let png = dir.join("bench.png");
+        let title = format!("seconds for 200 frames, {}x{}, {} bounces — {}", self.options.width, self.options.height, self.options.bounces, self.device);
+        match crate::plot::grouped_bars(&png, &title, "seconds", &scenes, &series, true) {
+            Ok(()) => written.push(png),
+            Err(e) => log::warn!("bench.png not written: {e}"),
+        }
+        Ok(written)
+    }
+}
