@@ -5,7 +5,10 @@
 # the labels of benchmark plots.
 set -euo pipefail
 
-packages=(mesa-vulkan-drivers libvulkan1 vulkan-validationlayers cmake ninja-build python3 g++ pkg-config fonts-dejavu-core)
+packages=(mesa-vulkan-drivers libvulkan1 vulkan-validationlayers cmake ninja-build python3 g++ pkg-config fonts-dejavu-core
+    # strahl view's window test (ci/view-test.sh): an X server, screenshots, key presses, and the
+    # X libraries winit loads at run time.
+    xvfb x11-utils imagemagick xdotool libx11-xcb1 libxcursor1 libxrandr2 libxi6 libxkbcommon-x11-0)
 missing=()
 for p in "${packages[@]}"; do
     dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")

@@ -17,7 +17,7 @@ for s in base cube monkey spheres1 spheres2 spheres3 spheres4 spheres5; do
     fn=$(sed -E 's/.*: *([0-9]+) nodes.*/\1/' <<<"$faces"); on=$(sed -E 's/.*: *([0-9]+) nodes.*/\1/' <<<"$objects")
     fms=$(sed -E 's/.*, ([0-9.]+) ms/\1/' <<<"$faces"); oms=$(sed -E 's/.*, ([0-9.]+) ms/\1/' <<<"$objects")
     bih=$($bin render scenes/$s.toml -o $out/$s.png --width 640 --height 480 --bounces 5 --frames 16 --accel bih 2>&1 | sed -E 's/.*: ([0-9.]+) s.*/\1/')
-    lf=16
+    lf=${LINEAR_FRAMES:-16}
     case $s in spheres*) lf=1 ;; esac
     lin=$($bin render scenes/$s.toml -o $out/$s-linear.png --width 640 --height 480 --bounces 5 --frames $lf --accel linear 2>&1 | sed -E 's/.*: ([0-9.]+) s.*/\1/')
     echo "| $s | $verts | $tris | $fms + $oms ms | $fn + $on | $bih s | $lin s | $lf |"

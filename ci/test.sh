@@ -3,3 +3,5 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 cargo test --release
+# strahl view in a real window under Xvfb (issue 6).
+ci/view-test.sh

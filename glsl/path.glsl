@@ -8,6 +8,7 @@
 
 #include "scene_trace.glsl"
 #include "sampling.glsl"
+#include "assign.glsl"
 
 struct Surface {
     vec3 position;
@@ -246,6 +247,7 @@ vec3 trace_path(vec3 origin, vec3 direction, inout uint rng) {
             break;
         }
         Surface s = surface_at(hit, origin, direction);
+        assign_record(depth, hit, s.position, direction);
         if (HAS_AREA_LIGHTS && s.emission != vec3(0.0)) {
             float weight = 1.0;
             if (!specular) {

@@ -11,6 +11,9 @@ layout(set = 0, binding = BINDING_ACCUMULATION, scalar) buffer Accumulation { ve
 
 layout(set = 0, binding = BINDING_COUNTERS, scalar) buffer Counters { RayCounters counters; };
 
+layout(set = 0, binding = BINDING_ASSIGN_KEYS, scalar) writeonly buffer AssignKeys { uint assign_keys[]; };
+layout(set = 0, binding = BINDING_ASSIGN_PERMUTATION, scalar) buffer AssignPermutation { uint assign_permutation[]; };
+
 layout(push_constant) uniform Push { uint frame; } push;
 
 // One atomic per subgroup and kind: counting every ray costs next to nothing.
@@ -26,7 +29,17 @@ void count_rays() {
 }
 
 void main() {
-    uvec2 pixel = gl_GlobalInvocationID.xy;
+    // Tiles: workgroups take 2D pixel tiles. Any other assignment: invocation `slot` (workgroups
+    // in a row, one tile's worth each) traces the pixel the previous frame's sort put there.
+    uvec2 pixel;
+    uint slot = gl_WorkGroupID.x * (gl_WorkGroupSize.x * gl_WorkGroupSize.y) + gl_LocalInvocationIndex;
+    uint pixel_count = params.width * params.height;
+    if (ASSIGN == ASSIGN_TILES) {
+        pixel = gl_GlobalInvocationID.xy;
+    } else {
+        uint p = slot < pixel_count ? assign_permutation[slot] : 0u;
+        pixel = slot < pixel_count ? uvec2(p % params.width, p / params.width) : uvec2(params.width, 0u);
+    }
     if (pixel.x >= params.width || pixel.y >= params.height) {
         count_rays();  // every invocation takes part in the subgroup sum (with zeros here)
         return;
@@ -43,5 +56,10 @@ void main() {
     bool finite = !any(isnan(radiance)) && !any(isinf(radiance));
     vec4 sample_value = finite ? vec4(radiance, 0.0) : vec4(0.0, 0.0, 0.0, 1.0);
     accumulation[index] = push.frame == 0u ? sample_value : accumulation[index] + sample_value;
+    if (ASSIGN != ASSIGN_TILES) {
+        // (key, pixel) pairs: sorted by key they become the next frame's permutation.
+        assign_keys[slot] = assign_key();
+        assign_permutation[slot] = index;
+    }
     count_rays();
 }

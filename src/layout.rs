@@ -236,8 +236,12 @@ gpu_constants! {
         PROBE = 15,
         /// `RayCounters`: rays cast by the render kernel, by kind.
         COUNTERS = 16,
+        /// Ray assignment: the key of each invocation's path, for the next frame's sort.
+        ASSIGN_KEYS = 17,
+        /// Ray assignment: invocation → pixel (the previous frame's sorted pixel order).
+        ASSIGN_PERMUTATION = 18,
         /// The embedding API's target image (`glsl/resolve.comp`), alone in descriptor set 1.
-        TARGET = 17,
+        TARGET = 19,
     }
 
     /// Specialization constant ids.
@@ -253,6 +257,8 @@ gpu_constants! {
         /// Workgroup width and height (2D tiles of pixels).
         TILE_X = 4,
         TILE_Y = 5,
+        /// Ray assignment strategy (`ASSIGN_*`): which key orders the next frame's invocations.
+        ASSIGN = 6,
         // Robustness knobs (ids 32..47; see src/robust/mod.rs).
         /// 1: watertight ray/triangle test (Woop et al. 2013); 0: Möller–Trumbore.
         WATERTIGHT = 32,
@@ -293,6 +299,17 @@ gpu_constants! {
         DIFFUSE = 0,
         MIRROR = 1,
         DIELECTRIC = 2,
+    }
+
+    /// Ray assignment strategies (issue 3; `--assign`). Keys are documented in glsl/assign.glsl.
+    mod assign ("ASSIGN_") {
+        TILES = 0,
+        BOUNCE = 1,
+        BITPATH = 2,
+        MORTON = 3,
+        TERMINATE = 4,
+        MATERIAL = 5,
+        COMPACT = 6,
     }
 
     /// Light kinds.

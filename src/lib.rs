@@ -7,7 +7,6 @@
 pub mod bench;
 pub mod bih;
 pub mod error;
-/// Embedding strahl in a host engine: required features, recording into the host's frames.
 pub mod embed;
 pub mod geometry;
 /// Every struct, binding and constant that crosses to the GPU: the single source of truth that
@@ -18,9 +17,9 @@ pub mod scene;
 pub mod gpu;
 pub mod reference;
 pub mod render;
-/// `strahl view`: a live window onto a progressive render (the `viewer` cargo feature).
 #[cfg(feature = "viewer")]
 pub mod view;
 pub mod robust;
+pub mod accuracy;
 
 pub use error::{Error, Result};

@@ -5,7 +5,8 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
 fn strahl(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_strahl")).args(args).output().expect("run strahl")
+    // An empty STRAHL_CACHE_DIR keeps the pipeline cache off disk (no writes to ~/.cache).
+    Command::new(env!("CARGO_BIN_EXE_strahl")).args(args).env("STRAHL_CACHE_DIR", "").output().expect("run strahl")
 }
 
 fn scene(name: &str) -> String {
@@ -124,6 +125,7 @@ fn missing_vulkan_loader_is_a_clear_error() {
     let dir = temp_dir("noicd");
     let out = Command::new(env!("CARGO_BIN_EXE_strahl"))
         .args(["render", &scene("cube"), "-o", dir.join("x.png").to_str().unwrap()])
+        .env("STRAHL_CACHE_DIR", "")
         .env("VK_DRIVER_FILES", dir.join("none.json"))
         .env("VK_ICD_FILENAMES", dir.join("none.json"))
         .output()

@@ -359,8 +359,11 @@ fn pipeline_statistics_show_the_dielectric_code_gone_where_the_driver_reports_th
         device.destroy_descriptor_set_layout(set, None);
         device.destroy_device(None);
     }
+    // Drivers name it differently: "Instructions" (RADV), "Instruction Count", "Binary Size" or
+    // "Code size" (NVIDIA, Intel report sizes); any of them measures the code that is left.
     let instructions = |stats: &[(String, u64)]| -> Option<u64> {
-        let found: Vec<u64> = stats.iter().filter(|(n, _)| n.to_lowercase().contains("instruction")).map(|s| s.1).collect();
+        let is_code = |n: &str| ["instruction", "binary size", "code size"].iter().any(|k| n.to_lowercase().contains(k));
+        let found: Vec<u64> = stats.iter().filter(|(n, _)| is_code(n)).map(|s| s.1).collect();
         (!found.is_empty()).then(|| found.iter().sum())
     };
     match (instructions(&uber), instructions(&without_glass), instructions(&specialised)) {
@@ -368,7 +371,7 @@ fn pipeline_statistics_show_the_dielectric_code_gone_where_the_driver_reports_th
             assert!(g < u, "removing the dielectric path removes instructions ({g} vs {u})");
             assert!(s < u, "the diffuse-only scene's kernel is smaller than the über-kernel ({s} vs {u})");
         }
-        _ => eprintln!("the driver reports no instruction count; statistics printed above"),
+        _ => eprintln!("the driver reports no instruction count or code size; statistics printed above"),
     }
 }
 

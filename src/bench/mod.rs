@@ -13,38 +13,48 @@ use serde::Serialize;
 use crate::bih::BihParams;
 use crate::error::{Error, Result};
 use crate::gpu::Context;
-use crate::render::{Accel, NodeMemory, RenderSettings, Renderer, SceneData};
+use crate::render::sort::SortScope;
+use crate::render::{Accel, Assign, NodeMemory, RenderSettings, Renderer, SceneData};
 use crate::scene::Scene;
 
 /// The git revision the binary was built from (`build.rs`), `-dirty` when the tree had changes.
 pub const GIT_REVISION: &str = env!("STRAHL_GIT_REVISION");
 
-/// One of the seed's setups: which hierarchy levels are traversed.
+/// One of the seed's setups: which hierarchy levels are traversed, and how rays are assigned
+/// to invocations.
 #[derive(Clone, Debug, Serialize)]
 pub struct Setup {
-    /// The seed's number (1-7).
+    /// The seed's number (1-7), or 10 + strategy index for `--strategies`.
     pub number: u32,
     pub name: String,
     #[serde(serialize_with = "accel_name")]
     pub accel: Accel,
+    pub assign: Assign,
 }
 
 fn accel_name<S: serde::Serializer>(a: &Accel, s: S) -> std::result::Result<S::Ok, S::Error> {
     s.serialize_str(a.name())
 }
 
-/// The seed's setups that do not reassign rays: (1) BIH; and its "no BIH", faces-only and
-/// objects-only hierarchies. The seed ran (4)-(6) with bit-path reassignment; strahl's ray
-/// reassignment is issue 3's work, so here they run with 2D pixel tiles.
+/// The seed's seven setups: (1) BIH, no reassignment; (2) BIH, bit path; (3) BIH, bounce
+/// count; (4) no BIH, bit path; (5) BIH over faces only, bit path; (6) BIH over objects only,
+/// bit path; (7) a repeat of (2), which the seed lists twice: a run-to-run noise check.
 pub fn seed_setups() -> Vec<Setup> {
-    let s = |number, name: &str, accel| Setup { number, name: name.into(), accel };
+    let s = |number, name: &str, accel, assign| Setup { number, name: name.into(), accel, assign };
     vec![
-        s(1, "BIH, tiles", Accel::Bih),
-        s(4, "no BIH (linear), tiles", Accel::Linear),
-        s(5, "BIH over faces only, tiles", Accel::Faces),
-        s(6, "BIH over objects only, tiles", Accel::Objects),
-        s(7, "repeat of (1): run-to-run noise", Accel::Bih),
+        s(1, "BIH, no reassignment", Accel::Bih, Assign::Tiles),
+        s(2, "BIH, bit path", Accel::Bih, Assign::Bitpath),
+        s(3, "BIH, bounce count", Accel::Bih, Assign::Bounce),
+        s(4, "no BIH, bit path", Accel::Linear, Assign::Bitpath),
+        s(5, "BIH over faces only, bit path", Accel::Faces, Assign::Bitpath),
+        s(6, "BIH over objects only, bit path", Accel::Objects, Assign::Bitpath),
+        s(7, "repeat of (2)", Accel::Bih, Assign::Bitpath),
     ]
+}
+
+/// Every assignment strategy with the full BIH (issue 3's table, megakernel).
+pub fn strategy_setups() -> Vec<Setup> {
+    Assign::ALL.iter().enumerate().map(|(i, &a)| Setup { number: 10 + i as u32, name: format!("BIH, {}", a.name()), accel: Accel::Bih, assign: a }).collect()
 }
 
 pub const SEED_SCENES: [&str; 8] = ["base", "cube", "monkey", "spheres1", "spheres2", "spheres3", "spheres4", "spheres5"];
@@ -122,7 +132,7 @@ pub struct BenchRow {
     pub bounce_rays: u64,
     pub shadow_rays: u64,
     pub rays_per_second: f64,
-    /// Median per-pass GPU time, ms per frame (the megakernel has one pass: `render`).
+    /// Median per-pass GPU time, ms per frame: the render kernel and the assignment sort.
     pub pass_ms_per_frame: Vec<(String, f64)>,
     /// Seconds for the seed's 200 frames at this rate.
     pub seconds_for_200_frames: f64,
@@ -205,6 +215,7 @@ pub fn run(ctx: &Context, options: &BenchOptions, setups: &[Setup], mut progress
                 camera,
                 tile: (8, 8),
             };
+            renderer.set_assignment(setup.assign, SortScope::Global);
             if options.warmup_frames > 0 {
                 renderer.render(&RenderSettings { frames: options.warmup_frames, ..settings.clone() }, |_| {})?;
             }
@@ -214,10 +225,13 @@ pub fn run(ctx: &Context, options: &BenchOptions, setups: &[Setup], mut progress
                 continue;
             }
             let mut times = Vec::new();
+            let (mut render_times, mut sort_times) = (Vec::new(), Vec::new());
             let mut rays = None;
             for _ in 0..options.repeats {
                 let (_, s) = renderer.render(&settings, |_| {})?;
                 times.push(s.gpu_seconds.unwrap_or(s.seconds));
+                render_times.push(s.render_gpu_seconds.unwrap_or(f64::NAN));
+                sort_times.push(s.sort_gpu_seconds.unwrap_or(f64::NAN));
                 rays = Some(s.rays);
             }
             let rays = rays.unwrap_or_default();
@@ -237,7 +251,10 @@ pub fn run(ctx: &Context, options: &BenchOptions, setups: &[Setup], mut progress
                 bounce_rays: rays.bounce,
                 shadow_rays: rays.shadow,
                 rays_per_second: rays.total() as f64 / seconds,
-                pass_ms_per_frame: vec![("render".into(), seconds * 1e3 / frames as f64)],
+                pass_ms_per_frame: vec![
+                    ("render".into(), median(&render_times) * 1e3 / frames as f64),
+                    ("assignment sort".into(), median(&sort_times) * 1e3 / frames as f64),
+                ],
                 seconds_for_200_frames: seconds * 200.0 / frames as f64,
                 bih_build_ms: build_ms,
                 bih_nodes: nodes,
@@ -297,12 +314,12 @@ impl BenchReport {
             }
             s += "\n";
         }
-        s += "\n## Every measurement\n\n| scene | setup | frames | ms/frame | Mrays/s | camera rays | bounce rays | shadow rays | repeats (s) | BIH build ms | BIH nodes |\n|---|---|---|---|---|---|---|---|---|---|---|\n";
+        s += "\n## Every measurement\n\n| scene | setup | frames | ms/frame | render ms/frame | sort ms/frame | Mrays/s | camera rays | bounce rays | shadow rays | repeats (s) | BIH build ms | BIH nodes |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|\n";
         for r in &self.rows {
             let reps: Vec<String> = r.repeat_seconds.iter().map(|t| format!("{t:.4}")).collect();
             s += &format!(
-                "| {} | ({}) {} | {} | {:.3} | {:.1} | {} | {} | {} | {} | {:.3} | {} |\n",
-                r.scene, r.setup, r.setup_name, r.frames, r.ms_per_frame, r.rays_per_second / 1e6, r.camera_rays, r.bounce_rays, r.shadow_rays, reps.join(", "), r.bih_build_ms, r.bih_nodes
+                "| {} | ({}) {} | {} | {:.3} | {:.3} | {:.3} | {:.1} | {} | {} | {} | {} | {:.3} | {} |\n",
+                r.scene, r.setup, r.setup_name, r.frames, r.ms_per_frame, r.pass_ms_per_frame[0].1, r.pass_ms_per_frame[1].1, r.rays_per_second / 1e6, r.camera_rays, r.bounce_rays, r.shadow_rays, reps.join(", "), r.bih_build_ms, r.bih_nodes
             );
         }
         for (scene, setup, why) in &self.skipped {

@@ -44,6 +44,9 @@ pub struct BenchArgs {
     /// Trace-only throughput of camera, diffuse and AO ray batches instead of the seed table.
     #[arg(long)]
     trace: bool,
+    /// Every ray-assignment strategy with the full BIH, instead of the seed's seven setups.
+    #[arg(long)]
+    strategies: bool,
     /// Hierarchy for --trace.
     #[arg(long, value_enum, default_value_t = Accel::Bih)]
     accel: Accel,
@@ -92,7 +95,7 @@ pub fn run(a: BenchArgs) -> Result<(), strahl::Error> {
         eprintln!("wrote {}/trace.md and trace.json", a.out.display());
         return Ok(());
     }
-    let setups = bench::seed_setups();
+    let setups = if a.strategies { bench::strategy_setups() } else { bench::seed_setups() };
     let report = bench::run(&ctx, &o, &setups, |done, total, what| {
         bar.set_length(total as u64);
         bar.set_position(done as u64);

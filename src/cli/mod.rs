@@ -6,6 +6,7 @@ mod bench;
 mod info;
 mod render;
 mod selftest;
+mod accuracy;
 #[cfg(feature = "viewer")]
 mod view;
 
@@ -50,6 +51,8 @@ enum Command {
     Bench(bench::BenchArgs),
     /// The hard-case suite (numerical robustness, HARD_CASES.md 1-24) on the CPU and this GPU.
     Selftest(selftest::SelftestArgs),
+    /// Accuracy versus time: a reference, then a sweep per knob (CSV, Markdown, log-log plot).
+    Accuracy(accuracy::AccuracyArgs),
 }
 
 pub fn run(cli: Cli) -> Result<(), strahl::Error> {
@@ -60,5 +63,6 @@ pub fn run(cli: Cli) -> Result<(), strahl::Error> {
         Command::View(args) => view::run(args),
         Command::Bench(args) => bench::run(args),
         Command::Selftest(args) => selftest::run(args),
+        Command::Accuracy(args) => accuracy::run(args),
     }
 }

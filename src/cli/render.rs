@@ -33,6 +33,12 @@ pub struct RenderArgs {
     nodes: NodeMemory,
     #[command(flatten)]
     bih: BihArgs,
+    /// Ray assignment: which invocation traces which pixel (see README).
+    #[arg(long, value_enum, default_value_t = strahl::render::Assign::Tiles)]
+    assign: strahl::render::Assign,
+    /// Sort the assignment keys over the whole image, or only within each workgroup's block.
+    #[arg(long, value_enum, default_value_t = Scope::Global)]
+    sort_scope: Scope,
     #[arg(long)]
     seed: Option<u32>,
     /// Vulkan device index (see `strahl info`); default: the first discrete GPU.
@@ -47,6 +53,12 @@ pub struct RenderArgs {
     /// Effects compiled into the render kernel: `auto` only the scene's, `all` the über-kernel.
     #[arg(long, value_enum, default_value_t = EffectMode::Auto)]
     effects: EffectMode,
+}
+
+#[derive(Clone, Copy, Debug, clap::ValueEnum)]
+enum Scope {
+    Global,
+    Local,
 }
 
 pub fn run(a: RenderArgs) -> Result<(), strahl::Error> {
@@ -71,6 +83,11 @@ pub fn run(a: RenderArgs) -> Result<(), strahl::Error> {
     let ctx = Context::new(&ContextOptions { device_index: a.device, validation: false })?;
     let mut renderer = Renderer::new(&ctx, data)?;
     renderer.set_effect_mode(a.effects);
+    let scope = match a.sort_scope {
+        Scope::Global => strahl::render::sort::SortScope::Global,
+        Scope::Local => strahl::render::sort::SortScope::Local,
+    };
+    renderer.set_assignment(a.assign, scope);
     log::info!("effects: {}", renderer.effects().names().join(" "));
     // A persistent pipeline cache makes the next run skip compilation; failing to open one only
     // costs time, so it is a warning, not an error.

@@ -10,10 +10,14 @@ use strahl::view::ViewOptions;
 
 use super::BihArgs;
 
-/// Mouse: left drag orbits, right drag or wheel dollies, middle or shift+left drag pans.
-/// Keys: W/A/S/D/Q/E or arrows fly; 1-4 accel bih/faces/objects/linear; N node memory;
-/// [ and ] bounces; F effects auto/all; - and = exposure; R restart; C reset the camera; Esc quits.
+const CONTROLS: &str = "Mouse: left drag orbits, right drag or wheel dollies, middle or shift+left drag pans.
+Keys: W/A/S/D/Q/E or arrows fly; 1-4 accel bih/faces/objects/linear; N node memory storage/uniform;
+[ and ] bounces; F effects auto/all; - and = exposure; R restart; C reset the camera; Esc quits.
+The title bar shows samples per pixel, ms/frame and Mrays/s (rays counted on the GPU).";
+
+/// Arguments of `strahl view` (see `CONTROLS` for the mouse and keys).
 #[derive(clap::Args)]
+#[command(after_help = CONTROLS)]
 pub struct ViewArgs {
     scene: PathBuf,
     /// Initial window width (default: the scene's render width, else 640).

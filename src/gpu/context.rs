@@ -74,22 +74,35 @@ pub struct RawContext {
 /// What strahl needs to know about the chosen physical device.
 #[derive(Clone, Debug)]
 pub struct DeviceInfo {
+    /// `deviceName`.
     pub name: String,
+    /// Discrete, integrated, CPU, ...
     pub device_type: vk::PhysicalDeviceType,
+    /// The Vulkan version the device supports.
     pub api_version: u32,
+    /// Driver name and version.
     pub driver: String,
+    /// Default subgroup size.
     pub subgroup_size: u32,
+    /// `maxUniformBufferRange`, bytes.
     pub max_uniform_range: u32,
+    /// `maxStorageBufferRange`, bytes.
     pub max_storage_range: u32,
+    /// `maxComputeSharedMemorySize`, bytes.
     pub max_shared_memory: u32,
+    /// `maxComputeWorkGroupInvocations`.
     pub max_workgroup_invocations: u32,
+    /// Nanoseconds per timestamp tick.
     pub timestamp_period_ns: f32,
+    /// Valid bits of the compute queue's timestamps (0: no timestamps).
     pub timestamp_valid_bits: u32,
+    /// `shaderFloat64`: supported (strahl's own device) or enabled (`Context::from_raw`).
     pub shader_float64: bool,
     /// Loop iterations the driver allows one shader invocation before it ends the loop by
     /// force: llvmpipe/lavapipe stops after 65535 iterations shared by all loops of a shader
     /// (`LP_MAX_TGSI_LOOP_ITERATIONS` in Mesa's gallivm). `None`: no such limit known.
     pub loop_iteration_limit: Option<u64>,
+    /// The largest device-local memory heap, bytes.
     pub device_local_bytes: u64,
 }
 
@@ -112,7 +125,9 @@ impl std::fmt::Display for DeviceInfo {
 /// Messages the validation layer reported, counted so tests can assert there were none.
 #[derive(Debug, Default)]
 pub struct ValidationCounter {
+    /// Messages of ERROR severity.
     pub errors: AtomicU32,
+    /// Messages of WARNING severity.
     pub warnings: AtomicU32,
 }
 

@@ -16,7 +16,7 @@ pub mod spirv {
 /// Bindings that are uniform buffers; every other binding of set 0 is a storage buffer.
 const UNIFORM_BINDINGS: [u32; 2] = [binding::PARAMS, binding::NODES_UNIFORM];
 /// Number of bindings in set 0 (they are numbered densely from 0).
-pub const BINDING_COUNT: u32 = binding::COUNTERS + 1;
+pub const BINDING_COUNT: u32 = binding::ASSIGN_PERMUTATION + 1;
 /// Bytes of push constants any kernel may use.
 pub const PUSH_CONSTANT_BYTES: u32 = 16;
 

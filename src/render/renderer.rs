@@ -14,6 +14,8 @@ use crate::layout::*;
 use crate::gpu::pipeline_cache::PipelineCache;
 use crate::scene::effects::{EffectMode, Effects};
 use crate::scene::Camera;
+use super::assign::Assign;
+use super::sort::{RadixSort, SortScope};
 
 /// Where the BIH nodes live on the GPU.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, clap::ValueEnum)]
@@ -52,6 +54,10 @@ pub struct RenderStats {
     pub non_finite_samples: u64,
     /// Every ray the render cast, by kind.
     pub rays: RayTotals,
+    /// GPU seconds per pass, summed over frames: the render kernel, and the assignment sort
+    /// (zero for `Assign::Tiles`). None without timestamps.
+    pub render_gpu_seconds: Option<f64>,
+    pub sort_gpu_seconds: Option<f64>,
 }
 
 /// Rays cast by a render, by kind (summed over frames from the GPU's `RayCounters`).
@@ -87,18 +93,20 @@ pub struct Variant {
     pub effects: Effects,
     /// Robustness knobs (src/robust): the renderer sets them from `Renderer::set_robustness`.
     pub robustness: crate::robust::Robustness,
+    /// Ray assignment of the render kernel (the renderer sets it from `Renderer::set_assignment`).
+    pub assign: Assign,
 }
 
 impl Default for Variant {
     fn default() -> Self {
-        Variant { accel: Accel::Bih, nodes: NodeMemory::Storage, tile: (8, 8), effects: Effects::all(), robustness: Default::default() }
+        Variant { accel: Accel::Bih, nodes: NodeMemory::Storage, tile: (8, 8), effects: Effects::all(), robustness: Default::default(), assign: Assign::Tiles }
     }
 }
 
 impl Variant {
     /// The variant a render with `settings` uses.
     pub fn of(settings: &RenderSettings) -> Variant {
-        Variant { accel: settings.accel, nodes: settings.nodes, tile: settings.tile, effects: Effects::all(), robustness: Default::default() }
+        Variant { accel: settings.accel, nodes: settings.nodes, tile: settings.tile, effects: Effects::all(), robustness: Default::default(), assign: Assign::Tiles }
     }
 
     /// `(constant id, value)` pairs for a scene whose BIH has `max_depth`.
@@ -110,6 +118,7 @@ impl Variant {
             (spec::NODES_IN_UNIFORM, (self.nodes == NodeMemory::Uniform) as u32),
             (spec::TILE_X, self.tile.0),
             (spec::TILE_Y, self.tile.1),
+            (spec::ASSIGN, self.assign.spec_value()),
         ]
         .into_iter()
         .chain(self.effects.specialization())
@@ -117,6 +126,10 @@ impl Variant {
         .collect()
     }
 }
+
+/// Timestamp queries: the batch start, then two per frame (after rendering, after sorting).
+const MAX_BATCH: u32 = 64;
+const TIMESTAMPS: u32 = 1 + 2 * MAX_BATCH;
 
 #[derive(Clone, Copy, PartialEq, Eq, Hash)]
 struct PipelineKey {
@@ -151,6 +164,11 @@ pub struct Renderer<'c> {
     pub(crate) live: Option<crate::embed::Live>,
     /// The robustness knobs every later pipeline compiles in (`set_robustness`).
     robustness: crate::robust::Robustness,
+    /// Ray assignment of later renders, the sort's scope, and the sorter (made on first use).
+    assign: Assign,
+    sort_scope: SortScope,
+    sorter: Option<RadixSort<'c>>,
+    sorter_capacity: u32,
 }
 
 fn usage_for(b: u32) -> vk::BufferUsageFlags {
@@ -202,6 +220,10 @@ impl<'c> Renderer<'c> {
             timestamps: vk::QueryPool::null(),
             live: None,
             robustness: crate::robust::Robustness { f64_fallback: ctx.info.shader_float64, ..Default::default() },
+            assign: Assign::Tiles,
+            sort_scope: SortScope::Global,
+            sorter: None,
+            sorter_capacity: 0,
         };
         // From here `r`'s Drop cleans up whatever exists if a step fails.
         r.layouts = Some(Layouts::new(ctx)?);
@@ -240,6 +262,9 @@ impl<'c> Renderer<'c> {
             (binding::HITS, "hits", vec![0u8; 16]),
             (binding::PROBE, "layout probe", vec![0u8; 16]),
             (binding::COUNTERS, "ray counters", bytemuck::bytes_of(&RayCounters::default()).to_vec()),
+            // Bound to the sorter's buffers while a reassigning strategy renders.
+            (binding::ASSIGN_KEYS, "assignment keys (unused)", vec![0u8; 16]),
+            (binding::ASSIGN_PERMUTATION, "assignment permutation (unused)", vec![0u8; 16]),
         ];
         for (b, name, bytes) in contents {
             debug_assert_eq!(b as usize, r.scene.buffers.len());
@@ -248,7 +273,8 @@ impl<'c> Renderer<'c> {
         }
         r.write_descriptors();
 
-        let query = vk::QueryPoolCreateInfo::default().query_type(vk::QueryType::TIMESTAMP).query_count(2);
+        // Two per frame of a batch (after the render pass, after the sort) plus the batch start.
+        let query = vk::QueryPoolCreateInfo::default().query_type(vk::QueryType::TIMESTAMP).query_count(TIMESTAMPS);
         if ctx.info.timestamp_valid_bits > 0 {
             r.timestamps = unsafe { ctx.device.create_query_pool(&query, None) }.vk("vkCreateQueryPool")?;
             ctx.name(r.timestamps, "strahl timestamps");
@@ -324,6 +350,23 @@ impl<'c> Renderer<'c> {
         self.pipeline(PipelineKey { kernel: Kernel::Render, variant })
     }
 
+    /// Reorders later renders' invocations by `assign`'s key, sorted globally or only within
+    /// each workgroup-sized block (`scope`). `Assign::Tiles` turns reassignment off.
+    pub fn set_assignment(&mut self, assign: Assign, scope: SortScope) {
+        self.assign = assign;
+        self.sort_scope = scope;
+    }
+
+    /// After a reassigning render: the sorted keys and the permutation (invocation → pixel)
+    /// the next frame would use, as the GPU left them.
+    pub fn assignment_state(&self) -> Result<(Vec<u32>, Vec<u32>)> {
+        let sorter = self.sorter.as_ref().ok_or_else(|| Error::Invalid("no reassigning render has run".into()))?;
+        let n = self.sorter_capacity as u64 * 4;
+        let keys = sorter.keys().download(self.ctx, n)?;
+        let values = sorter.values().download(self.ctx, n)?;
+        Ok((bytemuck::cast_slice(&keys).to_vec(), bytemuck::cast_slice(&values).to_vec()))
+    }
+
     /// Compiles the robustness knobs `r` into every later render and trace (robust by default).
     /// The f64 fallback is dropped where the device lacks shaderFloat64.
     pub fn set_robustness(&mut self, r: crate::robust::Robustness) {
@@ -369,6 +412,7 @@ impl<'c> Renderer<'c> {
         // the other kernels don't read the effect constants, so one pipeline serves all sets.
         key.variant.effects = if key.kernel == Kernel::Render { self.effects } else { Effects::all() };
         key.variant.robustness = self.robustness;
+        key.variant.assign = if key.kernel == Kernel::Render { self.assign } else { Assign::Tiles };
         if let Some(&p) = self.pipelines.get(&key) {
             return Ok(p);
         }
@@ -436,13 +480,24 @@ impl<'c> Renderer<'c> {
         self.scene.buffers[binding::PARAMS as usize].upload(self.ctx, bytemuck::bytes_of(&params))?;
         self.replace_buffer(binding::ACCUMULATION, "accumulation", pixels * 16, None)?;
 
-        let groups = (settings.width.div_ceil(settings.tile.0), settings.height.div_ceil(settings.tile.1));
+        let reassign = self.assign != Assign::Tiles;
+        let groups = if reassign {
+            // One tile's worth of invocations per workgroup, workgroups in a row (see render.comp).
+            ((pixels as u32).div_ceil(settings.tile.0 * settings.tile.1), 1)
+        } else {
+            (settings.width.div_ceil(settings.tile.0), settings.height.div_ceil(settings.tile.1))
+        };
+        if reassign {
+            self.prepare_assignment(settings)?;
+        }
+
         // Batches keep each submission short (driver watchdogs) and let the progress bar move.
         let per_frame_rays = pixels * (settings.bounces as u64 + 1);
         // Also bounds each batch's 32-bit ray counters: 2 * 50M < 2^32 even with a shadow ray per bounce.
-        let batch = ((50_000_000 / per_frame_rays.max(1)) as u32).clamp(1, 64);
+        let batch = ((50_000_000 / per_frame_rays.max(1)) as u32).clamp(1, MAX_BATCH);
         let start = std::time::Instant::now();
         let mut gpu_seconds = 0.0;
+        let (mut render_seconds, mut sort_seconds) = (0.0, 0.0);
         let mut have_gpu_time = self.timestamps != vk::QueryPool::null();
         let mut frame = 0;
         let mut rays = RayTotals::default();
@@ -460,24 +515,37 @@ impl<'c> Renderer<'c> {
                 d.cmd_pipeline_barrier(cmd, vk::PipelineStageFlags::TRANSFER, vk::PipelineStageFlags::COMPUTE_SHADER,
                     vk::DependencyFlags::empty(), &barrier, &[], &[]);
                 if ts != vk::QueryPool::null() {
-                    d.cmd_reset_query_pool(cmd, ts, 0, 2);
+                    d.cmd_reset_query_pool(cmd, ts, 0, 1 + 2 * count);
                     d.cmd_write_timestamp(cmd, vk::PipelineStageFlags::TOP_OF_PIPE, ts, 0);
                 }
-                self.bind(cmd, pipeline);
-                for f in frame..frame + count {
-                    self.ctx.begin_label(cmd, &format!("frame {f}"));
+                for (k, f) in (frame..frame + count).enumerate() {
+                    self.ctx.begin_label(cmd, &format!("frame {f}: render"));
+                    self.bind(cmd, pipeline);
                     self.push(cmd, &[f]);
                     d.cmd_dispatch(cmd, groups.0, groups.1, 1);
                     self.compute_barrier(cmd);
                     self.ctx.end_label(cmd);
-                }
-                if ts != vk::QueryPool::null() {
-                    d.cmd_write_timestamp(cmd, vk::PipelineStageFlags::BOTTOM_OF_PIPE, ts, 1);
+                    if ts != vk::QueryPool::null() {
+                        d.cmd_write_timestamp(cmd, vk::PipelineStageFlags::BOTTOM_OF_PIPE, ts, 1 + 2 * k as u32);
+                    }
+                    if let (true, Some(sorter)) = (reassign, &self.sorter) {
+                        self.ctx.begin_label(cmd, &format!("frame {f}: assignment sort ({})", self.assign.name()));
+                        sorter.record(cmd, pixels as u32, self.assign.key_bits(), self.sort_scope);
+                        self.compute_barrier(cmd);
+                        self.ctx.end_label(cmd);
+                    }
+                    if ts != vk::QueryPool::null() {
+                        d.cmd_write_timestamp(cmd, vk::PipelineStageFlags::BOTTOM_OF_PIPE, ts, 2 + 2 * k as u32);
+                    }
                 }
             })?;
             if have_gpu_time {
-                match self.elapsed_gpu_seconds() {
-                    Some(s) => gpu_seconds += s,
+                match self.pass_seconds(count) {
+                    Some((total, render, sort)) => {
+                        gpu_seconds += total;
+                        render_seconds += render;
+                        sort_seconds += sort;
+                    }
                     None => have_gpu_time = false,
                 }
             }
@@ -501,7 +569,14 @@ impl<'c> Renderer<'c> {
             })
             .collect();
         let image = Image { width: settings.width, height: settings.height, pixels };
-        Ok((image, RenderStats { seconds, gpu_seconds: have_gpu_time.then_some(gpu_seconds), non_finite_samples: non_finite, rays }))
+        Ok((image, RenderStats {
+            seconds,
+            gpu_seconds: have_gpu_time.then_some(gpu_seconds),
+            non_finite_samples: non_finite,
+            rays,
+            render_gpu_seconds: have_gpu_time.then_some(render_seconds),
+            sort_gpu_seconds: have_gpu_time.then_some(sort_seconds),
+        }))
     }
 
     /// Refuses a render the driver would silently cut short: a linear face scan tests every
@@ -521,6 +596,45 @@ impl<'c> Renderer<'c> {
             )));
         }
         Ok(())
+    }
+
+    /// Makes the sorter big enough, binds its buffers as the kernel's key and permutation
+    /// buffers, and seeds the permutation with tile order (frame 0 runs as `Tiles` does).
+    fn prepare_assignment(&mut self, settings: &RenderSettings) -> Result<()> {
+        let pixels = settings.width * settings.height;
+        if self.sorter.is_none() || self.sorter_capacity < pixels {
+            self.sorter = None;
+            self.sorter = Some(RadixSort::new(self.ctx, pixels)?);
+            self.sorter_capacity = pixels;
+        }
+        let sorter = self.sorter.as_ref().unwrap();
+        sorter.values().upload(self.ctx, bytemuck::cast_slice(&super::assign::tile_order(settings.width, settings.height, settings.tile)))?;
+        let infos = [[sorter.keys().descriptor()], [sorter.values().descriptor()]];
+        let writes = [
+            vk::WriteDescriptorSet::default().dst_set(self.set).dst_binding(binding::ASSIGN_KEYS).descriptor_type(vk::DescriptorType::STORAGE_BUFFER).buffer_info(&infos[0]),
+            vk::WriteDescriptorSet::default().dst_set(self.set).dst_binding(binding::ASSIGN_PERMUTATION).descriptor_type(vk::DescriptorType::STORAGE_BUFFER).buffer_info(&infos[1]),
+        ];
+        unsafe { self.ctx.device.update_descriptor_sets(&writes, &[]) };
+        Ok(())
+    }
+
+    /// (total, render, sort) GPU seconds of the last batch of `frames` frames.
+    fn pass_seconds(&self, frames: u32) -> Option<(f64, f64, f64)> {
+        let n = (1 + 2 * frames) as usize;
+        let mut ticks = vec![0u64; n];
+        unsafe {
+            self.ctx.device.get_query_pool_results(self.timestamps, 0, &mut ticks, vk::QueryResultFlags::TYPE_64 | vk::QueryResultFlags::WAIT).ok()?;
+        }
+        let bits = self.ctx.info.timestamp_valid_bits;
+        let mask = if bits >= 64 { u64::MAX } else { (1u64 << bits) - 1 };
+        let scale = self.ctx.info.timestamp_period_ns as f64 * 1e-9;
+        let dt = |a: usize, b: usize| ((ticks[b] & mask).wrapping_sub(ticks[a] & mask) & mask) as f64 * scale;
+        let (mut render, mut sort) = (0.0, 0.0);
+        for k in 0..frames as usize {
+            render += dt(2 * k, 2 * k + 1);
+            sort += dt(2 * k + 1, 2 * k + 2);
+        }
+        Some((dt(0, n - 1), render, sort))
     }
 
     /// GPU seconds between the two timestamps of the last submission, masked by

@@ -731,14 +731,21 @@ fn case_reintersect(b: Backend, variant: &str, r: &Robustness, size: Size, trans
         let hit = Hit { t: h.t, triangle: h.triangle, instance: h.instance, u: h.u, v: h.v };
         for k in 0..per {
             let dir = v32(rng.sphere());
-            let (origin, ng) = spawn_point(&t.data, &hit, h.u, h.v, &primary, r.ray_offset, dir);
-            let _ = ng;
+            let (origin, _) = spawn_point(&t.data, &hit, h.u, h.v, &primary, r.ray_offset, dir);
             if k % 2 == 0 {
                 spawned.push(ray(origin, dir));
             } else {
                 // To a random point near the surface; tmax = 1 (the point itself).
                 let q = v32(target + rng.sphere() * size_w * rng.range(0.1, 10.0));
-                let (origin, _) = spawn_point(&t.data, &hit, h.u, h.v, &primary, r.ray_offset, q - primary.at(h.t));
+                let p_hit = primary.at(h.t);
+                let (origin, ng) = spawn_point(&t.data, &hit, h.u, h.v, &primary, r.ray_offset, q - p_hit);
+                // A target closer to the plane than f32 can resolve there (far from the origin a
+                // small triangle spans a few ulps) has no well-defined side: the segment may
+                // really cross the triangle. Such targets are skipped, not counted.
+                let resolution = (q.abs().max_element() + p_hit.abs().max_element()) * 1e-6;
+                if ng.dot(q - p_hit).abs() <= resolution {
+                    continue;
+                }
                 spawned.push(Ray { origin, direction: q - origin, tmin: 0.0, tmax: 1.0 });
             }
             sources.push(h.triangle);

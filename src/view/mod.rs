@@ -37,15 +37,21 @@ use swapchain::Presenter;
 pub struct ViewOptions {
     /// Shown in the title bar.
     pub title: String,
-    /// Initial window size in pixels.
+    /// Initial window width in pixels.
     pub width: u32,
+    /// Initial window height in pixels.
     pub height: u32,
     /// Initial camera.
     pub camera: Camera,
+    /// Initial bounces (keys `[` and `]` change them).
     pub bounces: u32,
+    /// Seed of the per-pixel random streams.
     pub seed: u32,
+    /// Initial acceleration structure (keys 1-4).
     pub accel: Accel,
+    /// Initial node memory (key N).
     pub nodes: NodeMemory,
+    /// Initial effect mode (key F).
     pub effects: EffectMode,
     /// Exposure in stops (keys `-` and `=` change it).
     pub exposure: f32,
@@ -78,13 +84,19 @@ pub fn run(data: SceneData, options: ViewOptions) -> Result<()> {
             log::warn!("pipeline cache in {}: {e}", dir.display());
         }
     }
+    let counter = ctx.validation_counter();
     let mut app = Viewer::new(&ctx, renderer, options);
-    event_loop.run_app(&mut app).map_err(|e| Error::NoDevice(format!("window event loop: {e}")))?;
+    let ran = event_loop.run_app(&mut app).map_err(|e| Error::NoDevice(format!("window event loop: {e}")));
     let result = app.error.take();
     app.shutdown();
-    if let Some((errors, warnings)) = ctx.validation_messages() {
+    drop(app);
+    drop(ctx);
+    // After teardown, so objects left alive at vkDestroyDevice count too.
+    if let Some(c) = counter {
+        let (errors, warnings) = (c.errors.load(std::sync::atomic::Ordering::Relaxed), c.warnings.load(std::sync::atomic::Ordering::Relaxed));
         println!("strahl view: validation errors {errors}, warnings {warnings}");
     }
+    ran?;
     match result {
         Some(e) => Err(e),
         None => Ok(()),
@@ -278,6 +290,7 @@ impl<'c> Viewer<'c> {
             self.renderer.release_targets()?;
             self.renderer.resize(presenter.extent())?;
             self.frames = 0;
+            println!("strahl view: resized to {}x{}", presenter.extent().width, presenter.extent().height);
         }
         self.update_title();
         let request = self.request();

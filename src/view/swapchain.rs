@@ -205,6 +205,9 @@ impl Presenter {
         self.destroy_canvas(ctx);
         self.canvas = Some(self.create_canvas(ctx)?);
         let bytes = self.extent.width as u64 * self.extent.height as u64 * 4;
+        if let Some(old) = self.readback.take() {
+            old.destroy(ctx);
+        }
         self.readback = Some(Buffer::new(ctx, "viewer screenshot", bytes, vk::BufferUsageFlags::TRANSFER_DST, MemoryLocation::GpuToCpu)?);
         log::info!("swapchain {}x{} {:?} {:?}, {} images", self.extent.width, self.extent.height, self.format.format, mode, self.images.len());
         Ok(())

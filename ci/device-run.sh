@@ -1,0 +1,49 @@
+#!/usr/bin/env bash
+# One call on the NVIDIA GPU machine (see ../shared/device-vulkan.md): unpack the Vulkan loader
+# carried in .gl/, then run the measurements named on the command line with the binary built
+# here, writing under $OUT (one results.tar.gz plus the Markdown tables). Parts that would start
+# after $BUDGET seconds (default 540) are skipped, so a call always returns its results.
+#   ci/device-run.sh info trace seed bench strategies effects
+set -uo pipefail
+out=${OUT:-/tmp/strahl-device}
+budget=${BUDGET:-540}
+start=$SECONDS
+mkdir -p "$out"
+for f in .gl/*.deb; do dpkg -x "$f" / ; done
+ldconfig
+bin=./target/device/strahl; [[ -x $bin ]] || bin=./target/release/strahl
+export STRAHL_CACHE_DIR=$out/cache
+if ! $bin info > "$out/info.txt" 2>&1; then
+    export VK_DRIVER_FILES=/usr/local/nvidia/share/vulkan/icd.d/nvidia_icd.json
+    $bin info > "$out/info.txt" 2>&1
+fi
+nvidia-smi --query-gpu=name,driver_version,clocks.sm,clocks.max.sm,temperature.gpu --format=csv >> "$out/info.txt" 2>&1
+head -3 "$out/info.txt"
+left() { (( SECONDS - start < budget )); }
+bench_common=(--repeats 3 --warmup 5 --slow-frames 5)
+for what in "$@"; do
+    left || { echo "skipped $what: out of time"; continue; }
+    echo "== $what at $((SECONDS - start)) s"
+    case $what in
+    trace)
+        $bin bench --trace --out "$out/trace" --repeats 10 2>&1 | tail -30 ;;
+    seed)
+        STRAHL=$bin LINEAR_FRAMES=16 ci/seed-times.sh > "$out/seed-times.md" 2>&1; cat "$out/seed-times.md" ;;
+    bench)
+        for s in base cube monkey spheres1 spheres2 spheres3 spheres4 spheres5; do
+            left || { echo "bench: skipped $s"; continue; }
+            $bin bench --out "$out/bench/$s" "${bench_common[@]}" --scenes scenes/$s.toml > /dev/null 2>"$out/bench-$s.err" || tail -2 "$out/bench-$s.err"
+        done ;;
+    strategies)
+        for s in spheres5 monkey; do
+            left || continue
+            $bin bench --strategies --out "$out/strategies/$s" "${bench_common[@]}" --scenes scenes/$s.toml > /dev/null 2>"$out/strategies-$s.err" || tail -2 "$out/strategies-$s.err"
+        done ;;
+    effects)
+        STRAHL=$bin WIDTH=1920 HEIGHT=1080 FRAMES=50 REPEATS=3 ci/effects-gain.sh > "$out/effects.md" 2>&1; tail -20 "$out/effects.md" ;;
+    esac
+done
+rm -rf "$out/cache"
+# Everything travels back in one archive (the device tool returns at most 8 files).
+(cd "$out" && tar czf /tmp/results.tar.gz . && find . -mindepth 1 -not -name info.txt -delete && mv /tmp/results.tar.gz .)
+echo "total $((SECONDS - start)) s"; ls "$out"

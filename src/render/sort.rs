@@ -1,0 +1,494 @@
+//! A GPU key-value radix sort: 32-bit keys, 32-bit values, ascending and stable.
+//!
+//! The global sort is the least-significant-digit radix sort of Merrill & Grimshaw 2011 ("High
+//! Performance and Scalable Radix Sorting") in the three-kernel form of Harada & Howes 2011
+//! ("Introduction to GPU Radix Sort"). Each pass sorts by one 8-bit digit, in three dispatches:
+//!
+//! 1. `sort_hist`: a 256-bin digit histogram per block, stored digit-major
+//!    (`hist[digit * blocks + block]`);
+//! 2. `sort_scan`: one workgroup per digit scans that digit's row (exclusive) and writes the
+//!    row's total; the scatter adds the scan of the 256 totals, which completes the digit-major
+//!    exclusive scan of the whole histogram;
+//! 3. `sort_scatter`: each block ranks its keys by digit, stably, with subgroup ballots (one
+//!    match per digit bit) and per-subgroup counters in shared memory, stages the block in digit
+//!    order in shared memory and writes each digit run contiguously to the other buffer pair.
+//!
+//! Passes alternate between the caller-visible buffers ([`RadixSort::keys`],
+//! [`RadixSort::values`]) and a private pair; after an odd number of passes a copy kernel brings
+//! the result back, so the sorted pairs always end in the caller's buffers. Only the digits that
+//! cover the low `key_bits` bits are sorted, the last one masked to exactly those bits, so the
+//! order is the stable order of `key & (2^key_bits - 1)` and short keys cost fewer passes.
+//!
+//! [`SortScope::Local`] sorts each block of [`RadixSort::block_size`] pairs on its own, all
+//! passes in one dispatch in shared memory (the "local sort" of Harada & Howes), for callers that
+//! only need coherence within a block and to measure what the global sort costs on top of it.
+//!
+//! The workgroup size is chosen from the device's subgroup size ([`crate::gpu::DeviceInfo`]):
+//! `min(256, 16 × subgroup size)`, so a workgroup has at most 16 subgroups and the per-subgroup
+//! digit counters (16 × 256 words) fit shared memory. Blocks are 8 keys per invocation: 2048 keys
+//! on a 32-wide NVIDIA GPU, 1024 on lavapipe (8-wide).
+
+use ash::vk;
+use gpu_allocator::MemoryLocation;
+
+use crate::error::{Error, Result, VkContext};
+use crate::gpu::pipeline::{compute_pipeline, spirv, Layouts};
+use crate::gpu::{Buffer, Context};
+
+/// What a sort orders.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum SortScope {
+    /// The whole array.
+    Global,
+    /// Each block of [`RadixSort::block_size`] consecutive pairs on its own (the last block may
+    /// be shorter); pairs never leave their block.
+    Local,
+}
+
+/// Digit width of one pass (mirrors `SORT_DIGIT_BITS` in glsl/sort_common.glsl).
+const DIGIT_BITS: u32 = 8;
+/// Number of digit values.
+const RADIX: u32 = 1 << DIGIT_BITS;
+/// Keys per invocation per block (`SORT_ITEMS`).
+const ITEMS: u32 = 8;
+/// Largest workgroup and most subgroups per workgroup the shaders' shared arrays allow
+/// (`SORT_MAX_WG`, `SORT_MAX_SUBGROUPS`).
+const MAX_WORKGROUP: u32 = 256;
+const MAX_SUBGROUPS: u32 = 16;
+/// Shared memory the ranking kernels declare (smem, digit_start, global_base, scan_partials and
+/// a word), rounded up: the device must offer at least this much.
+const SHARED_BYTES: u32 = 4 * (4096 + 256 + 256 + 256 + 1);
+/// Bytes of push constants (`SortPush`).
+const PUSH_BYTES: u32 = 16;
+/// Storage-buffer bindings: keys in, values in, keys out, values out, histogram, digit totals.
+const BINDINGS: u32 = 6;
+/// Workgroups per dispatch dimension every Vulkan device supports.
+const MAX_GROUPS: u32 = 65535;
+
+/// The push constants of every sort kernel (`SortPush` in glsl/sort_common.glsl).
+#[repr(C)]
+#[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
+struct Push {
+    count: u32,
+    shift: u32,
+    bits: u32,
+    blocks: u32,
+}
+
+/// A key-value radix sort with its own pipelines, descriptor sets and buffers for up to
+/// `capacity` pairs. Dropping it destroys everything it created; it must not be dropped while a
+/// command buffer recorded by [`RadixSort::record`] is still executing.
+pub struct RadixSort<'c> {
+    ctx: &'c Context,
+    capacity: u32,
+    workgroup: u32,
+    set_layout: vk::DescriptorSetLayout,
+    pipeline_layout: vk::PipelineLayout,
+    pool: vk::DescriptorPool,
+    /// `sets[0]`: caller's buffers in, private buffers out; `sets[1]`: the other way round.
+    sets: [vk::DescriptorSet; 2],
+    hist: vk::Pipeline,
+    scan: vk::Pipeline,
+    scatter: vk::Pipeline,
+    local: vk::Pipeline,
+    copy: vk::Pipeline,
+    timestamps: vk::QueryPool,
+    /// keys, values, keys (ping-pong), values (ping-pong), histogram, digit totals (fewer only
+    /// while `new` is building them).
+    buffers: Vec<Buffer>,
+}
+
+impl<'c> RadixSort<'c> {
+    /// Pipelines and buffers for sorting up to `capacity` pairs.
+    ///
+    /// # Errors
+    /// [`Error::NoDevice`] when the device lacks the subgroup operations (basic, ballot,
+    /// arithmetic in compute shaders), a usable subgroup size or enough shared memory;
+    /// [`Error::Invalid`] when `capacity` needs more than 65535 blocks; Vulkan and allocation
+    /// errors.
+    pub fn new(ctx: &'c Context, capacity: u32) -> Result<RadixSort<'c>> {
+        let info = &ctx.info;
+        let subgroup = info.subgroup_size;
+        if !subgroup.is_power_of_two() || subgroup > MAX_WORKGROUP {
+            return Err(Error::NoDevice(format!("{}: subgroup size {subgroup} is not a power of two up to {MAX_WORKGROUP}", info.name)));
+        }
+        let mut sg_props = vk::PhysicalDeviceSubgroupProperties::default();
+        let mut props2 = vk::PhysicalDeviceProperties2::default().push_next(&mut sg_props);
+        // SAFETY: a property query on the context's own physical device.
+        unsafe { ctx.instance.get_physical_device_properties2(ctx.physical_device, &mut props2) };
+        let needed = vk::SubgroupFeatureFlags::BASIC | vk::SubgroupFeatureFlags::BALLOT | vk::SubgroupFeatureFlags::ARITHMETIC;
+        if !sg_props.supported_operations.contains(needed) || !sg_props.supported_stages.contains(vk::ShaderStageFlags::COMPUTE) {
+            return Err(Error::NoDevice(format!("{}: the radix sort needs subgroup basic, ballot and arithmetic operations in compute shaders", info.name)));
+        }
+        // At most MAX_SUBGROUPS subgroups per workgroup, and a power of two dividing 256 (each
+        // invocation owns 256 / workgroup digits in the block scan).
+        let mut workgroup = (MAX_SUBGROUPS * subgroup).min(MAX_WORKGROUP);
+        while workgroup > info.max_workgroup_invocations && workgroup > subgroup {
+            workgroup /= 2;
+        }
+        if workgroup > info.max_workgroup_invocations || workgroup / subgroup > MAX_SUBGROUPS {
+            return Err(Error::NoDevice(format!("{}: no workgroup size fits subgroups of {subgroup} within {} invocations", info.name, info.max_workgroup_invocations)));
+        }
+        if info.max_shared_memory < SHARED_BYTES {
+            return Err(Error::NoDevice(format!("{}: the radix sort needs {SHARED_BYTES} bytes of shared memory, the device has {}", info.name, info.max_shared_memory)));
+        }
+        let block = workgroup * ITEMS;
+        let max_blocks = capacity.div_ceil(block);
+        if max_blocks > MAX_GROUPS {
+            return Err(Error::Invalid(format!("radix sort capacity {capacity}: more than {MAX_GROUPS} blocks of {block}")));
+        }
+
+        // Everything below is created into `sort`, whose Drop destroys whatever exists if a
+        // later step fails.
+        let mut sort = RadixSort {
+            ctx,
+            capacity,
+            workgroup,
+            set_layout: vk::DescriptorSetLayout::null(),
+            pipeline_layout: vk::PipelineLayout::null(),
+            pool: vk::DescriptorPool::null(),
+            sets: [vk::DescriptorSet::null(); 2],
+            hist: vk::Pipeline::null(),
+            scan: vk::Pipeline::null(),
+            scatter: vk::Pipeline::null(),
+            local: vk::Pipeline::null(),
+            copy: vk::Pipeline::null(),
+            timestamps: vk::QueryPool::null(),
+            buffers: Vec::new(),
+        };
+        let d = &ctx.device;
+
+        let bindings: Vec<_> = (0..BINDINGS)
+            .map(|b| {
+                vk::DescriptorSetLayoutBinding::default()
+                    .binding(b)
+                    .descriptor_type(vk::DescriptorType::STORAGE_BUFFER)
+                    .descriptor_count(1)
+                    .stage_flags(vk::ShaderStageFlags::COMPUTE)
+            })
+            .collect();
+        sort.set_layout = unsafe { d.create_descriptor_set_layout(&vk::DescriptorSetLayoutCreateInfo::default().bindings(&bindings), None) }
+            .vk("vkCreateDescriptorSetLayout")?;
+        ctx.name(sort.set_layout, "radix sort set layout");
+        let ranges = [vk::PushConstantRange { stage_flags: vk::ShaderStageFlags::COMPUTE, offset: 0, size: PUSH_BYTES }];
+        let set_layouts = [sort.set_layout];
+        sort.pipeline_layout = unsafe {
+            d.create_pipeline_layout(&vk::PipelineLayoutCreateInfo::default().set_layouts(&set_layouts).push_constant_ranges(&ranges), None)
+        }
+        .vk("vkCreatePipelineLayout")?;
+        ctx.name(sort.pipeline_layout, "radix sort pipeline layout");
+
+        // `compute_pipeline` takes the pair of layouts as a `Layouts`; these are the sort's own
+        // (destroyed by the sort, not through `Layouts::destroy`).
+        let layouts = Layouts { set: sort.set_layout, pipeline: sort.pipeline_layout };
+        let spec = [(0, workgroup)];
+        sort.hist = compute_pipeline(ctx, &layouts, "radix sort histogram", spirv::SORT_HIST, &spec)?;
+        sort.scan = compute_pipeline(ctx, &layouts, "radix sort scan", spirv::SORT_SCAN, &spec)?;
+        sort.scatter = compute_pipeline(ctx, &layouts, "radix sort scatter", spirv::SORT_SCATTER, &spec)?;
+        sort.local = compute_pipeline(ctx, &layouts, "radix sort local", spirv::SORT_LOCAL, &spec)?;
+        sort.copy = compute_pipeline(ctx, &layouts, "radix sort copy", spirv::SORT_COPY, &spec)?;
+
+        let usage = vk::BufferUsageFlags::STORAGE_BUFFER | vk::BufferUsageFlags::TRANSFER_SRC | vk::BufferUsageFlags::TRANSFER_DST;
+        let pairs = 4 * capacity as u64;
+        for (name, size) in [
+            ("radix sort keys", pairs),
+            ("radix sort values", pairs),
+            ("radix sort keys (ping-pong)", pairs),
+            ("radix sort values (ping-pong)", pairs),
+            ("radix sort histogram", 4 * RADIX as u64 * max_blocks as u64),
+            ("radix sort digit totals", 4 * RADIX as u64),
+        ] {
+            let buffer = Buffer::new(ctx, name, size, usage, MemoryLocation::GpuOnly)?;
+            sort.buffers.push(buffer);
+        }
+
+        let sizes = [vk::DescriptorPoolSize { ty: vk::DescriptorType::STORAGE_BUFFER, descriptor_count: 2 * BINDINGS }];
+        sort.pool = unsafe { d.create_descriptor_pool(&vk::DescriptorPoolCreateInfo::default().max_sets(2).pool_sizes(&sizes), None) }
+            .vk("vkCreateDescriptorPool")?;
+        ctx.name(sort.pool, "radix sort descriptor pool");
+        let set_layouts = [sort.set_layout, sort.set_layout];
+        let sets = unsafe { d.allocate_descriptor_sets(&vk::DescriptorSetAllocateInfo::default().descriptor_pool(sort.pool).set_layouts(&set_layouts)) }
+            .vk("vkAllocateDescriptorSets")?;
+        sort.sets = [sets[0], sets[1]];
+        ctx.name(sort.sets[0], "radix sort set (keys -> ping-pong)");
+        ctx.name(sort.sets[1], "radix sort set (ping-pong -> keys)");
+        for (s, order) in [[0usize, 1, 2, 3, 4, 5], [2, 3, 0, 1, 4, 5]].iter().enumerate() {
+            let infos: Vec<[vk::DescriptorBufferInfo; 1]> = order.iter().map(|&b| [sort.buffers[b].descriptor()]).collect();
+            let writes: Vec<vk::WriteDescriptorSet> = infos
+                .iter()
+                .enumerate()
+                .map(|(binding, info)| {
+                    vk::WriteDescriptorSet::default()
+                        .dst_set(sort.sets[s])
+                        .dst_binding(binding as u32)
+                        .descriptor_type(vk::DescriptorType::STORAGE_BUFFER)
+                        .buffer_info(info)
+                })
+                .collect();
+            unsafe { d.update_descriptor_sets(&writes, &[]) };
+        }
+
+        if info.timestamp_valid_bits > 0 {
+            let query = vk::QueryPoolCreateInfo::default().query_type(vk::QueryType::TIMESTAMP).query_count(2);
+            sort.timestamps = unsafe { d.create_query_pool(&query, None) }.vk("vkCreateQueryPool")?;
+            ctx.name(sort.timestamps, "radix sort timestamps");
+        }
+        log::debug!("radix sort: capacity {capacity}, workgroup {workgroup} (subgroup {subgroup}), block {block}");
+        Ok(sort)
+    }
+
+    /// The buffer of keys to sort (and, after [`RadixSort::record`], the sorted keys).
+    pub fn keys(&self) -> &Buffer {
+        &self.buffers[0]
+    }
+
+    /// The buffer of values to sort alongside the keys.
+    pub fn values(&self) -> &Buffer {
+        &self.buffers[1]
+    }
+
+    /// Most pairs one sort takes.
+    pub fn capacity(&self) -> u32 {
+        self.capacity
+    }
+
+    /// Pairs per block: what [`SortScope::Local`] sorts together (workgroup size × 8).
+    pub fn block_size(&self) -> u32 {
+        self.workgroup * ITEMS
+    }
+
+    /// Digit passes a global sort of `key_bits` bits makes (8 bits each).
+    pub fn passes(key_bits: u32) -> u32 {
+        key_bits.min(32).div_ceil(DIGIT_BITS)
+    }
+
+    /// Records the sort of the first `count` pairs of [`RadixSort::keys`] / [`RadixSort::values`]
+    /// by their low `key_bits` bits into `cmd`, with the barriers between its own dispatches.
+    ///
+    /// The caller adds a barrier before (its writes of the buffers → compute-shader reads) and
+    /// after (compute-shader writes → its reads). `count` above the capacity is clamped to it
+    /// (and logged: use [`RadixSort::sort`] for a checked call); `key_bits` above 32 counts as 32;
+    /// `count` 0 or `key_bits` 0 records nothing.
+    pub fn record(&self, cmd: vk::CommandBuffer, count: u32, key_bits: u32, scope: SortScope) {
+        let count = if count > self.capacity {
+            log::error!("radix sort of {count} pairs clamped to its capacity {}", self.capacity);
+            self.capacity
+        } else {
+            count
+        };
+        let key_bits = key_bits.min(32);
+        if count == 0 || key_bits == 0 {
+            return;
+        }
+        let ctx = self.ctx;
+        let d = &ctx.device;
+        let blocks = count.div_ceil(self.block_size());
+        let barrier = || {
+            let b = [vk::MemoryBarrier::default()
+                .src_access_mask(vk::AccessFlags::SHADER_WRITE)
+                .dst_access_mask(vk::AccessFlags::SHADER_READ | vk::AccessFlags::SHADER_WRITE)];
+            unsafe {
+                d.cmd_pipeline_barrier(cmd, vk::PipelineStageFlags::COMPUTE_SHADER, vk::PipelineStageFlags::COMPUTE_SHADER,
+                    vk::DependencyFlags::empty(), &b, &[], &[]);
+            }
+        };
+        let dispatch = |pipeline: vk::Pipeline, set: vk::DescriptorSet, push: Push, groups: u32| unsafe {
+            d.cmd_bind_pipeline(cmd, vk::PipelineBindPoint::COMPUTE, pipeline);
+            d.cmd_bind_descriptor_sets(cmd, vk::PipelineBindPoint::COMPUTE, self.pipeline_layout, 0, &[set], &[]);
+            d.cmd_push_constants(cmd, self.pipeline_layout, vk::ShaderStageFlags::COMPUTE, 0, bytemuck::bytes_of(&push));
+            d.cmd_dispatch(cmd, groups, 1, 1);
+        };
+        match scope {
+            SortScope::Local => {
+                ctx.begin_label(cmd, "radix sort (local)");
+                dispatch(self.local, self.sets[0], Push { count, shift: 0, bits: key_bits, blocks }, blocks);
+                ctx.end_label(cmd);
+            }
+            SortScope::Global => {
+                ctx.begin_label(cmd, "radix sort");
+                let passes = Self::passes(key_bits);
+                for pass in 0..passes {
+                    let shift = pass * DIGIT_BITS;
+                    let bits = (key_bits - shift).min(DIGIT_BITS);
+                    let push = Push { count, shift, bits, blocks };
+                    let set = self.sets[(pass % 2) as usize];
+                    if pass > 0 {
+                        barrier(); // the previous scatter's output is this pass's input
+                    }
+                    dispatch(self.hist, set, push, blocks);
+                    barrier();
+                    dispatch(self.scan, set, push, 1 << bits);
+                    barrier();
+                    dispatch(self.scatter, set, push, blocks);
+                }
+                if passes % 2 == 1 {
+                    barrier();
+                    dispatch(self.copy, self.sets[1], Push { count, shift: 0, bits: 0, blocks }, blocks);
+                }
+                ctx.end_label(cmd);
+            }
+        }
+    }
+
+    fn check(&self, count: usize, key_bits: u32) -> Result<u32> {
+        if count > self.capacity as usize {
+            return Err(Error::Invalid(format!("radix sort of {count} pairs: the capacity is {}", self.capacity)));
+        }
+        if key_bits > 32 {
+            return Err(Error::Invalid(format!("radix sort by {key_bits} key bits: keys have 32")));
+        }
+        Ok(count as u32)
+    }
+
+    /// Uploads `keys` and `values`, sorts them and downloads the result (for tests and
+    /// benchmarks; a renderer records [`RadixSort::record`] into its own command buffers).
+    ///
+    /// # Errors
+    /// [`Error::Invalid`] when the slices differ in length, exceed the capacity or `key_bits`
+    /// exceeds 32; Vulkan and allocation errors.
+    pub fn sort(&mut self, keys: &[u32], values: &[u32], key_bits: u32, scope: SortScope) -> Result<(Vec<u32>, Vec<u32>)> {
+        if keys.len() != values.len() {
+            return Err(Error::Invalid(format!("radix sort of {} keys with {} values", keys.len(), values.len())));
+        }
+        let count = self.check(keys.len(), key_bits)?;
+        if count == 0 {
+            return Ok((Vec::new(), Vec::new()));
+        }
+        let ctx = self.ctx;
+        self.keys().upload(ctx, bytemuck::cast_slice(keys))?;
+        self.values().upload(ctx, bytemuck::cast_slice(values))?;
+        ctx.submit_and_wait("radix sort", |cmd| {
+            upload_barrier(ctx, cmd);
+            self.record(cmd, count, key_bits, scope);
+        })?;
+        let bytes = 4 * count as u64;
+        let keys = bytemuck::pod_collect_to_vec(&self.keys().download(ctx, bytes)?);
+        let values = bytemuck::pod_collect_to_vec(&self.values().download(ctx, bytes)?);
+        Ok((keys, values))
+    }
+
+    /// Sorts `count` pseudo-random pairs (keys masked to `key_bits`) `repeats` times and returns
+    /// the median throughput in millions of keys per second, from GPU timestamps around each sort
+    /// (`timestampPeriod`, masked by `timestampValidBits`). Each repeat starts from the same
+    /// unsorted data, restored by a copy outside the timed range. Without timestamps on the
+    /// queue, the host's wall time of each submission is used instead.
+    ///
+    /// # Errors
+    /// [`Error::Invalid`] for `count` of 0 or above the capacity, `key_bits` above 32 or
+    /// `repeats` of 0; Vulkan and allocation errors.
+    pub fn throughput(&mut self, count: u32, key_bits: u32, scope: SortScope, repeats: u32) -> Result<f64> {
+        self.check(count as usize, key_bits)?;
+        if count == 0 || repeats == 0 {
+            return Err(Error::Invalid("radix sort throughput needs at least one pair and one repeat".into()));
+        }
+        let ctx = self.ctx;
+        let mask = if key_bits >= 32 { u32::MAX } else { (1u32 << key_bits) - 1 };
+        // A PCG-style integer hash (O'Neill 2014) of the index: reproducible random keys.
+        let hash = |i: u32| {
+            let s = i.wrapping_mul(747_796_405).wrapping_add(2_891_336_453);
+            let w = ((s >> ((s >> 28) + 4)) ^ s).wrapping_mul(277_803_737);
+            (w >> 22) ^ w
+        };
+        let keys: Vec<u32> = (0..count).map(|i| hash(i) & mask).collect();
+        let values: Vec<u32> = (0..count).collect();
+        let usage = vk::BufferUsageFlags::TRANSFER_SRC;
+        let src_keys = Buffer::with_data(ctx, "radix sort benchmark keys", bytemuck::cast_slice(&keys), usage)?;
+        let src_values = match Buffer::with_data(ctx, "radix sort benchmark values", bytemuck::cast_slice(&values), usage) {
+            Ok(b) => b,
+            Err(e) => {
+                src_keys.destroy(ctx);
+                return Err(e);
+            }
+        };
+        let result = (|| {
+            let mut seconds = Vec::with_capacity(repeats as usize);
+            let region = [vk::BufferCopy { src_offset: 0, dst_offset: 0, size: 4 * count as u64 }];
+            for _ in 0..repeats {
+                let ts = self.timestamps;
+                let start = std::time::Instant::now();
+                ctx.submit_and_wait("radix sort benchmark", |cmd| unsafe {
+                    let d = &ctx.device;
+                    d.cmd_copy_buffer(cmd, src_keys.raw, self.keys().raw, &region);
+                    d.cmd_copy_buffer(cmd, src_values.raw, self.values().raw, &region);
+                    upload_barrier(ctx, cmd);
+                    if ts != vk::QueryPool::null() {
+                        d.cmd_reset_query_pool(cmd, ts, 0, 2);
+                        d.cmd_write_timestamp(cmd, vk::PipelineStageFlags::BOTTOM_OF_PIPE, ts, 0);
+                    }
+                    self.record(cmd, count, key_bits, scope);
+                    if ts != vk::QueryPool::null() {
+                        d.cmd_write_timestamp(cmd, vk::PipelineStageFlags::BOTTOM_OF_PIPE, ts, 1);
+                    }
+                })?;
+                let wall = start.elapsed().as_secs_f64();
+                seconds.push(self.gpu_seconds().unwrap_or(wall));
+            }
+            seconds.sort_by(|a, b| a.total_cmp(b));
+            let median = seconds[seconds.len() / 2];
+            Ok(count as f64 / median.max(1e-12) * 1e-6)
+        })();
+        src_keys.destroy(ctx);
+        src_values.destroy(ctx);
+        result
+    }
+
+    /// Seconds between the two timestamps of the last benchmark submission.
+    fn gpu_seconds(&self) -> Option<f64> {
+        if self.timestamps == vk::QueryPool::null() {
+            return None;
+        }
+        let mut ticks = [0u64; 2];
+        unsafe {
+            self.ctx.device.get_query_pool_results(self.timestamps, 0, &mut ticks, vk::QueryResultFlags::TYPE_64 | vk::QueryResultFlags::WAIT).ok()?;
+        }
+        let bits = self.ctx.info.timestamp_valid_bits;
+        let mask = if bits >= 64 { u64::MAX } else { (1u64 << bits) - 1 };
+        let delta = (ticks[1] & mask).wrapping_sub(ticks[0] & mask) & mask;
+        Some(delta as f64 * self.ctx.info.timestamp_period_ns as f64 * 1e-9)
+    }
+}
+
+/// Makes transfer writes (uploads, copies) of earlier commands or submissions visible to the
+/// sort's shaders.
+fn upload_barrier(ctx: &Context, cmd: vk::CommandBuffer) {
+    let b = [vk::MemoryBarrier::default()
+        .src_access_mask(vk::AccessFlags::TRANSFER_WRITE | vk::AccessFlags::SHADER_WRITE)
+        .dst_access_mask(vk::AccessFlags::SHADER_READ | vk::AccessFlags::SHADER_WRITE)];
+    unsafe {
+        ctx.device.cmd_pipeline_barrier(cmd, vk::PipelineStageFlags::TRANSFER | vk::PipelineStageFlags::COMPUTE_SHADER,
+            vk::PipelineStageFlags::COMPUTE_SHADER, vk::DependencyFlags::empty(), &b, &[], &[]);
+    }
+}
+
+impl Drop for RadixSort<'_> {
+    fn drop(&mut self) {
+        let ctx = self.ctx;
+        let d = &ctx.device;
+        // Reverse creation order; null handles (a `new` that failed part way) are skipped.
+        unsafe {
+            if self.timestamps != vk::QueryPool::null() {
+                d.destroy_query_pool(self.timestamps, None);
+            }
+            if self.pool != vk::DescriptorPool::null() {
+                // Destroying the pool frees its sets.
+                d.destroy_descriptor_pool(self.pool, None);
+            }
+        }
+        for buffer in self.buffers.drain(..).rev() {
+            buffer.destroy(ctx);
+        }
+        unsafe {
+            for pipeline in [self.copy, self.local, self.scatter, self.scan, self.hist] {
+                if pipeline != vk::Pipeline::null() {
+                    d.destroy_pipeline(pipeline, None);
+                }
+            }
+            if self.pipeline_layout != vk::PipelineLayout::null() {
+                d.destroy_pipeline_layout(self.pipeline_layout, None);
+            }
+            if self.set_layout != vk::DescriptorSetLayout::null() {
+                d.destroy_descriptor_set_layout(self.set_layout, None);
+            }
+        }
+    }
+}
