@@ -14,8 +14,14 @@ ldconfig
 bin=./target/device/strahl; [[ -x $bin ]] || bin=./target/release/strahl
 export STRAHL_CACHE_DIR=$out/cache
 if ! $bin info > "$out/info.txt" 2>&1; then
-    export VK_DRIVER_FILES=/usr/local/nvidia/share/vulkan/icd.d/nvidia_icd.json
-    $bin info > "$out/info.txt" 2>&1
+    # Headless, libGLX_nvidia's vk_icdGetInstanceProcAddr can fail to give vkCreateInstance (it
+    # wants a display); the same ICD entry points in libEGL_nvidia need none. Point the loader at
+    # a manifest naming it.
+    icd=/tmp/nvidia_egl_icd.json
+    printf '{"file_format_version":"1.0.1","ICD":{"library_path":"libEGL_nvidia.so.0","api_version":"1.3.0"}}\n' > $icd
+    export VK_DRIVER_FILES=$icd VK_ICD_FILENAMES=$icd
+    echo "using $icd"
+    $bin info > "$out/info.txt" 2>&1 || { cat "$out/info.txt"; VK_LOADER_DEBUG=error,driver $bin info 2>&1 | tail -5; exit 1; }
 fi
 nvidia-smi --query-gpu=name,driver_version,clocks.sm,clocks.max.sm,temperature.gpu --format=csv >> "$out/info.txt" 2>&1
 head -3 "$out/info.txt"
@@ -25,6 +31,15 @@ for what in "$@"; do
     left || { echo "skipped $what: out of time"; continue; }
     echo "== $what at $((SECONDS - start)) s"
     case $what in
+    verify)
+        # Reassignment must not change the image (each pixel owns its random stream): on this
+        # GPU's subgroup size too. Bit-identical EXRs, or the sort or the permutation is wrong.
+        for a in tiles bitpath morton bounce; do
+            $bin render scenes/spheres5.toml -o "$out/verify-$a.exr" --width 320 --height 240 --frames 4 --assign $a 2>&1 | tail -1
+        done
+        for a in bitpath morton bounce; do
+            cmp -s "$out/verify-tiles.exr" "$out/verify-$a.exr" && echo "verify $a: identical to tiles" || echo "verify $a: DIFFERS from tiles"
+        done | tee "$out/verify.txt" ;;
     trace)
         $bin bench --trace --out "$out/trace" --repeats 10 2>&1 | tail -30 ;;
     seed)

@@ -63,6 +63,16 @@ void trace_instance(uint instance, vec3 origin, vec3 direction, float tmin, inou
     GpuInstance inst = instances[instance];
     vec3 o = transform_point(inst.world_to_object_0, inst.world_to_object_1, inst.world_to_object_2, origin);
     vec3 d = transform_vector(inst.world_to_object_0, inst.world_to_object_1, inst.world_to_object_2, direction);
+    if (RAY_OFFSET == RAY_OFFSET_ERROR_BOUND) {
+        // pbrt-v4 Transform::ApplyInverse(Ray): the transformed origin carries the transform's
+        // rounding error; move it forward along d to the edge of that error box, so a ray leaving
+        // a surface far from the origin can't re-hit it in object space (hard case 11).
+        vec3 e = transform_error(inst.world_to_object_0, inst.world_to_object_1, inst.world_to_object_2, origin, vec3(0.0));
+        float len2 = dot(d, d);
+        if (len2 > 0.0) {
+            o += d * (dot(abs(d), e) / len2);
+        }
+    }
     GpuMesh mesh = meshes[inst.mesh];
     if (FACE_BIH) {
         traverse_faces(mesh.root_node, mesh.bounds_min, mesh.bounds_max, o, d, tmin, instance, hit);

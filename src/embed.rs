@@ -322,7 +322,8 @@ impl Renderer<'_> {
     ///
     /// # Errors
     /// [`Error::Invalid`] for an empty target, a target of another size than the accumulation,
-    /// or more than [`MAX_TARGETS`] target views; Vulkan errors of pipeline creation (done once
+    /// more than [`MAX_TARGETS`] target views, or a renderer set to a reassigning ray assignment
+    /// (`Renderer::set_assignment`; its sort passes run only in `render`); Vulkan errors of pipeline creation (done once
     /// per variant, outside `cmd`).
     ///
     /// # Safety
@@ -339,6 +340,10 @@ impl Renderer<'_> {
         }
         if !matches!(target.layout, vk::ImageLayout::GENERAL | vk::ImageLayout::UNDEFINED) {
             return Err(Error::Invalid(format!("the target must be in GENERAL or UNDEFINED layout, not {:?}", target.layout)));
+        }
+        if self.assignment() != crate::render::Assign::Tiles {
+            // A reassigning strategy needs its sort passes between frames, which only `render` runs.
+            return Err(Error::Invalid(format!("record renders with Assign::Tiles only, not {:?}; call set_assignment(Tiles, ..) first", self.assignment())));
         }
         let ctx = self.context();
         if self.live.is_none() {

@@ -210,6 +210,12 @@ fn record_tone_maps_restarts_on_camera_motion_and_resizes() {
     assert!(small.mean().max_element() > 0.01, "the float target is black");
     assert!(texels.iter().all(|t| t[3] == 1.0 && t[..3].iter().all(|v| v.is_finite())));
 
+    // Reassigning strategies sort between frames, which only `render` does: record refuses them.
+    renderer.set_assignment(strahl::render::Assign::Bounce, strahl::render::sort::SortScope::Global);
+    let err = unsafe { renderer.record(vk::CommandBuffer::null(), &float.target(vk::ImageLayout::GENERAL), &moved) }.unwrap_err();
+    assert!(err.to_string().contains("Assign::Tiles"), "{err}");
+    renderer.set_assignment(strahl::render::Assign::Tiles, strahl::render::sort::SortScope::Global);
+
     unorm.destroy(&ctx);
     float.destroy(&ctx);
     renderer.release_targets().unwrap();

@@ -4,7 +4,7 @@ use glam::{Vec3, Vec4};
 
 use crate::bih;
 use crate::geometry::{intersect_triangle_with, Aabb, Ray};
-use crate::robust::Robustness;
+use crate::robust::{gamma, RayOffset, Robustness};
 use crate::render::{Accel, SceneData};
 
 /// A hit as the GPU's `Hit` reports it.
@@ -60,7 +60,20 @@ impl Query<'_> {
     fn instance(&mut self, instance: u32, world: &Ray, tmax: f32) -> f32 {
         let inst = &self.data.instances[instance as usize];
         let w2o = [inst.world_to_object_0, inst.world_to_object_1, inst.world_to_object_2];
-        let ray = Ray { origin: transform_point(&w2o, world.origin), direction: transform_vector(&w2o, world.direction), tmin: world.tmin, tmax };
+        let mut ray = Ray { origin: transform_point(&w2o, world.origin), direction: transform_vector(&w2o, world.direction), tmin: world.tmin, tmax };
+        if self.robust.ray_offset == RayOffset::ErrorBound {
+            // pbrt-v4 Transform::ApplyInverse(Ray): move the transformed origin forward to the
+            // edge of its rounding-error box (as glsl/scene_trace.glsl does).
+            let mut e = Vec3::ZERO;
+            for (i, row) in w2o.iter().enumerate() {
+                let r = Vec4::from(*row);
+                e[i] = gamma(3) * (r.truncate().abs().dot(world.origin.abs()) + r.w.abs());
+            }
+            let len2 = ray.direction.dot(ray.direction);
+            if len2 > 0.0 {
+                ray.origin += ray.direction * (ray.direction.abs().dot(e) / len2);
+            }
+        }
         let mesh = self.data.meshes[inst.mesh as usize];
         if self.accel.face_bih() {
             let bounds = Aabb { min: mesh.bounds_min.into(), max: mesh.bounds_max.into() };

@@ -346,6 +346,11 @@ impl<'c> Renderer<'c> {
         &mut self.data
     }
 
+    /// The ray assignment later renders use (`set_assignment`).
+    pub fn assignment(&self) -> Assign {
+        self.assign
+    }
+
     pub(crate) fn render_pipeline(&mut self, variant: Variant) -> Result<vk::Pipeline> {
         self.pipeline(PipelineKey { kernel: Kernel::Render, variant })
     }

@@ -753,13 +753,6 @@ fn case_reintersect(b: Backend, variant: &str, r: &Robustness, size: Size, trans
     }
     let hits = t.trace(&spawned, false, Accel::Bih, r)?;
     let rehits = hits.iter().zip(&sources).filter(|(h, s)| h.is_some_and(|h| h.triangle == **s)).count();
-    if std::env::var("STRAHL_DEBUG").is_ok() {
-        for ((h, s), ray) in hits.iter().zip(&sources).zip(&spawned) {
-            if h.is_some_and(|h| h.triangle == *s) {
-                eprintln!("rehit t={} tri={:?} o={:?} d={:?} tmax={}", h.unwrap().t, t.positions(*s), ray.origin, ray.direction, ray.tmax);
-            }
-        }
-    }
     let what = if transforms { "scale 1e-4..1e4, translation ±1e8, rotation" } else { "vertices log-uniform 1e-8..1e8" };
     Ok(outcome(if transforms { 11 } else { 10 }, b, variant, rehits as f64, 0.0, format!("re-hits of {} spawned rays ({what})", spawned.len())))
 }
