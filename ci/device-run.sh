@@ -45,7 +45,7 @@ for what in "$@"; do
     seed)
         STRAHL=$bin LINEAR_FRAMES=16 ci/seed-times.sh > "$out/seed-times.md" 2>&1; cat "$out/seed-times.md" ;;
     bench)
-        for s in base cube monkey spheres1 spheres2 spheres3 spheres4 spheres5; do
+        for s in ${BENCH_SCENES:-base cube monkey spheres1 spheres2 spheres3 spheres4 spheres5}; do
             left || { echo "bench: skipped $s"; continue; }
             $bin bench --out "$out/bench/$s" "${bench_common[@]}" --scenes scenes/$s.toml > /dev/null 2>"$out/bench-$s.err" || tail -2 "$out/bench-$s.err"
         done ;;

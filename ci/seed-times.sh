@@ -8,7 +8,7 @@ bin=${STRAHL:-target/release/strahl}
 out=$(mktemp -d)
 echo "| scene | vertices | triangles | BIH build (faces + objects) | BIH nodes | accel bih, 16 frames | accel linear | linear frames |"
 echo "|---|---|---|---|---|---|---|---|"
-for s in base cube monkey spheres1 spheres2 spheres3 spheres4 spheres5; do
+for s in ${SCENES:-base cube monkey spheres1 spheres2 spheres3 spheres4 spheres5}; do
     info=$($bin info scenes/$s.toml)
     verts=$(awk '/^ *vertices/ {print $2; exit}' <<<"$info")
     tris=$(awk '/^ *triangles/ {print $2; exit}' <<<"$info")
@@ -19,7 +19,12 @@ for s in base cube monkey spheres1 spheres2 spheres3 spheres4 spheres5; do
     bih=$($bin render scenes/$s.toml -o $out/$s.png --width 640 --height 480 --bounces 5 --frames 16 --accel bih 2>&1 | sed -E 's/.*: ([0-9.]+) s.*/\1/')
     lf=${LINEAR_FRAMES:-16}
     case $s in spheres*) lf=1 ;; esac
-    lin=$($bin render scenes/$s.toml -o $out/$s-linear.png --width 640 --height 480 --bounces 5 --frames $lf --accel linear 2>&1 | sed -E 's/.*: ([0-9.]+) s.*/\1/')
-    echo "| $s | $verts | $tris | $fms + $oms ms | $fn + $on | $bih s | $lin s | $lf |"
+    # lavapipe refuses linear scans past its loop limit (see README): report that, not a time.
+    if lin_out=$($bin render scenes/$s.toml -o $out/$s-linear.png --width 640 --height 480 --bounces 5 --frames $lf --accel linear 2>&1); then
+        lin="$(sed -E 's/.*: ([0-9.]+) s.*/\1/' <<<"$lin_out" | tail -1) s"
+    else
+        lin="refused: ${lin_out#strahl: error: }"; lin=${lin%%;*}
+    fi
+    echo "| $s | $verts | $tris | $fms + $oms ms | $fn + $on | $bih s | $lin | $lf |"
 done
 rm -rf "$out"

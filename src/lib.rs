@@ -2,7 +2,7 @@
 //!
 //! The library loads scenes ([`scene`]), builds BIHs on the CPU ([`bih`]), and renders with
 //! compute shaders ([`render`]) on a Vulkan context it creates or one a host engine owns ([`gpu`]).
-//! [`reference`] is a CPU tracer over the same BIH and intersection code, the tests' oracle.
+//! [`reference`](mod@reference) is a CPU tracer over the same BIH and intersection code, the tests' oracle.
 
 pub mod bench;
 pub mod bih;

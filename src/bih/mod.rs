@@ -6,9 +6,9 @@
 //! with the shaders through [`crate::layout::BihNode`]; the helpers here are the only Rust code
 //! that should touch its bit fields.
 //!
-//! - [`build`] builds a tree over primitive boxes with the global "middle of the candidate box"
+//! - [`build()`] builds a tree over primitive boxes with the global "middle of the candidate box"
 //!   heuristic of W&K 2006 section 2.
-//! - [`traverse`] walks it front to back with an explicit stack, exactly like the GLSL traversal,
+//! - [`traverse()`] walks it front to back with an explicit stack, exactly like the GLSL traversal,
 //!   so the CPU reference renderer and the GPU agree.
 
 pub mod build;
