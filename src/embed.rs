@@ -520,10 +520,6 @@ fn rows(m: &Mat4) -> [[f32; 4]; 3] {
     [t.x_axis.to_array(), t.y_axis.to_array(), t.z_axis.to_array()]
 }
 
-fn luminance(c: Vec3) -> f32 {
-    c.dot(Vec3::new(0.2126, 0.7152, 0.0722))
-}
-
 impl SceneData {
     /// Moves instances and rebuilds only the object-level BIH, the instance table and the light
     /// table (whose emissive triangles follow their instances). The result equals what
@@ -583,44 +579,17 @@ impl SceneData {
 
         // Emissive triangles in the order `SceneData::build` emits them: by instance (new BIH
         // order), then by triangle; each keeps its triangle, its area follows the transform.
-        let mut weighted = Vec::with_capacity(self.lights.len());
+        let mut lights = Vec::with_capacity(self.lights.len());
         for (i, inst) in self.instances.iter().enumerate() {
             let scene_index = self.instance_order[i];
             let old = old_order.iter().position(|&o| o == scene_index).expect("same instances") as u32;
             let m = object_to_world(inst);
             for l in triangle_lights.iter().filter(|l| l.instance == old) {
-                let p = &self.triangle_positions[l.triangle as usize];
-                let (a, b, c) = (m.transform_point3(p.p0.into()), m.transform_point3(p.p1.into()), m.transform_point3(p.p2.into()));
-                let area = 0.5 * (b - a).cross(c - a).length();
-                let emission = Vec3::from(self.materials[self.triangles[l.triangle as usize].material as usize].emission);
-                if area > 0.0 && area.is_finite() {
-                    weighted.push((std::f32::consts::PI * area * luminance(emission), crate::layout::GpuLight { instance: i as u32, area, ..*l }));
-                }
+                lights.extend(self.with_world_area(crate::layout::GpuLight { instance: i as u32, ..*l }, &m));
             }
         }
-        let radius = 0.5 * self.bounds.extent().length().max(1e-3);
-        for l in punctual {
-            let weight = if l.kind == light::POINT {
-                4.0 * std::f32::consts::PI * luminance(l.power.into())
-            } else {
-                std::f32::consts::PI * radius * radius * luminance(l.power.into())
-            };
-            weighted.push((weight, l));
-        }
-        let total: f64 = weighted.iter().map(|l| l.0 as f64).sum();
-        let count = weighted.len();
-        let mut cdf = 0.0f64;
-        self.lights = weighted
-            .into_iter()
-            .enumerate()
-            .map(|(i, (w, mut l))| {
-                cdf += w as f64;
-                l.select_pdf = (w as f64 / total) as f32;
-                l.cdf = if i + 1 == count { 1.0 } else { (cdf / total) as f32 };
-                l
-            })
-            .collect();
-        self.light_weight_total = total as f32;
+        lights.extend(punctual);
+        self.set_lights(lights);
         self.report.objects = objects.stats.clone();
         Ok(())
     }

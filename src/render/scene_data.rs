@@ -253,38 +253,54 @@ impl SceneData {
             let m = scene.instances[self.instance_order[i] as usize].object_to_world;
             for t in mesh.first_triangle..mesh.first_triangle + mesh.triangle_count {
                 let emission = Vec3::from(self.materials[self.triangles[t as usize].material as usize].emission);
-                let lum = luminance(emission);
-                if lum <= 0.0 {
+                if luminance(emission) <= 0.0 {
                     continue;
                 }
-                let p = &self.triangle_positions[t as usize];
-                let (a, b, c) = (m.transform_point3(p.p0.into()), m.transform_point3(p.p1.into()), m.transform_point3(p.p2.into()));
-                let area = 0.5 * (b - a).cross(c - a).length();
-                if area > 0.0 && area.is_finite() {
-                    lights.push((std::f32::consts::PI * area * lum, GpuLight { kind: light::TRIANGLE, instance: i as u32, triangle: t, area, ..Default::default() }));
+                let light = GpuLight { kind: light::TRIANGLE, instance: i as u32, triangle: t, ..Default::default() };
+                if let Some(l) = self.with_world_area(light, &m) {
+                    lights.push(l);
                 }
             }
         }
-        let radius = 0.5 * self.bounds.extent().length().max(1e-3);
-        for l in &scene.lights {
-            let (weight, gpu) = match *l {
-                PunctualLight::Point { position, intensity } => (
-                    4.0 * std::f32::consts::PI * luminance(intensity),
-                    GpuLight { kind: light::POINT, vector: position.into(), power: intensity.into(), ..Default::default() },
-                ),
-                PunctualLight::Directional { direction, irradiance } => (
-                    std::f32::consts::PI * radius * radius * luminance(irradiance),
-                    GpuLight { kind: light::DIRECTIONAL, vector: direction.normalize().into(), power: irradiance.into(), ..Default::default() },
-                ),
-            };
-            if weight > 0.0 {
-                lights.push((weight, gpu));
+        lights.extend(scene.lights.iter().map(|l| match *l {
+            PunctualLight::Point { position, intensity } => {
+                GpuLight { kind: light::POINT, vector: position.into(), power: intensity.into(), ..Default::default() }
+            }
+            PunctualLight::Directional { direction, irradiance } => {
+                GpuLight { kind: light::DIRECTIONAL, vector: direction.normalize().into(), power: irradiance.into(), ..Default::default() }
+            }
+        }));
+        self.set_lights(lights);
+    }
+
+    /// An emissive-triangle light with its area under the transform `m`; None if degenerate.
+    pub(crate) fn with_world_area(&self, light: GpuLight, m: &Mat4) -> Option<GpuLight> {
+        let p = &self.triangle_positions[light.triangle as usize];
+        let (a, b, c) = (m.transform_point3(p.p0.into()), m.transform_point3(p.p1.into()), m.transform_point3(p.p2.into()));
+        let area = 0.5 * (b - a).cross(c - a).length();
+        (area > 0.0 && area.is_finite()).then_some(GpuLight { area, ..light })
+    }
+
+    /// The selection weight of a light: its emitted power (see `build_lights`).
+    fn light_weight(&self, l: &GpuLight) -> f32 {
+        use std::f32::consts::PI;
+        match l.kind {
+            light::TRIANGLE => PI * l.area * luminance(self.materials[self.triangles[l.triangle as usize].material as usize].emission.into()),
+            light::POINT => 4.0 * PI * luminance(l.power.into()),
+            _ => {
+                let radius = 0.5 * self.bounds.extent().length().max(1e-3);
+                PI * radius * radius * luminance(l.power.into())
             }
         }
-        let total: f64 = lights.iter().map(|l| l.0 as f64).sum();
+    }
+
+    /// Installs `lights` (dropping those that emit nothing) with their selection pdfs and CDF.
+    pub(crate) fn set_lights(&mut self, lights: Vec<GpuLight>) {
+        let weighted: Vec<(f32, GpuLight)> = lights.into_iter().map(|l| (self.light_weight(&l), l)).filter(|(w, _)| *w > 0.0).collect();
+        let total: f64 = weighted.iter().map(|l| l.0 as f64).sum();
         let mut cdf = 0.0f64;
-        let count = lights.len();
-        self.lights = lights
+        let count = weighted.len();
+        self.lights = weighted
             .into_iter()
             .enumerate()
             .map(|(i, (w, mut l))| {
