@@ -15,7 +15,7 @@ use std::path::{Path, PathBuf};
 use glam::{Mat4, Vec3};
 use strahl::bih::BihParams;
 use strahl::gpu::pipeline_cache;
-use strahl::render::{Accel, Image, NodeMemory, RenderSettings, Renderer, SceneData};
+use strahl::render::{Accel, NodeMemory, RenderSettings, Renderer, SceneData};
 use strahl::scene::effects::{EffectMode, Effects};
 use strahl::scene::{Camera, Instance, Material, MaterialKind, PunctualLight, Scene};
 
@@ -175,26 +175,6 @@ fn effects_follow_what_the_scene_contains() {
     assert_eq!(e.for_mode(EffectMode::Auto), e);
 }
 
-/// Means of 4x3 blocks of a 16x12 image.
-fn block_means(img: &Image) -> Vec<Vec3> {
-    let (bx, by) = (img.width / 4, img.height / 3);
-    let mut out = vec![Vec3::ZERO; 12];
-    for y in 0..img.height {
-        for x in 0..img.width {
-            out[((y / by) * 4 + x / bx) as usize] += img.at(x, y) / (bx * by) as f32;
-        }
-    }
-    out
-}
-
-fn mean_and_var(samples: &[Vec<Vec3>]) -> (Vec<Vec3>, Vec<Vec3>) {
-    let n = samples.len() as f32;
-    let blocks = samples[0].len();
-    let mean: Vec<Vec3> = (0..blocks).map(|b| samples.iter().map(|s| s[b]).sum::<Vec3>() / n).collect();
-    let var = (0..blocks).map(|b| samples.iter().map(|s| (s[b] - mean[b]).powf(2.0)).sum::<Vec3>() / (n - 1.0)).collect();
-    (mean, var)
-}
-
 #[test]
 fn specialised_and_uber_renders_agree_on_every_seed_scene() {
     // Statistical bound as in tests/reference.rs: per 4x4-pixel block and channel, the mean of
@@ -217,12 +197,12 @@ fn specialised_and_uber_renders_agree_on_every_seed_scene() {
                 let seed = if mode == EffectMode::All { run } else { 1000 + run };
                 let (img, stats) = r.render(&settings(camera, w, h, frames, bounces, seed), |_| {}).unwrap();
                 assert_eq!(stats.non_finite_samples, 0, "{name} {mode:?}");
-                runs[i].push(block_means(&img));
+                runs[i].push(common::block_means(&img));
             }
             same_seed.push(r.render(&settings(camera, w, h, frames, bounces, 7), |_| {}).unwrap().0);
         }
-        let (um, uv) = mean_and_var(&runs[0]);
-        let (sm, sv) = mean_and_var(&runs[1]);
+        let (um, uv) = common::mean_and_var(&runs[0]);
+        let (sm, sv) = common::mean_and_var(&runs[1]);
         let n = RUNS as f32;
         let mut worst = 0.0f32;
         for b in 0..um.len() {
@@ -234,8 +214,8 @@ fn specialised_and_uber_renders_agree_on_every_seed_scene() {
             }
         }
         let whole = |runs: &[Vec<Vec3>]| runs.iter().map(|r| vec![r.iter().sum::<Vec3>() / r.len() as f32]).collect::<Vec<_>>();
-        let (u, uv1) = mean_and_var(&whole(&runs[0]));
-        let (s, sv1) = mean_and_var(&whole(&runs[1]));
+        let (u, uv1) = common::mean_and_var(&whole(&runs[0]));
+        let (s, sv1) = common::mean_and_var(&whole(&runs[1]));
         let z = (s[0] - u[0]) / ((uv1[0] + sv1[0]) / n).max(Vec3::splat(1e-12)).powf(0.5);
         assert!(z.abs().max_element() < 6.0, "{name}: image means {} vs {} (z = {z})", s[0], u[0]);
         // Same seed: the specialised kernel draws the same random numbers, so the images differ

@@ -19,25 +19,6 @@ fn runs() -> u32 { std::env::var("STRAHL_REFERENCE_RUNS").ok().and_then(|v| v.pa
 const W: u32 = 32;
 const H: u32 = 24;
 
-fn block_means(img: &Image) -> Vec<Vec3> {
-    let (bx, by) = (W / 4, H / 3);
-    let mut out = vec![Vec3::ZERO; 12];
-    for y in 0..H {
-        for x in 0..W {
-            out[((y / by) * 4 + x / bx) as usize] += img.at(x, y) / (bx * by) as f32;
-        }
-    }
-    out
-}
-
-fn mean_and_var(samples: &[Vec<Vec3>]) -> (Vec<Vec3>, Vec<Vec3>) {
-    let n = samples.len() as f32;
-    let blocks = samples[0].len();
-    let mean: Vec<Vec3> = (0..blocks).map(|b| samples.iter().map(|s| s[b]).sum::<Vec3>() / n).collect();
-    let var = (0..blocks).map(|b| samples.iter().map(|s| (s[b] - mean[b]).powf(2.0)).sum::<Vec3>() / (n - 1.0)).collect();
-    (mean, var)
-}
-
 fn compare_with_reference(name: &str, scene: &Scene, bounces: u32, frames: u32) {
     let ctx = common::context();
     let camera = scene.camera(None).unwrap();
@@ -49,14 +30,14 @@ fn compare_with_reference(name: &str, scene: &Scene, bounces: u32, frames: u32) 
         let settings = RenderSettings { width: W, height: H, frames, bounces, seed: run, accel: Accel::Bih, nodes: NodeMemory::Storage, camera, tile: (8, 8) };
         let (img, stats) = renderer.render(&settings, |_| {}).unwrap();
         assert_eq!(stats.non_finite_samples, 0, "{name}: NaN samples on the GPU");
-        gpu.push(block_means(&img));
+        gpu.push(common::block_means(&img));
         let tracer = PathTracer { data: &data, params: data.frame_params(&camera, W, H, bounces, 100 + run), accel: Accel::Bih };
         let (img, bad) = tracer.render(frames);
         assert_eq!(bad, 0, "{name}: NaN samples on the CPU");
-        cpu.push(block_means(&img));
+        cpu.push(common::block_means(&img));
     }
-    let (gm, gv) = mean_and_var(&gpu);
-    let (cm, cv) = mean_and_var(&cpu);
+    let (gm, gv) = common::mean_and_var(&gpu);
+    let (cm, cv) = common::mean_and_var(&cpu);
     let n = runs() as f32;
     let mut worst = 0.0f32;
     for b in 0..gm.len() {
@@ -69,8 +50,8 @@ fn compare_with_reference(name: &str, scene: &Scene, bounces: u32, frames: u32) 
     }
     // The whole image as one block: the sharpest test of a global bias.
     let whole = |runs: &[Vec<Vec3>]| runs.iter().map(|r| vec![r.iter().sum::<Vec3>() / r.len() as f32]).collect::<Vec<_>>();
-    let (g, gv1) = mean_and_var(&whole(&gpu));
-    let (c, cv1) = mean_and_var(&whole(&cpu));
+    let (g, gv1) = common::mean_and_var(&whole(&gpu));
+    let (c, cv1) = common::mean_and_var(&whole(&cpu));
     let z = (g[0] - c[0]) / ((gv1[0] + cv1[0]) / n).max(Vec3::splat(1e-12)).powf(0.5);
     eprintln!("{name}: GPU mean {}, CPU mean {}, worst block |z| {worst:.2}, image z {z}", g[0], c[0]);
     assert!(z.abs().max_element() < 6.0, "{name}: image means {} vs {} (z = {z})", g[0], c[0]);

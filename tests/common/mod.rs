@@ -54,3 +54,25 @@ pub fn furnace_box(albedo: f32) -> Scene {
         ..Default::default()
     }
 }
+
+/// Means of the 4×3 blocks of an image (for the block-wise Welch z-tests of tests/reference.rs
+/// and tests/effects.rs).
+pub fn block_means(img: &strahl::render::Image) -> Vec<glam::Vec3> {
+    let (bx, by) = (img.width / 4, img.height / 3);
+    let mut out = vec![glam::Vec3::ZERO; 12];
+    for y in 0..img.height {
+        for x in 0..img.width {
+            out[((y / by) * 4 + x / bx) as usize] += img.at(x, y) / (bx * by) as f32;
+        }
+    }
+    out
+}
+
+/// Per-block mean and unbiased variance over independent renders.
+pub fn mean_and_var(samples: &[Vec<glam::Vec3>]) -> (Vec<glam::Vec3>, Vec<glam::Vec3>) {
+    let n = samples.len() as f32;
+    let blocks = samples[0].len();
+    let mean: Vec<glam::Vec3> = (0..blocks).map(|b| samples.iter().map(|s| s[b]).sum::<glam::Vec3>() / n).collect();
+    let var = (0..blocks).map(|b| samples.iter().map(|s| (s[b] - mean[b]).powf(2.0)).sum::<glam::Vec3>() / (n - 1.0)).collect();
+    (mean, var)
+}
