@@ -13,16 +13,23 @@ for f in .gl/*.deb; do dpkg -x "$f" / ; done
 ldconfig
 bin=./target/device/strahl; [[ -x $bin ]] || bin=./target/release/strahl
 export STRAHL_CACHE_DIR=$out/cache
-if ! $bin info > "$out/info.txt" 2>&1; then
-    # Headless, libGLX_nvidia's vk_icdGetInstanceProcAddr can fail to give vkCreateInstance (it
-    # wants a display); the same ICD entry points in libEGL_nvidia need none. Point the loader at
-    # a manifest naming it.
-    icd=/tmp/nvidia_egl_icd.json
-    printf '{"file_format_version":"1.0.1","ICD":{"library_path":"libEGL_nvidia.so.0","api_version":"1.3.0"}}\n' > $icd
-    export VK_DRIVER_FILES=$icd VK_ICD_FILENAMES=$icd
-    echo "using $icd"
-    $bin info > "$out/info.txt" 2>&1 || { cat "$out/info.txt"; VK_LOADER_DEBUG=error,driver $bin info 2>&1 | tail -5; exit 1; }
+# Headless, libGLX_nvidia's vk_icdGetInstanceProcAddr can fail to give vkCreateInstance (it
+# wants a display); the same ICD entry points in libEGL_nvidia need none. So try the default
+# manifest, then any other NVIDIA manifest on the machine, then one naming libEGL_nvidia.
+icd=/tmp/nvidia_egl_icd.json
+printf '{"file_format_version":"1.0.1","ICD":{"library_path":"libEGL_nvidia.so.0","api_version":"1.3.0"}}\n' > $icd
+found=
+for m in default /usr/local/nvidia/share/vulkan/icd.d/nvidia_icd.json /etc/vulkan/icd.d/nvidia_icd.json $icd; do
+    if [[ $m != default ]]; then [[ -f $m ]] || continue; export VK_DRIVER_FILES=$m VK_ICD_FILENAMES=$m; fi
+    if $bin info > "$out/info.txt" 2>&1; then found=$m; break; fi
+    echo "ICD $m: $(tail -1 "$out/info.txt")"
+done
+if [[ -z $found ]]; then
+    VK_LOADER_DEBUG=error,driver $bin info 2>&1 | tail -8
+    ls -la /usr/share/vulkan/icd.d /usr/local/nvidia/share/vulkan/icd.d 2>&1 | head; ldconfig -p | grep -i nvidia | head
+    exit 1
 fi
+echo "ICD: $found"
 nvidia-smi --query-gpu=name,driver_version,clocks.sm,clocks.max.sm,temperature.gpu --format=csv >> "$out/info.txt" 2>&1
 head -3 "$out/info.txt"
 left() { (( SECONDS - start < budget )); }
