@@ -3,7 +3,7 @@
 # carried in .gl/, then run the measurements named on the command line with the binary built
 # here, writing under $OUT (one results.tar.gz plus the Markdown tables). Parts that would start
 # after $BUDGET seconds (default 540) are skipped, so a call always returns its results.
-#   ci/device-run.sh info trace seed bench strategies effects
+#   ci/device-run.sh verify trace peer seed bench strategies effects sweep profile
 set -uo pipefail
 out=${OUT:-/tmp/strahl-device}
 budget=${BUDGET:-540}
@@ -49,6 +49,10 @@ for what in "$@"; do
         done | tee "$out/verify.txt" ;;
     trace)
         $bin bench --trace --out "$out/trace" --repeats 10 2>&1 | tail -30 ;;
+    peer)
+        # strahl's BIH against the driver's own acceleration structure and ray tracing pipeline
+        # (src/rtpipeline.rs): same batches, Mrays/s ratio and hit cross-check in trace.md.
+        $bin bench --trace --backend both --out "$out/peer" --repeats 10 2>&1 | tail -45 ;;
     seed)
         STRAHL=$bin LINEAR_FRAMES=16 ci/seed-times.sh > "$out/seed-times.md" 2>&1; cat "$out/seed-times.md" ;;
     bench)
@@ -61,8 +65,14 @@ for what in "$@"; do
             left || continue
             $bin bench --strategies --out "$out/strategies/$s" "${bench_common[@]}" --scenes scenes/$s.toml > /dev/null 2>"$out/strategies-$s.err" || tail -2 "$out/strategies-$s.err"
         done ;;
+    sweep)
+        $bin bench --sweep all --frames 20 --repeats 3 --warmup 3 --out "$out/sweep" > /dev/null 2>"$out/sweep.err" || tail -3 "$out/sweep.err" ;;
+    profile)
+        for a in tiles morton; do
+            $bin profile scenes/spheres5.toml --width 1920 --height 1080 --frames 4 --assign $a --out "$out/profile-$a" > /dev/null 2>"$out/profile-$a.err" || tail -3 "$out/profile-$a.err"
+        done ;;
     effects)
-        STRAHL=$bin WIDTH=1920 HEIGHT=1080 FRAMES=50 REPEATS=3 ci/effects-gain.sh > "$out/effects.md" 2>&1; tail -20 "$out/effects.md" ;;
+        $bin bench --effects --width 1920 --height 1080 --frames 50 --repeats 5 --warmup 5 --out "$out/effects" > /dev/null 2>"$out/effects.err" || tail -3 "$out/effects.err" ;;
     esac
 done
 rm -rf "$out/cache"

@@ -24,6 +24,7 @@ void BIH_TRAVERSE(uint root, vec3 bmin, vec3 bmax, vec3 origin, vec3 direction, 
     for (;;) {
         BihNode node = load_node(node_index);
         hit.work++;
+        div_node();
         uint axis = node.header & 3u;
         bool descend = false;
         if (axis == 3u) {

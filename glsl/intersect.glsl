@@ -9,6 +9,10 @@
 #define STRAHL_INTERSECT_GLSL
 
 layout(constant_id = SPEC_WATERTIGHT) const bool WATERTIGHT = true;
+// In the f64-free module (build.rs defines STRAHL_NO_FLOAT64) the constant stays declared, so
+// every module takes the same specialization map, but no code reads it: a SPIR-V module that
+// uses `double` anywhere declares the Float64 capability, which a device without shaderFloat64
+// must reject even where a specialization constant makes that code unreachable.
 layout(constant_id = SPEC_WATERTIGHT_F64) const bool WATERTIGHT_F64 = true;
 layout(constant_id = SPEC_SLAB_MARGIN) const bool SLAB_MARGIN = true;
 layout(constant_id = SPEC_RAY_OFFSET) const uint RAY_OFFSET = 2;
@@ -143,6 +147,7 @@ bool intersect_triangle_watertight(vec3 origin, vec3 direction, float tmin, floa
     precise float e0 = bx * cy - by * cx;
     precise float e1 = cx * ay - cy * ax;
     precise float e2 = ax * by - ay * bx;
+#ifndef STRAHL_NO_FLOAT64
     if (WATERTIGHT_F64 && (e0 == 0.0 || e1 == 0.0 || e2 == 0.0)) {
         // Products of two floats are exact in double; one rounding for the difference.
         precise double d0 = double(bx) * double(cy) - double(by) * double(cx);
@@ -152,6 +157,10 @@ bool intersect_triangle_watertight(vec3 origin, vec3 direction, float tmin, floa
         e1 = float(d1);
         e2 = float(d2);
     }
+#endif
+    // Without the f64 recomputation (WATERTIGHT_F64 off, or the f64-free module) an edge function
+    // that rounded to exactly 0 stays 0: the sign test below counts it as on the edge, so both
+    // triangles sharing that edge report the hit. A hit can be reported twice, never lost.
     if ((e0 < 0.0 || e1 < 0.0 || e2 < 0.0) && (e0 > 0.0 || e1 > 0.0 || e2 > 0.0)) {
         return false;
     }

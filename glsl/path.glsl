@@ -10,6 +10,19 @@
 #include "sampling.glsl"
 #include "assign.glsl"
 
+// Russian roulette (J. Arvo, D. Kirk, "Particle Transport and Image Synthesis", SIGGRAPH 1990;
+// E. Veach's thesis, 1997, section 10.4.1): after RR_START bounce rays, each further bounce ray
+// is cast only with probability q, and a surviving path's throughput is divided by q. The expected
+// value of every later contribution is then q * (x / q) + (1 - q) * 0 = x: unbiased, for any q in
+// (0, 1]. q follows the throughput as pbrt-v4's PathIntegrator and Mitsuba 3's path integrator
+// do (max component; a path that can still carry much light is rarely cut), clamped as Mitsuba
+// clamps it above (0.95) and, here, below (0.05), so that one survival multiplies a path's weight
+// by at most 20 (a variance bound). LIMIT_NONE (the default): no roulette, every path casts all
+// its bounces. Mirrored by src/reference/path.rs (RR_Q_MIN, RR_Q_MAX).
+layout(constant_id = SPEC_RR_START) const uint RR_START = LIMIT_NONE;
+const float RR_Q_MIN = 0.05;
+const float RR_Q_MAX = 0.95;
+
 struct Surface {
     vec3 position;
     vec3 position_error;    // absolute error bound of position per axis (RAY_OFFSET_ERROR_BOUND)
@@ -149,10 +162,23 @@ float light_pdf(vec3 emission, float dist, float cos_light) {
     return area_pdf * dist * dist / max(cos_light, 1e-12);
 }
 
-// Direct light at a diffuse surface: one light sample, MIS-weighted against BSDF sampling.
-vec3 direct_light(Surface s, inout uint rng) {
+// Next-event estimation, light-sampling half: one light sample at a diffuse surface, MIS-weighted
+// against BSDF sampling, returned as the shadow ray that must be unoccluded for it to count and
+// the contribution it then adds (before the path's throughput). Both execution models call it:
+// the megakernel tests the ray at once (direct_light), the wavefront appends it to its shadow
+// queue and tests it in a later pass (glsl/wavefront_connect.comp; Laine, Karras & Aila 2013).
+// False: no shadow ray is cast (no light to sample, or the sample faces away).
+struct ShadowRay {
+    vec3 origin;
+    vec3 direction;   // not normalised where tmax is 1 (the error-bound target, pbrt-v4 SpawnRayTo)
+    float tmax;
+    vec3 contribution;
+};
+
+bool sample_light(Surface s, inout uint rng, out ShadowRay ray) {
+    ray = ShadowRay(vec3(0.0), vec3(0.0), 0.0, vec3(0.0));
     if (NO_NEE || params.light_count == 0u) {
-        return vec3(0.0);
+        return false;
     }
     // Drawn even for a single light, so the random stream stays the über-kernel's.
     float u_light = rng_next(rng);
@@ -178,26 +204,26 @@ vec3 direct_light(Surface s, inout uint rng) {
         float cos_surface = dot(s.shading_normal, wi);
         float cos_light = abs(dot(nl, wi));
         if (cos_surface <= 0.0 || dot(s.geometric_normal, wi) <= 0.0 || cos_light <= 0.0) {
-            return vec3(0.0);
+            return false;
         }
-        bool blocked;
+        ray.origin = origin;
         if (RAY_OFFSET == RAY_OFFSET_ERROR_BOUND) {
             // pbrt-v4 SpawnRayTo: the sampled light point carries rounding error too; offset it
             // towards the shading point by its bound, so the shadow ray can't hit the light itself.
             vec3 e_obj = gamma_n(7.0) * (abs((1.0 - b.x - b.y) * tp.p0) + abs(b.x * tp.p1) + abs(b.y * tp.p2));
             vec3 e_w = transform_error(inst.object_to_world_0, inst.object_to_world_1, inst.object_to_world_2, p_obj, e_obj);
             vec3 target = offset_ray_origin(p, e_w, nl, dot(nl, origin - p) >= 0.0 ? 1.0 : -1.0);
-            blocked = occluded(origin, target - origin, 1.0 - 1e-4);
+            ray.direction = target - origin;
+            ray.tmax = 1.0 - 1e-4;
         } else {
-            blocked = occluded(origin, wi, dist * (1.0 - 1e-4));
-        }
-        if (blocked) {
-            return vec3(0.0);
+            ray.direction = wi;
+            ray.tmax = dist * (1.0 - 1e-4);
         }
         vec3 emission = materials[triangles[light.triangle].material].emission;
         float pdf = light_pdf(emission, dist, cos_light);
         float weight = power_heuristic(pdf, cos_surface / PI);
-        return f * emission * cos_surface * weight / pdf;
+        ray.contribution = f * emission * cos_surface * weight / pdf;
+        return true;
     }
     vec3 wi;
     float tmax;
@@ -214,19 +240,165 @@ vec3 direct_light(Surface s, inout uint rng) {
         radiance = light.power;
     }
     float cos_surface = dot(s.shading_normal, wi);
-    if (cos_surface <= 0.0 || dot(s.geometric_normal, wi) <= 0.0 || occluded(origin, wi, tmax)) {
-        return vec3(0.0);
+    if (cos_surface <= 0.0 || dot(s.geometric_normal, wi) <= 0.0) {
+        return false;
     }
     // A delta light can't be hit by BSDF sampling: no MIS weight.
-    return f * radiance * cos_surface / light.select_pdf;
+    ray = ShadowRay(origin, wi, tmax, f * radiance * cos_surface / light.select_pdf);
+    return true;
 }
 
-// One path sample through pixel-space ray (origin, direction).
+// Direct light at a diffuse surface (the megakernel's next-event estimate): the light sample,
+// counted where its shadow ray is unoccluded.
+vec3 direct_light(Surface s, inout uint rng) {
+    ShadowRay ray;
+    if (!sample_light(s, rng, ray) || occluded(ray.origin, ray.direction, ray.tmax)) {
+        return vec3(0.0);
+    }
+    return ray.contribution;
+}
+
+// The camera ray's direction through a uniform point of `pixel` (y down the image); draws the
+// pixel's first two random numbers. Both execution models start their paths with it.
+vec3 camera_direction(uvec2 pixel, inout uint rng) {
+    float jx = rng_next(rng);
+    float jy = rng_next(rng);
+    vec2 ndc = vec2((float(pixel.x) + jx) / float(params.width), (float(pixel.y) + jy) / float(params.height)) * 2.0 - 1.0;
+    return params.camera_forward + ndc.x * params.camera_right - ndc.y * params.camera_up;
+}
+
+// What a path carries from one vertex to the next: the megakernel keeps it in registers, the
+// wavefront in structure-of-arrays buffers between its passes (glsl/wavefront.glsl).
+struct PathState {
+    vec3 origin;        // the next ray
+    vec3 direction;
+    vec3 throughput;
+    bool specular;      // the last scattering was a delta lobe (or the camera)
+    float bsdf_pdf;     // solid-angle pdf of the last diffuse scattering
+};
+
+PathState path_start(vec3 origin, vec3 direction) {
+    return PathState(origin, direction, vec3(1.0), true, 0.0);
+}
+
+// Radiance a ray that left the scene gathers from the environment.
+vec3 escaped_radiance(PathState p) {
+    return HAS_ENVIRONMENT ? p.throughput * params.environment : vec3(0.0);
+}
+
+// Emission seen at `hit`, MIS-weighted against the light sample that could have found the same
+// point (none after a delta lobe or from the camera).
+vec3 emitted_radiance(PathState p, Surface s, Hit hit) {
+    if (!HAS_AREA_LIGHTS || s.emission == vec3(0.0)) {
+        return vec3(0.0);
+    }
+    float weight = 1.0;
+    if (!p.specular) {
+        float dist = hit.t * length(p.direction);
+        float cos_light = abs(dot(s.geometric_normal, p.direction)) / length(p.direction);
+        weight = power_heuristic(p.bsdf_pdf, light_pdf(s.emission, dist, cos_light));
+    }
+    return p.throughput * s.emission * weight;
+}
+
+// Next-event estimation runs at diffuse vertices. Kinds the scene lacks are compiled out; the
+// last kind left needs no test.
+bool diffuse_vertex(Surface s) {
+    return HAS_DIFFUSE && ((!HAS_MIRROR && !HAS_DIELECTRIC) || s.kind == MATERIAL_DIFFUSE);
+}
+
+// Russian roulette for the ray about to be cast, bounce ray depth + 1: roulette decides it once
+// RR_START bounce rays have been cast. Its emission and next-event estimates at the vertex it
+// reaches, and everything after, carry the 1/q. False: the path ends here.
+bool russian_roulette(uint depth, inout vec3 throughput, inout uint rng) {
+    if (RR_START != LIMIT_NONE && depth >= RR_START) {
+        float q = clamp(max(max(throughput.x, throughput.y), throughput.z), RR_Q_MIN, RR_Q_MAX);
+        if (rng_next(rng) >= q) {
+            return false;
+        }
+        throughput /= q;
+    }
+    return true;
+}
+
+// What scatter() decided.
+const uint PATH_CONTINUE = 0u;  // p holds the next ray
+const uint PATH_END = 1u;       // absorbed, no useful continuation, or cut by roulette
+const uint PATH_PROBE = 2u;     // PROBE_DIELECTRIC reached the dielectric code: the sample is NaN
+
+// The scattering step at the vertex of bounce `depth` (after its next-event estimate), then
+// Russian roulette: turns p into the path's next ray, or ends it.
+uint scatter(Surface s, uint depth, inout PathState p, inout uint rng) {
+    // Rule 2 of docs/effects.md: with no emissive surface and a black environment, a ray
+    // leaving this vertex gathers light only through next-event estimation where it lands,
+    // which needs another bounce; on the last bounce that ray can add nothing, so it is not cast.
+    bool last = NO_HIT_EMITTER && depth + 1u >= params.bounces;
+    vec3 d = normalize(p.direction);
+    if (diffuse_vertex(s)) {
+        if (last) {
+            return PATH_END;
+        }
+        float u1 = rng_next(rng);
+        float u2 = rng_next(rng);
+        vec3 wi = sample_cosine(s.shading_normal, u1, u2);
+        float cos_g = dot(wi, s.geometric_normal);
+        if (cos_g <= 0.0) {
+            return PATH_END;  // sampled below the true surface: the path is absorbed
+        }
+        // f cos / pdf = (albedo / pi) cos / (cos / pi) = albedo.
+        p.throughput *= s.base_color;
+        p.bsdf_pdf = dot(wi, s.shading_normal) / PI;
+        p.specular = false;
+        p.origin = offset_origin(s, 1.0);
+        p.direction = wi;
+    } else if (HAS_MIRROR && (!HAS_DIELECTRIC || s.kind == MATERIAL_MIRROR)) {
+        if (last) {
+            return PATH_END;
+        }
+        p.throughput *= s.base_color;
+        p.specular = true;
+        p.origin = offset_origin(s, 1.0);
+        p.direction = reflect(d, s.shading_normal);
+        if (dot(p.direction, s.geometric_normal) <= 0.0) {
+            return PATH_END;
+        }
+    } else if (HAS_DIELECTRIC) {
+        // The would-be-hit probe of tests/effects.rs: a NaN sample is counted by render.comp,
+        // so a non-zero count proves this code is in the pipeline and was reached.
+        if (PROBE_DIELECTRIC) {
+            return PATH_PROBE;
+        }
+        if (last) {
+            return PATH_END;
+        }
+        // Smooth dielectric; the winding says which side is inside.
+        float eta = s.front_face ? 1.0 / s.ior : s.ior;
+        float cos_i = -dot(d, s.shading_normal);
+        float cos_t;
+        float reflectance = fresnel_dielectric(cos_i, eta, cos_t);
+        p.throughput *= s.base_color;
+        p.specular = true;
+        if (rng_next(rng) < reflectance) {
+            p.origin = offset_origin(s, 1.0);
+            p.direction = reflect(d, s.shading_normal);
+        } else {
+            p.origin = offset_origin(s, -1.0);
+            p.direction = normalize(eta * d + (eta * cos_i - cos_t) * s.shading_normal);
+        }
+    } else {
+        return PATH_END;  // unreachable: the flags cover every material kind the scene uses
+    }
+    if (p.throughput == vec3(0.0)) {
+        return PATH_END;
+    }
+    return russian_roulette(depth, p.throughput, rng) ? PATH_CONTINUE : PATH_END;
+}
+
+// One path sample through pixel-space ray (origin, direction): the megakernel's loop over the
+// shared steps above (the wavefront runs the same steps as separate passes).
 vec3 trace_path(vec3 origin, vec3 direction, inout uint rng) {
     vec3 radiance = vec3(0.0);
-    vec3 throughput = vec3(1.0);
-    bool specular = true;     // the last scattering was a delta lobe (or the camera)
-    float bsdf_pdf = 0.0;     // solid-angle pdf of the last diffuse scattering
+    PathState p = path_start(origin, direction);
     // Rule 1 of docs/effects.md: nothing emits and the environment is black, so every path
     // carries exactly zero radiance; casting no ray at all gives the same (black) image.
     if (NO_RADIANCE) {
@@ -239,89 +411,25 @@ vec3 trace_path(vec3 origin, vec3 direction, inout uint rng) {
         } else {
             rays_bounce++;
         }
-        trace_scene(origin, direction, 0.0, hit);
+        trace_scene(p.origin, p.direction, 0.0, hit);
         if (hit.triangle == LIMIT_NONE) {
-            if (HAS_ENVIRONMENT) {
-                radiance += throughput * params.environment;
-            }
+            radiance += escaped_radiance(p);
             break;
         }
-        Surface s = surface_at(hit, origin, direction);
-        assign_record(depth, hit, s.position, direction);
-        if (HAS_AREA_LIGHTS && s.emission != vec3(0.0)) {
-            float weight = 1.0;
-            if (!specular) {
-                float dist = hit.t * length(direction);
-                float cos_light = abs(dot(s.geometric_normal, direction)) / length(direction);
-                weight = power_heuristic(bsdf_pdf, light_pdf(s.emission, dist, cos_light));
-            }
-            radiance += throughput * s.emission * weight;
-        }
+        Surface s = surface_at(hit, p.origin, p.direction);
+        assign_record(depth, hit, s.position, p.direction);
+        radiance += emitted_radiance(p, s, hit);
         if (depth >= params.bounces) {
             break;
         }
-        // Rule 2 of docs/effects.md: with no emissive surface and a black environment, a ray
-        // leaving this vertex gathers light only through next-event estimation where it lands,
-        // which needs another bounce; on the last bounce that ray can add nothing, so it is not cast.
-        bool last = NO_HIT_EMITTER && depth + 1u >= params.bounces;
-        vec3 d = normalize(direction);
-        // Kinds the scene lacks are compiled out; the last kind left needs no test.
-        if (HAS_DIFFUSE && ((!HAS_MIRROR && !HAS_DIELECTRIC) || s.kind == MATERIAL_DIFFUSE)) {
-            radiance += throughput * direct_light(s, rng);
-            if (last) {
-                break;
-            }
-            float u1 = rng_next(rng);
-            float u2 = rng_next(rng);
-            vec3 wi = sample_cosine(s.shading_normal, u1, u2);
-            float cos_g = dot(wi, s.geometric_normal);
-            if (cos_g <= 0.0) {
-                break;  // sampled below the true surface: the path is absorbed
-            }
-            // f cos / pdf = (albedo / pi) cos / (cos / pi) = albedo.
-            throughput *= s.base_color;
-            bsdf_pdf = dot(wi, s.shading_normal) / PI;
-            specular = false;
-            origin = offset_origin(s, 1.0);
-            direction = wi;
-        } else if (HAS_MIRROR && (!HAS_DIELECTRIC || s.kind == MATERIAL_MIRROR)) {
-            if (last) {
-                break;
-            }
-            throughput *= s.base_color;
-            specular = true;
-            origin = offset_origin(s, 1.0);
-            direction = reflect(d, s.shading_normal);
-            if (dot(direction, s.geometric_normal) <= 0.0) {
-                break;
-            }
-        } else if (HAS_DIELECTRIC) {
-            // The would-be-hit probe of tests/effects.rs: a NaN sample is counted by render.comp,
-            // so a non-zero count proves this code is in the pipeline and was reached.
-            if (PROBE_DIELECTRIC) {
-                return vec3(uintBitsToFloat(0x7fc00000u));
-            }
-            if (last) {
-                break;
-            }
-            // Smooth dielectric; the winding says which side is inside.
-            float eta = s.front_face ? 1.0 / s.ior : s.ior;
-            float cos_i = -dot(d, s.shading_normal);
-            float cos_t;
-            float reflectance = fresnel_dielectric(cos_i, eta, cos_t);
-            throughput *= s.base_color;
-            specular = true;
-            if (rng_next(rng) < reflectance) {
-                origin = offset_origin(s, 1.0);
-                direction = reflect(d, s.shading_normal);
-            } else {
-                origin = offset_origin(s, -1.0);
-                direction = normalize(eta * d + (eta * cos_i - cos_t) * s.shading_normal);
-            }
-        } else {
-            break;  // unreachable: the flags cover every material kind the scene uses
+        if (diffuse_vertex(s)) {
+            radiance += p.throughput * direct_light(s, rng);
         }
-        if (throughput == vec3(0.0)) {
+        uint step = scatter(s, depth, p, rng);
+        if (step == PATH_PROBE) {
+            return vec3(uintBitsToFloat(0x7fc00000u));
+        }
+        if (step != PATH_CONTINUE) {
             break;
         }
     }

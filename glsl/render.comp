@@ -47,10 +47,7 @@ void main() {
     uint index = pixel.y * params.width + pixel.x;
     uint rng = rng_init(params.seed, push.frame, index);
     // Pixel jitter: a uniform position inside the pixel, y down the image.
-    float jx = rng_next(rng);
-    float jy = rng_next(rng);
-    vec2 ndc = vec2((float(pixel.x) + jx) / float(params.width), (float(pixel.y) + jy) / float(params.height)) * 2.0 - 1.0;
-    vec3 direction = params.camera_forward + ndc.x * params.camera_right - ndc.y * params.camera_up;
+    vec3 direction = camera_direction(pixel, rng);
     vec3 radiance = trace_path(params.camera_origin, direction, rng);
     // Non-finite samples would poison the accumulation forever; they are counted in .w instead.
     bool finite = !any(isnan(radiance)) && !any(isinf(radiance));

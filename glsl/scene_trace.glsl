@@ -6,6 +6,7 @@
 
 #include "common.glsl"
 #include "intersect.glsl"
+#include "divergence.glsl"
 
 struct Hit {
     float t;         // closest hit so far; the ray's tmax on entry
@@ -30,6 +31,7 @@ void visit_faces(uint first, uint count, vec3 origin, vec3 direction, float tmin
         TrianglePositions tri = triangle_positions[base + i];
         float t, u, v;
         hit.work++;
+        div_triangle();
         if (intersect_triangle(origin, direction, tmin, hit.t, tri.p0, tri.p1, tri.p2, t, u, v)) {
             hit.t = t;
             hit.u = u;
@@ -98,18 +100,17 @@ void visit_objects(uint first, uint count, vec3 origin, vec3 direction, float tm
 
 // The closest (or, with hit.any, the first found) hit along origin + t * direction, t in (tmin, hit.t).
 void trace_scene(vec3 origin, vec3 direction, float tmin, inout Hit hit) {
-    if (params.instance_count == 0u) {
-        return;
-    }
+    div_begin_query(hit.any);
     // Non-finite rays report a miss without traversal (Embree's NaN/Inf tests; src/robust).
-    if (REJECT_NON_FINITE && !(finite3(origin) && finite3(direction))) {
-        return;
+    bool rejected = REJECT_NON_FINITE && !(finite3(origin) && finite3(direction));
+    if (params.instance_count != 0u && !rejected) {
+        if (OBJECT_BIH) {
+            traverse_objects(params.object_root, params.scene_min, params.scene_max, origin, direction, tmin, 0u, hit);
+        } else {
+            visit_objects(0u, params.instance_count, origin, direction, tmin, 0u, hit);
+        }
     }
-    if (OBJECT_BIH) {
-        traverse_objects(params.object_root, params.scene_min, params.scene_max, origin, direction, tmin, 0u, hit);
-    } else {
-        visit_objects(0u, params.instance_count, origin, direction, tmin, 0u, hit);
-    }
+    div_end_query();
 }
 
 #endif

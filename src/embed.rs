@@ -21,6 +21,27 @@
 //! - **During:** strahl binds its own compute pipelines, descriptor sets and push constants (the
 //!   host must rebind its own afterwards), updates its frame constants with `vkCmdUpdateBuffer`
 //!   and dispatches compute work; all of its buffers are private to it.
+//! - **The sort (every [`crate::render::Assign`] but `Tiles`):** after each sample's render
+//!   dispatch strahl records its radix sort ([`crate::render::sort`], global: 3 dispatches per
+//!   8-bit digit, plus a copy for an odd count; local: 1 dispatch) of that sample's per-pixel
+//!   keys into the permutation the next sample runs in, whether that sample is in this call
+//!   or in the next one. All of it is `COMPUTE_SHADER` work on strahl's private buffers, plus,
+//!   when the accumulation restarts, a `vkCmdCopyBuffer` (`TRANSFER`) that seeds the
+//!   permutation with tile order. What strahl waits on: at the start of every call a global
+//!   memory barrier `COMPUTE_SHADER | TRANSFER` / `SHADER_WRITE | TRANSFER_WRITE` →
+//!   `TRANSFER` / `TRANSFER_WRITE` (the earlier calls' kernels and sorts are done with the
+//!   permutation and constants before they are overwritten), then one `TRANSFER |
+//!   COMPUTE_SHADER` / `TRANSFER_WRITE | SHADER_WRITE` → `COMPUTE_SHADER` / `UNIFORM_READ |
+//!   SHADER_READ | SHADER_WRITE` (the seed, the constants and the last call's sorted
+//!   permutation are visible to the first render dispatch); after each render dispatch, each
+//!   sort dispatch and each sort, `COMPUTE_SHADER` / `SHADER_WRITE` → `COMPUTE_SHADER` /
+//!   `SHADER_READ | SHADER_WRITE`. What it leaves behind: the sorted keys and permutation in
+//!   its own buffers, last written by `COMPUTE_SHADER` / `SHADER_WRITE` and already covered by
+//!   a compute → compute barrier recorded before the resolve; the next call's leading barriers
+//!   pick them up. The host adds nothing for the sort, and must only keep the order rule
+//!   above, since the permutation carries from one recorded frame to the next. These are
+//!   global memory barriers, so they also order the host's own compute and transfer work on
+//!   the queue around strahl's; the host must not rely on that.
 //! - **After:** the target is in `GENERAL`, written by the `COMPUTE_SHADER` stage with
 //!   `SHADER_WRITE` access. strahl emits no trailing barrier: the host makes the write visible to
 //!   its consumer (e.g. `COMPUTE_SHADER` → `COMPUTE_SHADER`, `SHADER_WRITE` → `SHADER_READ`, or
@@ -32,7 +53,11 @@
 //! Calls that replace GPU resources ([`Renderer::resize`], [`Renderer::release_targets`],
 //! [`Renderer::set_instance_transforms`], and the synchronous [`Renderer::render`] and
 //! [`Renderer::trace`]) must only be made while no command buffer recorded by `record` is
-//! pending on the GPU (e.g. after waiting for the host's frame fence).
+//! pending on the GPU (e.g. after waiting for the host's frame fence). So must the first
+//! `record` with a reassigning strategy on a renderer (after [`Renderer::set_assignment`]),
+//! which creates the sort's pipelines and buffers and binds them into strahl's descriptor
+//! set; `resize` keeps the sort big enough, and later switches of strategy or sort scope need
+//! nothing but a restarted accumulation.
 
 use std::ffi::CStr;
 
@@ -43,10 +68,11 @@ use crate::bih::{self, BihParams};
 use crate::error::{Error, Result, VkContext};
 use crate::geometry::Aabb;
 use crate::gpu::pipeline::{compute_pipeline, spirv, Layouts, PUSH_CONSTANT_BYTES};
-use crate::gpu::Context;
+use crate::gpu::{Buffer, Context};
 use crate::layout::{binding, instance_flag, light, FrameParams, GpuInstance, RayCounters};
 use crate::render::renderer::RayTotals;
-use crate::render::{Renderer, SceneData, Variant};
+use crate::render::sort::SortScope;
+use crate::render::{Assign, Renderer, SceneData, Variant};
 use crate::scene::Camera;
 
 /// The Vulkan API version strahl needs (the `scalar` block layout is core in 1.2).
@@ -79,6 +105,8 @@ pub struct DeviceFeatures {
     pub shader_float64: bool,
     /// `pipelineStatisticsQuery`: optional (profiling).
     pub pipeline_statistics_query: bool,
+    /// `subgroupSizeControl` and `computeFullSubgroups` (VK_EXT_subgroup_size_control or Vulkan 1.3), both enabled: optional (required subgroup sizes). Not set by `supported`, `core` or `vulkan12`: a host that enabled them sets it.
+    pub subgroup_size_control: bool,
 }
 
 impl DeviceFeatures {
@@ -104,6 +132,7 @@ impl DeviceFeatures {
             host_query_reset: f12.host_query_reset == vk::TRUE,
             shader_float64: f.shader_float64 == vk::TRUE,
             pipeline_statistics_query: f.pipeline_statistics_query == vk::TRUE,
+            subgroup_size_control: false,
         }
     }
 
@@ -127,6 +156,7 @@ impl DeviceFeatures {
             (self.host_query_reset, other.host_query_reset),
             (self.shader_float64, other.shader_float64),
             (self.pipeline_statistics_query, other.pipeline_statistics_query),
+            (self.subgroup_size_control, other.subgroup_size_control),
         ];
         pairs.iter().all(|&(a, b)| !a || b)
     }
@@ -215,8 +245,14 @@ pub(crate) struct Live {
     accumulation: vk::Buffer,
     extent: vk::Extent2D,
     frames: u32,
-    /// The last call's constants, variant and pipeline (which also reflects effect changes).
-    last: Option<(FrameParams, Variant, vk::Pipeline)>,
+    /// The last call's constants, variant, pipeline (which also reflects effect and assignment
+    /// changes) and, for a reassigning strategy, sort scope.
+    last: Option<(FrameParams, Variant, vk::Pipeline, Option<SortScope>)>,
+    /// Per workgroup tile, the pixels of `extent` in tile order (host-visible, so making one
+    /// needs no queue submission): copied into the permutation when a reassigning
+    /// accumulation restarts, so its first sample runs as `Tiles` does, as in `render`. Kept
+    /// until `resize`, since recorded frames may still read them.
+    orders: Vec<((u32, u32), Buffer)>,
 }
 
 impl Live {
@@ -250,6 +286,7 @@ impl Live {
             extent: vk::Extent2D::default(),
             frames: 0,
             last: None,
+            orders: Vec::new(),
         };
         let made = (|| {
             live.resolve = compute_pipeline(ctx, &live.layouts, "resolve", spirv::RESOLVE, &[])?;
@@ -293,7 +330,32 @@ impl Live {
         Ok(set)
     }
 
+    /// The tile-order buffer for `tile`, made on first use.
+    fn order(&mut self, ctx: &Context, tile: (u32, u32)) -> Result<vk::Buffer> {
+        if let Some((_, b)) = self.orders.iter().find(|(t, _)| *t == tile) {
+            return Ok(b.raw);
+        }
+        let order = crate::render::assign::tile_order(self.extent.width, self.extent.height, tile);
+        let bytes: &[u8] = bytemuck::cast_slice(&order);
+        let name = format!("strahl tile order {}x{} (live)", tile.0, tile.1);
+        let mut buffer = Buffer::new(ctx, &name, bytes.len() as u64, vk::BufferUsageFlags::TRANSFER_SRC, gpu_allocator::MemoryLocation::CpuToGpu)?;
+        // Host-coherent memory written before the host submits: the submission makes it visible.
+        match buffer.mapped_mut() {
+            Ok(m) => m[..bytes.len()].copy_from_slice(bytes),
+            Err(e) => {
+                buffer.destroy(ctx);
+                return Err(e);
+            }
+        }
+        let raw = buffer.raw;
+        self.orders.push((tile, buffer));
+        Ok(raw)
+    }
+
     pub(crate) fn destroy(self, ctx: &Context) {
+        for (_, b) in self.orders {
+            b.destroy(ctx);
+        }
         unsafe {
             if self.resolve != vk::Pipeline::null() {
                 ctx.device.destroy_pipeline(self.resolve, None);
@@ -315,16 +377,25 @@ impl Renderer<'_> {
     /// Records one progressive frame into the host's command buffer `cmd`: `request.samples`
     /// samples per pixel are added to the accumulation, then its average is written to `target`.
     ///
-    /// The accumulation restarts when the camera, bounces, seed or variant differ from the last
-    /// call's, after [`Renderer::resize`] and [`Renderer::restart`]. The first call sizes the
-    /// accumulation to `target.extent`; later calls need targets of that size until `resize`.
-    /// The image-layout and synchronisation contract is in the [module documentation](self).
+    /// Every ray assignment works ([`Renderer::set_assignment`]): with a reassigning strategy
+    /// each sample is the render dispatch followed by the radix sort (global or per-workgroup
+    /// scope) of the keys it wrote into the permutation the next sample runs in, in this call or
+    /// the next one, exactly as [`Renderer::render`] records its frames. Each pixel keeps its own
+    /// random stream, so the image does not depend on the strategy.
+    ///
+    /// The accumulation restarts when the camera, bounces, seed, variant, effects, assignment or
+    /// (for a reassigning strategy) sort scope differ from the last call's, after
+    /// [`Renderer::resize`] and [`Renderer::restart`]. The first call sizes the accumulation to
+    /// `target.extent`; later calls need targets of that size until `resize`. The image-layout
+    /// and synchronisation contract, the sort's part included, is in the
+    /// [module documentation](self).
     ///
     /// # Errors
-    /// [`Error::Invalid`] for an empty target, a target of another size than the accumulation,
-    /// more than [`MAX_TARGETS`] target views, or a renderer set to a reassigning ray assignment
-    /// (`Renderer::set_assignment`; its sort passes run only in `render`); Vulkan errors of pipeline creation (done once
-    /// per variant, outside `cmd`).
+    /// [`Error::Invalid`] for an empty target, a target of another size than the accumulation
+    /// or more than [`MAX_TARGETS`] target views; [`Error::TooBig`] for a reassigning strategy
+    /// on a target with more workgroups than one dispatch takes; the sort's errors
+    /// ([`crate::render::sort::RadixSort::new`]: a device without the subgroup operations it
+    /// needs); Vulkan errors of pipeline creation (done once per variant, outside `cmd`).
     ///
     /// # Safety
     /// - `cmd` must be a primary command buffer of this renderer's device in the recording state,
@@ -333,6 +404,10 @@ impl Renderer<'_> {
     ///   call recorded into (and none of them may be re-recorded or submitted again).
     /// - `target` must describe a valid image and view of this device as [`Target`] requires,
     ///   in `target.layout` when the commands execute, and alive until they complete.
+    /// - The first call with a reassigning strategy on this renderer (unless a `resize` or
+    ///   `render` since `set_assignment` already made the sort) creates the sort and binds its
+    ///   buffers into strahl's descriptor set, so it must be made while no command buffer
+    ///   recorded by `record` is pending, like [`Renderer::resize`].
     pub unsafe fn record(&mut self, cmd: vk::CommandBuffer, target: &Target, request: &FrameRequest) -> Result<Recorded> {
         let extent = target.extent;
         if extent.width == 0 || extent.height == 0 {
@@ -340,10 +415,6 @@ impl Renderer<'_> {
         }
         if !matches!(target.layout, vk::ImageLayout::GENERAL | vk::ImageLayout::UNDEFINED) {
             return Err(Error::Invalid(format!("the target must be in GENERAL or UNDEFINED layout, not {:?}", target.layout)));
-        }
-        if self.assignment() != crate::render::Assign::Tiles {
-            // A reassigning strategy needs its sort passes between frames, which only `render` runs.
-            return Err(Error::Invalid(format!("record renders with Assign::Tiles only, not {:?}; call set_assignment(Tiles, ..) first", self.assignment())));
         }
         let ctx = self.context();
         if self.live.is_none() {
@@ -361,11 +432,29 @@ impl Renderer<'_> {
         if !sized || live.accumulation != current {
             self.resize(extent)?;
         }
+        let tile = request.variant.tile;
+        let reassign = self.assignment() != Assign::Tiles;
+        let pixels = extent.width * extent.height;
+        if reassign {
+            // The reassigning kernel runs its workgroups in a row (render.comp), one tile each.
+            let groups = pixels.div_ceil(tile.0 * tile.1);
+            // SAFETY: a property query on the context's own physical device.
+            let limit = unsafe { ctx.instance.get_physical_device_properties(ctx.physical_device) }.limits.max_compute_work_group_count[0];
+            if groups > limit {
+                return Err(Error::TooBig(format!(
+                    "{}x{} with {} needs {groups} workgroups in one dispatch, the device takes {limit}; use Assign::Tiles or a smaller target",
+                    extent.width, extent.height, self.assignment().name()
+                )));
+            }
+            // A no-op once the sort exists and is big enough (see the safety rules above).
+            self.ensure_sorter(pixels)?;
+        }
         let render = self.render_pipeline(request.variant)?;
         let mut params = self.data().frame_params(&request.camera, extent.width, extent.height, request.bounces, request.seed);
         params.frame = 0;
+        let scope = reassign.then(|| self.sort_scope());
         let live = self.live.as_mut().expect("created above");
-        let key = Some((params, request.variant, render));
+        let key = Some((params, request.variant, render, scope));
         let restarted = live.last != key || live.frames == 0;
         if restarted {
             live.frames = 0;
@@ -373,28 +462,33 @@ impl Renderer<'_> {
         }
         let first = live.frames;
         let target_set = live.target_set(ctx, target)?;
+        // A restarted reassigning accumulation starts from tile order, as `render` does.
+        let seed = if reassign && first == 0 && request.samples > 0 { Some(live.order(ctx, tile)?) } else { None };
         let (resolve, resolve_layout) = (live.resolve, live.layouts.pipeline);
         live.frames += request.samples;
         let frames = live.frames;
 
         let d = &ctx.device;
         let compute = vk::PipelineStageFlags::COMPUTE_SHADER;
+        let transfer = vk::PipelineStageFlags::TRANSFER;
         ctx.begin_label(cmd, "strahl record");
-        // Earlier frames' reads of the frame constants finish before they are overwritten.
-        memory_barrier(ctx, cmd, compute, vk::AccessFlags::empty(), vk::PipelineStageFlags::TRANSFER, vk::AccessFlags::TRANSFER_WRITE);
+        // Earlier frames' kernels and sorts are done with the frame constants and the
+        // permutation, and their writes (sort, seed copy) are ordered before these overwrites.
+        memory_barrier(ctx, cmd, compute | transfer, vk::AccessFlags::SHADER_WRITE | vk::AccessFlags::TRANSFER_WRITE, transfer, vk::AccessFlags::TRANSFER_WRITE);
         let params_buffer = self.buffer(binding::PARAMS).raw;
         unsafe { d.cmd_update_buffer(cmd, params_buffer, 0, bytemuck::bytes_of(&params)) };
-        // The new constants, and earlier frames' accumulation and counters, are visible to the kernels.
-        memory_barrier(ctx, cmd, vk::PipelineStageFlags::TRANSFER | compute, vk::AccessFlags::TRANSFER_WRITE | vk::AccessFlags::SHADER_WRITE,
+        if let (Some(order), Some(sorter)) = (seed, self.sorter()) {
+            let region = [vk::BufferCopy { src_offset: 0, dst_offset: 0, size: 4 * pixels as u64 }];
+            unsafe { d.cmd_copy_buffer(cmd, order, sorter.values().raw, &region) };
+        }
+        // The new constants and seed, and earlier frames' accumulation, counters and sorted
+        // permutation, are visible to the kernels.
+        memory_barrier(ctx, cmd, transfer | compute, vk::AccessFlags::TRANSFER_WRITE | vk::AccessFlags::SHADER_WRITE,
             compute, vk::AccessFlags::UNIFORM_READ | vk::AccessFlags::SHADER_READ | vk::AccessFlags::SHADER_WRITE);
-        if request.samples > 0 {
-            self.bind(cmd, render);
-            let tile = request.variant.tile;
-            for f in first..frames {
-                self.push(cmd, &[f]);
-                unsafe { d.cmd_dispatch(cmd, extent.width.div_ceil(tile.0), extent.height.div_ceil(tile.1), 1) };
-                memory_barrier(ctx, cmd, compute, vk::AccessFlags::SHADER_WRITE, compute, vk::AccessFlags::SHADER_READ | vk::AccessFlags::SHADER_WRITE);
-            }
+        // The render dispatch and (reassigning) the sort of each sample, each followed by a
+        // compute -> compute barrier: the code `render` records its frames with.
+        for f in first..frames {
+            self.record_frame(cmd, render, f, extent.width, extent.height, tile, None);
         }
         // Every earlier use of the target, strahl's or the host's, completes before it is written.
         let range = vk::ImageSubresourceRange { aspect_mask: vk::ImageAspectFlags::COLOR, base_mip_level: 0, level_count: 1, base_array_layer: 0, layer_count: 1 };
@@ -460,11 +554,21 @@ impl Renderer<'_> {
             self.live = Some(Live::new(self.context(), self.layouts().set)?);
         }
         self.replace_buffer(binding::ACCUMULATION, "accumulation (live)", pixels * 16, None)?;
+        // While idle: grow the sort to the new size (or make it for a reassigning strategy), so
+        // that `record` need not replace its buffers between pending frames.
+        if self.assignment() != Assign::Tiles || self.sorter().is_some() {
+            self.ensure_sorter(pixels as u32)?;
+        }
         let raw = self.buffer(binding::ACCUMULATION).raw;
+        let ctx = self.context();
         let live = self.live.as_mut().expect("created above");
         live.accumulation = raw;
         live.extent = extent;
         live.frames = 0;
+        // Tile orders are per extent; no recorded frame is pending, so they can go.
+        for (_, b) in live.orders.drain(..) {
+            b.destroy(ctx);
+        }
         Ok(())
     }
 

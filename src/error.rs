@@ -27,6 +27,10 @@ pub enum Error {
     /// GPU memory for a named allocation could not be had.
     #[error("GPU memory for '{name}': {message}")]
     Allocation { name: String, message: String },
+    /// The GPU was lost (a crash, hang or driver reset) while it ran a submission of strahl's;
+    /// `pass` names the pass in flight as well as strahl can tell (`crate::profile`).
+    #[error("GPU device lost while running pass '{pass}'{detail}")]
+    DeviceLost { pass: String, detail: String },
     /// The scene exceeds a device limit.
     #[error("scene too big for the GPU: {0}")]
     TooBig(String),

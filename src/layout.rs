@@ -213,6 +213,16 @@ gpu_structs! {
         /// Nodes visited plus triangles tested, for traversal statistics.
         work: u32 => "uint",
     }
+
+    /// The wavefront's closest hit of a path's ray (extend pass → shade pass), per path:
+    /// `triangle == LIMIT_NONE` for a miss.
+    struct WavefrontHit (20 bytes) {
+        t: f32 => "float",
+        triangle: u32 => "uint",
+        instance: u32 => "uint",
+        u: f32 => "float",
+        v: f32 => "float",
+    }
 }
 
 gpu_constants! {
@@ -240,8 +250,39 @@ gpu_constants! {
         ASSIGN_KEYS = 17,
         /// Ray assignment: invocation → pixel (the previous frame's sorted pixel order).
         ASSIGN_PERMUTATION = 18,
+        /// Divergence counters (`glsl/divergence.glsl`, `DIV_*` words), written only when the
+        /// `DIVERGENCE` specialization constant compiles them in.
+        DIVERGENCE = 19,
         /// The embedding API's target image (`glsl/resolve.comp`), alone in descriptor set 1.
-        TARGET = 19,
+        TARGET = 20,
+        // The wavefront execution model (glsl/wavefront.glsl; Laine, Karras & Aila 2013): path
+        // state in structure-of-arrays buffers indexed by path (path i is pixel i), the ray
+        // queues of path indices and their counts. Sized per render (src/render/wavefront.rs).
+        /// `GpuRay` per path: the ray its next extend pass traces.
+        WF_RAYS = 21,
+        /// `vec3` per path: the path throughput.
+        WF_THROUGHPUT = 22,
+        /// `vec3` per path: radiance gathered so far.
+        WF_RADIANCE = 23,
+        /// `uint` per path: the pixel's random-number state.
+        WF_RNG = 24,
+        /// `uint` per path: the bounce index of its next ray, `WF_SPECULAR` set after a delta lobe.
+        WF_DEPTH = 25,
+        /// `float` per path: the solid-angle pdf of its last diffuse scattering (MIS state).
+        WF_MIS_PDF = 26,
+        /// `WavefrontHit` per path.
+        WF_HITS = 27,
+        /// `uint` path indices, two queues of one per pixel: bounce b reads half b % 2 and
+        /// appends its survivors to the other.
+        WF_QUEUES = 28,
+        /// `GpuRay` per path: the shadow ray of its last next-event estimate.
+        WF_SHADOW_RAYS = 29,
+        /// `vec3` per path: what that shadow ray adds when unoccluded (throughput included).
+        WF_SHADOW_CONTRIBUTION = 30,
+        /// `uint` path indices whose shadow ray the connect pass traces.
+        WF_SHADOW_QUEUE = 31,
+        /// `WF_WORDS` words: queue counts and the indirect dispatch arguments made from them.
+        WF_COUNTS = 32,
     }
 
     /// Specialization constant ids.
@@ -259,6 +300,12 @@ gpu_constants! {
         TILE_Y = 5,
         /// Ray assignment strategy (`ASSIGN_*`): which key orders the next frame's invocations.
         ASSIGN = 6,
+        /// Russian roulette (glsl/path.glsl): the number of bounce rays every path casts before
+        /// each further one survives only with probability q; `LIMIT_NONE` turns roulette off.
+        RR_START = 12,
+        /// 1: count SIMD utilisation, node visits and triangle tests (`glsl/divergence.glsl`);
+        /// 0: the counting code is compiled out, so it costs nothing.
+        DIVERGENCE = 7,
         // Robustness knobs (ids 32..47; see src/robust/mod.rs).
         /// 1: watertight ray/triangle test (Woop et al. 2013); 0: Möller–Trumbore.
         WATERTIGHT = 32,
@@ -310,6 +357,48 @@ gpu_constants! {
         TERMINATE = 4,
         MATERIAL = 5,
         COMPACT = 6,
+    }
+
+    /// The divergence counter buffer (issue 3), `WORDS` u32: word `SUBGROUP_SIZE` holds the
+    /// largest subgroup size seen, then `SLOTS` slots of `FIELDS` counters, each a 64-bit
+    /// little-endian pair of words (low, high). Slots 0..=8 are closest-hit queries by bounce
+    /// (0: camera rays; 8: bounce 8 and beyond), slot `SHADOW_SLOT` any-hit (shadow) queries.
+    mod divergence ("DIV_") {
+        SUBGROUP_SIZE = 0,
+        SLOTS = 10,
+        SHADOW_SLOT = 9,
+        FIELDS = 5,
+        /// Queries (rays) traced.
+        RAYS = 0,
+        /// BIH nodes entered, both levels.
+        NODES = 1,
+        TRIANGLES = 2,
+        /// Traversal-loop iterations executed by a subgroup (counted once per subgroup).
+        ITERATIONS = 3,
+        /// Active lanes summed over those iterations: ACTIVE_LANES / (ITERATIONS x subgroup
+        /// size) is the SIMD utilisation.
+        ACTIVE_LANES = 4,
+        /// 1 + SLOTS * FIELDS * 2.
+        WORDS = 101,
+    }
+
+    /// Words of the wavefront's count buffer (`BINDING_WF_COUNTS`) and its path flags.
+    mod wavefront ("WF_") {
+        /// Paths in the queue this bounce's extend and shade passes read.
+        QUEUE = 0,
+        /// Paths the shade pass appended to the next bounce's queue (its atomic counter).
+        NEXT = 1,
+        /// Shadow rays the shade pass appended to the shadow queue.
+        SHADOW = 2,
+        /// `VkDispatchIndirectCommand` (x, y, z) of the extend and shade passes, then of the
+        /// connect pass.
+        EXTEND_ARGS = 4,
+        CONNECT_ARGS = 8,
+        WORDS = 12,
+        /// `BINDING_WF_DEPTH` flag: the path's last scattering was a delta lobe (or the camera).
+        SPECULAR = 0x80000000,
+        /// Workgroups per row of a one-dimensional wavefront dispatch (more go to further rows).
+        ROW_GROUPS = 65535,
     }
 
     /// Light kinds.

@@ -13,10 +13,13 @@ pub mod geometry;
 /// `build.rs` turns into `layout.glsl` (see the file's header).
 pub mod layout;
 pub mod plot;
+pub mod profile;
 pub mod scene;
 pub mod gpu;
 pub mod reference;
 pub mod render;
+/// The driver's ray tracing pipeline as a same-GPU peer of strahl's traversal (`strahl bench --trace --backend rtpipeline|both`).
+pub mod rtpipeline;
 #[cfg(feature = "viewer")]
 pub mod view;
 pub mod robust;

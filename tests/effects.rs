@@ -447,3 +447,34 @@ fn pipeline_cache_persists_and_ignores_corrupt_or_foreign_files() {
     let _ = std::fs::remove_dir_all(&dir);
     common::assert_validation_clean(&ctx);
 }
+
+#[test]
+fn bench_effects_measures_both_kernels_of_every_scene() {
+    use strahl::bench::effects::{self, EffectsOptions, EffectsScene};
+    let ctx = common::context();
+    let scenes = vec![
+        EffectsScene { name: "cube".into(), scene: seed_scene("cube") },
+        EffectsScene { name: "point-lit box".into(), scene: lit_box(Some(PunctualLight::Point { position: Vec3::ZERO, intensity: Vec3::ONE })) },
+    ];
+    let options = EffectsOptions { width: 16, height: 12, frames: 2, bounces: 3, repeats: 2, warmup_frames: 1 };
+    let mut calls = Vec::new();
+    let report = effects::run(&ctx, &options, &scenes, |done, total, name| calls.push((done, total, name.to_string()))).unwrap();
+    assert_eq!(calls.first(), Some(&(0, 2, "cube".to_string())));
+    assert_eq!(calls.last().map(|c| (c.0, c.1)), Some((2, 2)));
+    assert_eq!(report.rows.len(), 2);
+    for r in &report.rows {
+        assert_eq!((r.uber_repeats_ms.len(), r.specialised_repeats_ms.len()), (2, 2));
+        assert!(r.uber_ms_per_frame > 0.0 && r.specialised_ms_per_frame > 0.0 && r.gain.is_finite(), "{r:?}");
+        assert!(((r.uber_ms_per_frame - r.specialised_ms_per_frame) / r.uber_ms_per_frame - r.gain).abs() < 1e-12);
+    }
+    let (cube, lit) = (&report.rows[0], &report.rows[1]);
+    assert!(cube.effects.iter().any(|e| e == "area-lights") && lit.effects.iter().any(|e| e == "point-lights"));
+    // Emitters can be hit in the cube: both kernels cast the same rays. In the point-lit box
+    // (black outside, nothing emits) rule 2 drops the last continuation ray of every path.
+    assert_eq!(cube.uber_rays, cube.specialised_rays);
+    let pixels = 16 * 12 * 2;
+    assert_eq!(lit.uber_rays - lit.specialised_rays, pixels, "one continuation ray fewer per path");
+    let md = report.markdown("strahl bench --effects");
+    assert_eq!(md.lines().filter(|l| l.starts_with("| cube |") || l.starts_with("| point-lit box |")).count(), 2);
+    common::assert_validation_clean(&ctx);
+}

@@ -1,5 +1,6 @@
 //! The embedding API: the example host engine renders with strahl on its own device,
-//! validation-clean; `record` matches an offline render; scene updates equal a fresh build.
+//! validation-clean; `record` matches an offline render, with every ray assignment and sort
+//! scope; scene updates equal a fresh build.
 
 mod common;
 
@@ -15,7 +16,8 @@ use strahl::bih::BihParams;
 use strahl::embed::{FrameRequest, Target};
 use strahl::gpu::{Buffer, Context};
 use strahl::render::image::tone_map;
-use strahl::render::{Image, RenderSettings, Renderer, SceneData, Variant};
+use strahl::render::sort::SortScope;
+use strahl::render::{Assign, Image, RenderSettings, Renderer, SceneData, Variant};
 use strahl::scene::Scene;
 
 fn validation_installed() -> bool {
@@ -210,15 +212,99 @@ fn record_tone_maps_restarts_on_camera_motion_and_resizes() {
     assert!(small.mean().max_element() > 0.01, "the float target is black");
     assert!(texels.iter().all(|t| t[3] == 1.0 && t[..3].iter().all(|v| v.is_finite())));
 
-    // Reassigning strategies sort between frames, which only `render` does: record refuses them.
-    renderer.set_assignment(strahl::render::Assign::Bounce, strahl::render::sort::SortScope::Global);
-    let err = unsafe { renderer.record(vk::CommandBuffer::null(), &float.target(vk::ImageLayout::GENERAL), &moved) }.unwrap_err();
-    assert!(err.to_string().contains("Assign::Tiles"), "{err}");
-    renderer.set_assignment(strahl::render::Assign::Tiles, strahl::render::sort::SortScope::Global);
-
     unorm.destroy(&ctx);
     float.destroy(&ctx);
     renderer.release_targets().unwrap();
     drop(renderer);
+    common::assert_validation_clean(&ctx);
+}
+
+/// The float target's texels as radiance.
+fn texels(bytes: &[u8]) -> Vec<[f32; 4]> {
+    bytemuck::pod_collect_to_vec(bytes)
+}
+
+#[test]
+fn record_reassigns_rays_like_render_with_either_sort_scope() {
+    let ctx = common::context();
+    let scene = scene("spheres1.toml");
+    let camera = scene.camera(None).unwrap();
+    let mut renderer = Renderer::new(&ctx, SceneData::build(&scene, &BihParams::default()).unwrap()).unwrap();
+    // 1200 pixels: more than one local-sort block on lavapipe (1024), so the local scope sorts
+    // a full block and a partial one. 4 samples: the resolve's 1/4 and render's are exact, so
+    // equal accumulations give bit-identical images.
+    let (w, h, samples) = (40, 30, 4);
+    let pixels = (w * h) as usize;
+    let settings = RenderSettings { width: w, height: h, frames: samples, bounces: 3, seed: 11, accel: Default::default(), nodes: Default::default(), camera, tile: (8, 8) };
+    let request = FrameRequest { bounces: 3, seed: 11, variant: Variant::of(&settings), samples: 1, ..FrameRequest::new(camera) };
+    let mut float = TestTarget::new(&ctx, vk::Format::R32G32B32A32_SFLOAT, w, h);
+
+    // A tiles frame first, so the first reassigning `record` is the one that makes the sort.
+    let (r, _) = float.frame(&ctx, &mut renderer, vk::ImageLayout::UNDEFINED, &request);
+    assert_eq!(r, strahl::embed::Recorded { frames: 1, restarted: true });
+
+    let cases = [(Assign::Morton, SortScope::Global), (Assign::Morton, SortScope::Local), (Assign::Bounce, SortScope::Global), (Assign::Bounce, SortScope::Local)];
+    for (assign, scope) in cases {
+        renderer.set_assignment(assign, scope);
+        // 1 + 1 + 2 samples: the permutation carries between calls and between dispatches of one call.
+        let (first, _) = float.frame(&ctx, &mut renderer, vk::ImageLayout::GENERAL, &request);
+        // Restarted: a new assignment or scope (and, after the first case, render's accumulation).
+        assert_eq!(first, strahl::embed::Recorded { frames: 1, restarted: true }, "{assign:?} {scope:?}");
+        float.frame(&ctx, &mut renderer, vk::ImageLayout::GENERAL, &request);
+        let (last, bytes) = float.frame(&ctx, &mut renderer, vk::ImageLayout::GENERAL, &FrameRequest { samples: 2, ..request.clone() });
+        assert_eq!(last, strahl::embed::Recorded { frames: samples, restarted: false });
+        let recorded = texels(&bytes);
+        let (keys, permutation) = renderer.assignment_state().unwrap();
+        let (keys, permutation) = (keys[..pixels].to_vec(), permutation[..pixels].to_vec());
+
+        // The sort really ran in the recorded frames: the permutation holds every pixel once, in
+        // key order (over the whole image, or within each block, whose size is a multiple of 64).
+        let mut seen = permutation.clone();
+        seen.sort_unstable();
+        assert!(seen.iter().enumerate().all(|(i, &p)| p == i as u32), "{assign:?} {scope:?}: the permutation is not one of the pixels");
+        let sorted = |k: &[u32]| k.windows(2).all(|p| p[0] <= p[1]);
+        match scope {
+            SortScope::Global => assert!(sorted(&keys), "{assign:?}: keys not sorted"),
+            SortScope::Local => assert!(keys.chunks(64).all(sorted), "{assign:?} local: keys not sorted within blocks"),
+            SortScope::Ballot => {} // not among the cases; tests/assign.rs and tests/sort.rs check ballot binning
+        }
+        // Morton keys differ between pixels; where keys differ, a stable sort moves pixels.
+        let varied = keys.iter().any(|&k| k != keys[0]);
+        assert!(varied || assign != Assign::Morton, "morton keys are all {}", keys[0]);
+        if varied {
+            let tiles = strahl::render::assign::tile_order(w, h, (8, 8));
+            assert_ne!(permutation, tiles, "{assign:?} {scope:?}: the next frame would still run in tile order");
+        }
+
+        // The headless render of the same settings: same image, bit for bit (each pixel owns its
+        // random stream), and the same sort state (same seed order, same stable sorts).
+        let (offline, _) = renderer.render(&settings, |_| {}).unwrap();
+        let (render_keys, render_permutation) = renderer.assignment_state().unwrap();
+        assert_eq!(render_keys[..pixels], keys[..], "{assign:?} {scope:?}: sorted keys differ from render's");
+        assert_eq!(render_permutation[..pixels], permutation[..], "{assign:?} {scope:?}: permutation differs from render's");
+        let mut differing = 0;
+        for (t, c) in recorded.iter().zip(&offline.pixels) {
+            if t[0].to_bits() != c.x.to_bits() || t[1].to_bits() != c.y.to_bits() || t[2].to_bits() != c.z.to_bits() {
+                differing += 1;
+            }
+        }
+        assert_eq!(differing, 0, "{assign:?} {scope:?}: {differing} of {pixels} pixels differ from render");
+        assert!(offline.mean().max_element() > 0.01, "the render is black");
+    }
+
+    // Back to tiles on the same renderer: still the render's image.
+    renderer.set_assignment(Assign::Tiles, SortScope::Global);
+    let (first, _) = float.frame(&ctx, &mut renderer, vk::ImageLayout::GENERAL, &FrameRequest { samples, ..request.clone() });
+    assert!(first.restarted);
+    let (_, bytes) = float.frame(&ctx, &mut renderer, vk::ImageLayout::GENERAL, &FrameRequest { samples: 0, ..request.clone() });
+    let (offline, _) = renderer.render(&settings, |_| {}).unwrap();
+    assert!(texels(&bytes).iter().zip(&offline.pixels).all(|(t, c)| t[0] == c.x && t[1] == c.y && t[2] == c.z), "tiles after reassignment differs from render");
+
+    float.destroy(&ctx);
+    renderer.release_targets().unwrap();
+    drop(renderer);
+    if validation_installed() {
+        assert!(ctx.validation_messages().is_some(), "the validation layer is installed but was not enabled");
+    }
     common::assert_validation_clean(&ctx);
 }

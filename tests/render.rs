@@ -108,3 +108,142 @@ fn ray_counts_are_exact() {
     drop(r);
     common::assert_validation_clean(&ctx);
 }
+
+/// Mean over all pixels and channels, and its standard error from the spread of the pixels: in the
+/// closed furnace box every pixel has the same expectation, so the pixels are independent
+/// estimates of one number.
+fn furnace_mean_and_se(img: &strahl::render::Image) -> (f64, f64) {
+    let values: Vec<f64> = img.pixels.iter().map(|p| (p.x + p.y + p.z) as f64 / 3.0).collect();
+    let n = values.len() as f64;
+    let mean = values.iter().sum::<f64>() / n;
+    let var = values.iter().map(|v| (v - mean) * (v - mean)).sum::<f64>() / (n - 1.0);
+    (mean, (var / n).sqrt())
+}
+
+/// Russian roulette (glsl/path.glsl) keeps the closed box's 1 + 0.5 + … + 0.5^B within the same
+/// 0.25% bound as the plain estimator, and within 6 standard errors, and it casts fewer bounce
+/// rays, as many as its survival probabilities predict. In the box the throughput entering the
+/// roulette after `start` bounce rays is exactly 0.5^(start+1), so q is 0.5^(start+1) at the first
+/// roulette and 0.5 at each later one: a path casts start + X bounce rays, with
+/// P(X ≥ j) = 0.5^(start+j) (0.5^(start+1) for j = 1, halving after).
+#[test]
+fn russian_roulette_keeps_the_furnace_sum_and_casts_fewer_rays() {
+    let ctx = common::context();
+    let scene = common::furnace_box(0.5);
+    let mut renderer = Renderer::new(&ctx, SceneData::build(&scene, &BihParams::default()).unwrap()).unwrap();
+    for (bounces, start) in [(2u32, 1u32), (5, 2)] {
+        // 64×48 × 160 samples: the roulette's extra variance (σ ≈ 0.65 per sample for B = 5,
+        // start 2) leaves the 0.25% bound more than 5 standard errors wide.
+        let s = RenderSettings { width: 64, height: 48, frames: 160, ..settings(&scene, bounces, 1) };
+        let paths = (s.width * s.height * s.frames) as f64;
+        renderer.set_russian_roulette(None);
+        let (_, off) = renderer.render(&s, |_| {}).unwrap();
+        renderer.set_russian_roulette(Some(start));
+        let (img, on) = renderer.render(&s, |_| {}).unwrap();
+        let expected: f64 = (0..=bounces).map(|k| 0.5f64.powi(k as i32)).sum();
+        let (mean, se) = furnace_mean_and_se(&img);
+        let z = (mean - expected) / se;
+        // Bounce rays per path: start + X; E[X] = Σ_j P(X ≥ j), E[X²] = Σ_j (2j − 1) P(X ≥ j).
+        let survive: Vec<f64> = (1..=bounces - start).map(|j| 0.5f64.powi((start + j) as i32)).collect();
+        let ex: f64 = survive.iter().sum();
+        let ex2: f64 = survive.iter().enumerate().map(|(j, p)| (2 * j + 1) as f64 * p).sum();
+        let expected_rays = paths * (start as f64 + ex);
+        let rays_sigma = (paths * (ex2 - ex * ex)).sqrt();
+        eprintln!(
+            "B {bounces}, roulette after {start}: mean {mean:.5} expected {expected:.5} (z {z:.2}, se {se:.2e}); bounce rays {} (expected {expected_rays:.0} ± {rays_sigma:.0}), without roulette {}; shadow rays {} vs {}",
+            on.rays.bounce, off.rays.bounce, on.rays.shadow, off.rays.shadow
+        );
+        assert_eq!(on.non_finite_samples, 0);
+        assert!((mean - expected).abs() < 0.0025 * expected, "B {bounces}, roulette after {start}: mean {mean}, expected {expected}");
+        assert!(z.abs() < 6.0, "B {bounces}, roulette after {start}: mean {mean}, expected {expected}, z = {z}");
+        assert_eq!(on.rays.camera, off.rays.camera);
+        // Without roulette every path casts B bounce rays, but for a handful that end early (4 of
+        // 983040 here at B = 2: a bounce origin offset next to the box's edges can leave the box),
+        // so the plain count is bounded, not exact, at this sample count.
+        let full = bounces as u64 * paths as u64;
+        assert!(off.rays.bounce <= full && off.rays.bounce as f64 > 0.9999 * full as f64, "without roulette: {} bounce rays of {full}", off.rays.bounce);
+        assert!(on.rays.bounce < off.rays.bounce, "roulette must cut bounce rays: {:?} vs {:?}", on.rays, off.rays);
+        // Shadow rays leave vertices before the last bounce; a path cut by roulette skips the
+        // ones after the cut, unless the roulette decides only the last bounce ray (B = start + 1).
+        assert!(on.rays.shadow <= off.rays.shadow && (bounces == start + 1 || on.rays.shadow < off.rays.shadow), "shadow rays: {:?} vs {:?}", on.rays, off.rays);
+        let rz = (on.rays.bounce as f64 - expected_rays) / rays_sigma;
+        assert!(rz.abs() < 6.0, "bounce rays {} vs expected {expected_rays:.0} (z = {rz:.2}): q is not the clamped throughput", on.rays.bounce);
+    }
+    drop(renderer);
+    common::assert_validation_clean(&ctx);
+}
+
+/// Roulette is unbiased: renders of a seed scene with glass, mirrors and diffuse surfaces, with
+/// roulette from the first bounce ray and without, agree block by block (Welch's z-test over 12
+/// independent renders each, |z| < 6, as tests/reference.rs compares GPU and CPU).
+#[test]
+fn russian_roulette_agrees_with_full_paths() {
+    let ctx = common::context();
+    let scene = strahl::scene::Scene::load(format!("{}/scenes/spheres1.toml", env!("CARGO_MANIFEST_DIR")).as_ref()).unwrap();
+    let camera = scene.camera(None).unwrap();
+    let mut renderer = Renderer::new(&ctx, SceneData::build(&scene, &BihParams::default()).unwrap()).unwrap();
+    let runs = 12u32;
+    let mut blocks = [Vec::new(), Vec::new()];
+    let mut rays = [0u64; 2];
+    for (i, roulette) in [None, Some(0u32)].into_iter().enumerate() {
+        renderer.set_russian_roulette(roulette);
+        for run in 0..runs {
+            let s = RenderSettings { width: 32, height: 24, frames: 4, bounces: 5, seed: run + 100 * i as u32, accel: Accel::Bih, nodes: NodeMemory::Storage, camera, tile: (8, 8) };
+            let (img, stats) = renderer.render(&s, |_| {}).unwrap();
+            assert_eq!(stats.non_finite_samples, 0);
+            rays[i] += stats.rays.bounce;
+            blocks[i].push(common::block_means(&img));
+        }
+    }
+    let (om, ov) = common::mean_and_var(&blocks[0]);
+    let (rm, rv) = common::mean_and_var(&blocks[1]);
+    let n = runs as f32;
+    let mut worst = 0.0f32;
+    for b in 0..om.len() {
+        for c in 0..3 {
+            let se = ((ov[b][c] + rv[b][c]) / n).sqrt().max(1e-6);
+            let z = (rm[b][c] - om[b][c]) / se;
+            worst = worst.max(z.abs());
+            assert!(z.abs() < 6.0, "block {b} channel {c}: roulette {} vs none {} (z = {z})", rm[b][c], om[b][c]);
+        }
+    }
+    let whole = |runs: &[Vec<glam::Vec3>]| runs.iter().map(|r| vec![r.iter().sum::<glam::Vec3>() / r.len() as f32]).collect::<Vec<_>>();
+    let (o, ov1) = common::mean_and_var(&whole(&blocks[0]));
+    let (r, rv1) = common::mean_and_var(&whole(&blocks[1]));
+    let z = (r[0] - o[0]) / ((ov1[0] + rv1[0]) / n).max(glam::Vec3::splat(1e-12)).powf(0.5);
+    eprintln!("spheres1: without roulette {} ({} bounce rays), with {} ({} bounce rays); worst block |z| {worst:.2}, image z {z}", o[0], rays[0], r[0], rays[1]);
+    assert!(z.abs().max_element() < 6.0, "image means {} vs {} (z = {z})", r[0], o[0]);
+    assert!(rays[1] < rays[0]);
+    drop(renderer);
+    common::assert_validation_clean(&ctx);
+}
+
+/// The CPU reference's roulette is the GPU's: with the same random streams the two renders agree
+/// pixel by pixel (hard case 23's criterion: at most 1% of pixels off by more than 0.016).
+#[test]
+fn russian_roulette_matches_the_cpu_reference() {
+    use strahl::reference::PathTracer;
+    let ctx = common::context();
+    let scene = strahl::scene::Scene::load(format!("{}/scenes/spheres1.toml", env!("CARGO_MANIFEST_DIR")).as_ref()).unwrap();
+    let camera = scene.camera(None).unwrap();
+    let data = SceneData::build(&scene, &BihParams::default()).unwrap();
+    let mut renderer = Renderer::new(&ctx, data.clone()).unwrap();
+    renderer.set_russian_roulette(Some(1));
+    let s = RenderSettings { width: 32, height: 24, frames: 4, bounces: 5, seed: 5, accel: Accel::Bih, nodes: NodeMemory::Storage, camera, tile: (8, 8) };
+    let (gpu, _) = renderer.render(&s, |_| {}).unwrap();
+    let tracer = PathTracer { data: &data, params: data.frame_params(&camera, s.width, s.height, s.bounces, s.seed), accel: Accel::Bih };
+    let (cpu, bad) = tracer.render_with_roulette(s.frames, &renderer.robustness(), Some(1));
+    let (plain, _) = tracer.render_with_roulette(s.frames, &renderer.robustness(), None);
+    assert_eq!(bad, 0);
+    let tone = |v: f32| v.clamp(0.0, 1.0);
+    let off = |a: &strahl::render::Image, b: &strahl::render::Image| {
+        a.pixels.iter().zip(&b.pixels).filter(|(x, y)| (0..3).any(|i| (tone(x[i]) - tone(y[i])).abs() > 0.016)).count() as f64 / a.pixels.len() as f64
+    };
+    let (same, differs) = (off(&gpu, &cpu), off(&plain, &cpu));
+    eprintln!("pixels off by > 0.016: GPU vs CPU with roulette {same:.4}; CPU with vs without roulette {differs:.4}");
+    assert!(same <= 0.01, "GPU and CPU roulette renders differ in {:.2}% of pixels", same * 100.0);
+    // The check has teeth: roulette changes the random streams, so the render without it differs.
+    assert!(differs > 0.05, "roulette changed only {:.2}% of pixels", differs * 100.0);
+    drop(renderer);
+    common::assert_validation_clean(&ctx);
+}

@@ -191,3 +191,245 @@ fn throughput_by_key_bits() {
         }
     }
 }
+
+/// The CPU answer for `SortScope::Ballot` (the bin rule of src/render/sort.rs, written out
+/// again here): per block, the BALLOT_BIN_BITS bits of the masked key that end at the highest
+/// bit where the block's keys differ, and a stable sort of the block by that bin.
+fn cpu_ballot_bins(keys: &[u32], values: &[u32], key_bits: u32, block: usize) -> (Vec<u32>, Vec<u32>) {
+    use strahl::render::sort::{BALLOT_BINS, BALLOT_BIN_BITS};
+    let m = mask(key_bits);
+    let (mut out_keys, mut out_values) = (Vec::with_capacity(keys.len()), Vec::with_capacity(keys.len()));
+    for start in (0..keys.len()).step_by(block) {
+        let end = (start + block).min(keys.len());
+        let first = keys[start] & m;
+        let differ = keys[start..end].iter().fold(0u32, |acc, &k| acc | ((k & m) ^ first));
+        let shift = if differ == 0 { 0 } else { (32 - differ.leading_zeros()).saturating_sub(BALLOT_BIN_BITS) };
+        let mut pairs: Vec<(u32, u32)> = keys[start..end].iter().copied().zip(values[start..end].iter().copied()).collect();
+        pairs.sort_by_key(|&(k, _)| ((k & m) >> shift) & (BALLOT_BINS - 1)); // stable
+        for (k, v) in pairs {
+            out_keys.push(k);
+            out_values.push(v);
+        }
+    }
+    (out_keys, out_values)
+}
+
+fn check_ballot(sort: &mut RadixSort, keys: &[u32], key_bits: u32, what: &str) {
+    let n = keys.len();
+    let values: Vec<u32> = (0..n as u32).collect();
+    let (k, v) = sort.sort(keys, &values, key_bits, SortScope::Ballot).unwrap();
+    let block = sort.block_size() as usize;
+    let (ek, ev) = cpu_ballot_bins(keys, &values, key_bits, block);
+    // Each block is a permutation of itself (values are the original indices).
+    for start in (0..n).step_by(block) {
+        let end = (start + block).min(n);
+        let mut got = v[start..end].to_vec();
+        got.sort_unstable();
+        assert!(got == (start as u32..end as u32).collect::<Vec<_>>(), "{what}: block at {start} is not a permutation of itself (n = {n}, key_bits = {key_bits})");
+    }
+    assert!(v == ev, "{what}: ballot binning differs from the CPU stable bin sort (n = {n}, key_bits = {key_bits})");
+    assert!(k == ek, "{what}: keys differ from the CPU stable bin sort (n = {n}, key_bits = {key_bits})");
+}
+
+#[test]
+fn ballot_binning_matches_cpu_stable_bin_sort() {
+    let ctx = common::context();
+    {
+        let mut sort = RadixSort::new(&ctx, 200_000).unwrap();
+        let block = sort.block_size() as usize;
+        let mut rng = Rng(0xb411_07);
+        // Odd lengths: partial last blocks and partial subgroups within them.
+        for n in [1usize, 2, 3, 7, 9, 255, 257, block - 1, block, block + 1, 3 * block + 5, 99_999] {
+            let keys: Vec<u32> = (0..n).map(|_| rng.next()).collect();
+            check_ballot(&mut sort, &keys, 32, "random");
+        }
+        let n = 150_001;
+        let random: Vec<u32> = (0..n).map(|_| rng.next()).collect();
+        let mut sorted = random.clone();
+        sorted.sort();
+        check_ballot(&mut sort, &sorted, 32, "already sorted");
+        let reversed: Vec<u32> = sorted.iter().rev().copied().collect();
+        check_ballot(&mut sort, &reversed, 32, "reversed");
+        check_ballot(&mut sort, &vec![0xdead_beef; n], 32, "all equal");
+        check_ballot(&mut sort, &vec![u32::MAX; 4099], 32, "all ones");
+        // Keys that vary only in a few low bits (the bounce strategy's 1..6), in a narrow range
+        // high up (spatial keys of one region), with one outlier per block (misses), and short
+        // or unmasked keys where only the low key_bits count.
+        let small: Vec<u32> = (0..n).map(|_| 1 + rng.next() % 6).collect();
+        check_ballot(&mut sort, &small, 8, "bounce-like keys");
+        let narrow: Vec<u32> = (0..n).map(|_| 0x5a00_0000 | (rng.next() & 0x00ff_f000)).collect();
+        check_ballot(&mut sort, &narrow, 32, "narrow range");
+        let outliers: Vec<u32> = (0..n).map(|i| if i % 613 == 0 { u32::MAX } else { rng.next() >> 8 }).collect();
+        check_ballot(&mut sort, &outliers, 32, "outliers");
+        for key_bits in [1u32, 3, 4, 5, 12, 31] {
+            let keys: Vec<u32> = (0..20_003).map(|_| rng.next()).collect();
+            check_ballot(&mut sort, &keys, key_bits, "unmasked keys");
+        }
+        // Random 32-bit keys differ in bit 31 in any block: the bins are the top 4 bits, so the
+        // result is sorted by key >> 28 within each block.
+        let keys: Vec<u32> = (0..10_000).map(|_| rng.next()).collect();
+        let values: Vec<u32> = (0..10_000).collect();
+        let (k, _) = sort.sort(&keys, &values, 32, SortScope::Ballot).unwrap();
+        for chunk in k.chunks(block) {
+            assert!(chunk.windows(2).all(|w| w[0] >> 28 <= w[1] >> 28), "random keys: not ordered by their top 4 bits within a block");
+        }
+        assert!(matches!(sort.sort(&keys[..10], &values[..10], 33, SortScope::Ballot), Err(Error::Invalid(_))));
+    }
+    common::assert_validation_clean(&ctx);
+}
+
+#[test]
+fn subgroup_size_is_reported_and_checked() {
+    let ctx = common::context();
+    {
+        let info = &ctx.info;
+        let default = RadixSort::new(&ctx, 5000).unwrap();
+        assert_eq!(default.subgroup_size(), info.subgroup_size);
+        assert_eq!(default.subgroup_size_required(), ctx.subgroup_size_control_enabled());
+        assert_eq!(default.block_size(), (16 * info.subgroup_size).min(256) * 8);
+        eprintln!("{}: default subgroup size {}, control {:?}", info.name, info.subgroup_size, info.subgroup_size_control);
+        match info.subgroup_size_control.filter(|c| c.compute()) {
+            Some(c) => {
+                assert!(c.min_size <= info.subgroup_size && info.subgroup_size <= c.max_size, "{c:?}");
+                assert!(ctx.subgroup_size_control_enabled());
+                // Every supported size: the sort's workgroup follows it and the sort still
+                // sorts (lavapipe and NVIDIA offer one size, so this is one pass there).
+                let mut size = c.min_size;
+                while size <= c.max_size {
+                    let mut sort = RadixSort::with_subgroup_size(&ctx, 5000, Some(size)).unwrap();
+                    assert_eq!((sort.subgroup_size(), sort.subgroup_size_required()), (size, true));
+                    let keys: Vec<u32> = (0..5000u32).map(|i| i.wrapping_mul(2_654_435_761)).collect();
+                    check_global(&mut sort, &keys, 32, "required subgroup size");
+                    check_ballot(&mut sort, &keys, 32, "required subgroup size");
+                    size *= 2;
+                }
+                // Sizes the device does not offer: clear errors, no validation message.
+                for bad in [c.min_size / 2, c.max_size * 2, c.min_size + 1, 0] {
+                    if bad >= c.min_size && bad <= c.max_size && bad.is_power_of_two() {
+                        continue;
+                    }
+                    let e = RadixSort::with_subgroup_size(&ctx, 5000, Some(bad)).err();
+                    assert!(matches!(e, Some(Error::Invalid(_))), "size {bad}: {e:?}");
+                }
+            }
+            None => {
+                assert!(!default.subgroup_size_required());
+                let e = RadixSort::with_subgroup_size(&ctx, 5000, Some(info.subgroup_size)).err();
+                assert!(matches!(e, Some(Error::NoDevice(_))), "{e:?}");
+            }
+        }
+    }
+    common::assert_validation_clean(&ctx);
+}
+
+/// The ballot pass against the local and global radix sorts on 640×480 keys (one per pixel of
+/// the default render), median of 5 GPU-timed runs each. On lavapipe the numbers are only good
+/// as ratios within one run.
+#[test]
+fn ballot_binning_against_sorts_at_640x480() {
+    let ctx = common::context();
+    {
+        let n = 640 * 480;
+        let mut sort = RadixSort::new(&ctx, n).unwrap();
+        for bits in [32u32, 8] {
+            let mut line = format!("{n} keys, {bits} bits on {} (subgroup {}, block {}):", ctx.info.name, sort.subgroup_size(), sort.block_size());
+            for scope in SortScope::ALL {
+                let mkeys = sort.throughput(n, bits, scope, 5).unwrap();
+                assert!(mkeys.is_finite() && mkeys > 0.0);
+                line += &format!(" {} {:.2} ms ({mkeys:.1} Mkeys/s);", scope.name(), n as f64 / mkeys * 1e-3);
+            }
+            eprintln!("{line}");
+        }
+    }
+    common::assert_validation_clean(&ctx);
+}
+
+/// A host device for `Context::from_raw`, with or without VK_EXT_subgroup_size_control enabled:
+/// the host says which through `DeviceFeatures::subgroup_size_control`, and strahl requires a
+/// subgroup size only when it is set (a size asked otherwise is refused, never a validation error).
+#[test]
+fn host_devices_report_subgroup_size_control() {
+    use ash::vk;
+    use strahl::embed::DeviceFeatures;
+    use strahl::gpu::{Context, RawContext};
+    let _guard = common::gpu_lock();
+    let entry = unsafe { ash::Entry::load() }.unwrap();
+    let layer = c"VK_LAYER_KHRONOS_validation";
+    let validation = unsafe { entry.enumerate_instance_layer_properties() }.unwrap().iter().any(|l| l.layer_name_as_c_str() == Ok(layer));
+    let layers: Vec<*const i8> = if validation { vec![layer.as_ptr()] } else { vec![] };
+    let instance_extensions = [ash::ext::debug_utils::NAME.as_ptr()];
+    let app = vk::ApplicationInfo::default().api_version(vk::API_VERSION_1_2);
+    let instance = unsafe {
+        entry.create_instance(&vk::InstanceCreateInfo::default().application_info(&app).enabled_layer_names(&layers).enabled_extension_names(&instance_extensions), None)
+    }
+    .unwrap();
+    let pd = unsafe { instance.enumerate_physical_devices() }.unwrap()[0];
+    let family = unsafe { instance.get_physical_device_queue_family_properties(pd) }.iter().position(|f| f.queue_flags.contains(vk::QueueFlags::COMPUTE)).unwrap() as u32;
+    let offered = unsafe { instance.enumerate_device_extension_properties(pd) }
+        .unwrap()
+        .iter()
+        .any(|e| e.extension_name_as_c_str() == Ok(ash::ext::subgroup_size_control::NAME));
+    let mut supported = vk::PhysicalDeviceSubgroupSizeControlFeatures::default();
+    if offered {
+        let mut f2 = vk::PhysicalDeviceFeatures2::default().push_next(&mut supported);
+        unsafe { instance.get_physical_device_features2(pd, &mut f2) };
+    }
+    let can_enable = offered && supported.subgroup_size_control == vk::TRUE && supported.compute_full_subgroups == vk::TRUE;
+    let default_size = strahl::gpu::list_devices().unwrap()[0].subgroup_size;
+    for enable in [false, true] {
+        if enable && !can_enable {
+            eprintln!("the device cannot enable subgroupSizeControl and computeFullSubgroups: only the disabled case runs");
+            continue;
+        }
+        let features = DeviceFeatures { subgroup_size_control: enable, ..DeviceFeatures::to_enable(&unsafe { DeviceFeatures::supported(&instance, pd) }).unwrap() };
+        let extensions: Vec<*const i8> = if enable { vec![ash::ext::subgroup_size_control::NAME.as_ptr()] } else { vec![] };
+        let core = features.core();
+        let mut vulkan12 = features.vulkan12();
+        let mut size_control = vk::PhysicalDeviceSubgroupSizeControlFeatures::default().subgroup_size_control(true).compute_full_subgroups(true);
+        let priorities = [1.0];
+        let queues = [vk::DeviceQueueCreateInfo::default().queue_family_index(family).queue_priorities(&priorities)];
+        let mut info = vk::DeviceCreateInfo::default().queue_create_infos(&queues).enabled_extension_names(&extensions).enabled_features(&core).push_next(&mut vulkan12);
+        if enable {
+            info = info.push_next(&mut size_control);
+        }
+        let device = unsafe { instance.create_device(pd, &info, None) }.unwrap();
+        let queue = unsafe { device.get_device_queue(family, 0) };
+        let raw = RawContext {
+            entry: entry.clone(),
+            instance: instance.clone(),
+            physical_device: pd,
+            device: device.clone(),
+            features,
+            queue_family: family,
+            queue,
+            allocator: None,
+            debug_utils: true,
+            validation,
+        };
+        {
+            // SAFETY: the device was created just above with `features` (and, with `enable`, the
+            // extension and its features) enabled; it outlives the context.
+            let ctx = unsafe { Context::from_raw(raw) }.unwrap();
+            assert_eq!(ctx.subgroup_size_control_enabled(), enable);
+            let sort = RadixSort::new(&ctx, 3000).unwrap();
+            assert_eq!((sort.subgroup_size(), sort.subgroup_size_required()), (default_size, enable));
+            drop(sort);
+            let asked = RadixSort::with_subgroup_size(&ctx, 3000, Some(default_size));
+            if enable {
+                let mut sort = asked.unwrap();
+                let keys: Vec<u32> = (0..3000u32).map(|i| i.wrapping_mul(0x9e37_79b9) >> 7).collect();
+                check_global(&mut sort, &keys, 32, "host device, required size");
+                check_ballot(&mut sort, &keys, 32, "host device, required size");
+            } else {
+                assert!(matches!(asked.err(), Some(Error::NoDevice(_))), "a size asked of a host device without subgroup size control");
+                // The driver's choice: the sorts still work.
+                let mut sort = RadixSort::new(&ctx, 3000).unwrap();
+                let keys: Vec<u32> = (0..3000u32).map(|i| i.wrapping_mul(0x9e37_79b9) >> 7).collect();
+                check_ballot(&mut sort, &keys, 32, "host device, driver's size");
+            }
+            common::assert_validation_clean(&ctx);
+        }
+        unsafe { device.destroy_device(None) };
+    }
+    unsafe { instance.destroy_instance(None) };
+}

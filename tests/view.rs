@@ -10,7 +10,10 @@
 //! same per-pixel random streams, so they may differ only by 8-bit rounding (bound: at most
 //! 2 levels in any channel, mean difference below 0.05 levels). Then that keys switch the
 //! acceleration structure, bounces and effects live, that a resize rebuilds the swapchain, and
-//! that Escape exits cleanly with zero validation errors.
+//! that Escape exits cleanly with zero validation errors; and that the ray-assignment keys (O
+//! cycles the strategy, L the sort scope) reorder the work live, name the strategy in the title
+//! and leave the image as it was: the screenshot after each switch matches the same offline
+//! render within the same bound.
 
 #![cfg(feature = "viewer")]
 
@@ -215,6 +218,74 @@ fn viewer_responds_to_keys_resizes_and_exits() {
     assert!(title.contains("ms/frame") && title.contains("Mrays/s") && title.contains("faces"), "title: {title}");
     xdotool(&["key", "Escape"]);
     let lines = viewer.finish(Duration::from_secs(20));
+    validation_clean(&lines);
+    let layer = ["/usr/share/vulkan/explicit_layer.d/VkLayer_khronos_validation.json", "/etc/vulkan/explicit_layer.d/VkLayer_khronos_validation.json"]
+        .iter()
+        .any(|p| Path::new(p).exists());
+    if layer {
+        assert!(lines.iter().any(|l| l.contains("validation errors")), "the viewer ran without the validation layer: {lines:?}");
+    }
+}
+
+#[test]
+fn viewer_switches_ray_assignment_live_and_still_matches_render() {
+    if !display_or_skip("viewer_switches_ray_assignment_live_and_still_matches_render") {
+        return;
+    }
+    if !tool("xdotool") {
+        assert!(std::env::var_os("STRAHL_VIEW_TEST").is_none(), "ci/view-test.sh needs xdotool (ci/install-deps.sh installs it)");
+        eprintln!("viewer_switches_ray_assignment_live_and_still_matches_render: skipped, no xdotool");
+        return;
+    }
+    let dir = out_dir("view_assignment");
+    let scene = format!("{}/scenes/cube.toml", env!("CARGO_MANIFEST_DIR"));
+    let common = ["--width", "96", "--height", "72", "--frames", "4", "--bounces", "2", "--seed", "5"];
+    let offline = dir.join("offline.png");
+    let status = Command::new(STRAHL).arg("render").arg(&scene).args(common).arg("-o").arg(&offline).status().unwrap();
+    assert!(status.success());
+    let reference = rgb(&offline);
+
+    // A long hold: each switch restarts the accumulation and the viewer writes the screenshot
+    // again once it has converged; Escape ends the run.
+    let shot = dir.join("viewer.png");
+    let mut args: Vec<&str> = vec![&scene];
+    args.extend(common);
+    args.extend(["--screenshot", shot.to_str().unwrap(), "--hold", "300"]);
+    let mut viewer = Viewer::start(&args);
+    viewer.expect("window 96x72", Duration::from_secs(20));
+    viewer.expect("screenshot", Duration::from_secs(60));
+    let id = window_id();
+    xdotool(&["windowfocus", "--sync", &id]);
+    let title = |id: &str| {
+        let out = Command::new("xdotool").args(["getwindowname", id]).output().unwrap();
+        String::from_utf8_lossy(&out.stdout).trim().to_string()
+    };
+    std::thread::sleep(Duration::from_millis(1500));
+    assert!(title(&id).contains("| assign tiles |"), "title: {}", title(&id));
+
+    // O: tiles -> bounce (global sort); then bitpath, morton, and L for morton's local sort.
+    let steps: [(&[&str], &str); 2] = [(&["o"], "assign bounce global"), (&["o", "o", "l"], "assign morton local")];
+    for (keys, shown) in steps {
+        for key in keys {
+            xdotool(&["key", key]);
+        }
+        viewer.expect(shown, Duration::from_secs(20));
+        // The first screenshot after the last switch is of the reassigned accumulation.
+        viewer.expect("screenshot", Duration::from_secs(90));
+        let (worst, mean) = difference(&rgb(&shot), &reference);
+        eprintln!("{shown}: viewer screenshot vs strahl render: worst {worst} levels, mean {mean}");
+        assert!(worst <= 2 && mean < 0.05, "{shown}: viewer screenshot vs strahl render: worst {worst} levels, mean {mean}");
+        // The readout is refreshed every half second while the viewer holds the image.
+        std::thread::sleep(Duration::from_millis(1500));
+        let t = title(&id);
+        assert!(t.contains(&format!("| {shown} |")) && t.contains("ms/frame") && t.contains("Mrays/s"), "{shown}: title: {t}");
+    }
+    xdotool(&["key", "Escape"]);
+    let lines = viewer.finish(Duration::from_secs(20));
+    assert!(lines.iter().any(|l| l.contains("assign bitpath global")), "the second O press was lost: {lines:?}");
+    if let Some(line) = lines.iter().find(|l| l.contains("validation errors")) {
+        eprintln!("{line}");
+    }
     validation_clean(&lines);
     let layer = ["/usr/share/vulkan/explicit_layer.d/VkLayer_khronos_validation.json", "/etc/vulkan/explicit_layer.d/VkLayer_khronos_validation.json"]
         .iter()

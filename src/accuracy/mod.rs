@@ -2,15 +2,17 @@
 //!
 //! A converged reference is rendered with the most accurate settings (robust defaults, the most
 //! bounces, many samples); then each knob is swept on its own, everything else at its default —
-//! samples per pixel, bounces, the ray/triangle test, the slab margin, the ray-origin offset, the
-//! BIH depth and leaf size — and every render's GPU time and error against the reference are
+//! samples per pixel, bounces, Russian roulette, the ray/triangle test (with the f64 fallback, the
+//! f32 fallback and the f64-free shader module), the slab margin, the ray-origin offset, the BIH
+//! depth and leaf size — and every render's GPU time, ray count and error against the reference are
 //! recorded: RMSE, relMSE (ε = 0.01, as in Rousselle et al. / Mitsuba's papers), PSNR of the
 //! tone-mapped image, and efficiency 1 / (relMSE × time), the equal-time figure of merit (relMSE
 //! stands in for variance: at a fixed setting it is variance plus squared bias). Rows that change
 //! a robustness knob also carry the hard-case probes' counts for that knob (leaks = misses of
 //! rays at shared vertices, case 2; re-hits, case 10; false occlusions, case 12; NaN samples).
 //!
-//! Russian roulette is not a knob yet (the estimator has none); see docs/accuracy.md.
+//! Russian roulette is unbiased, so its rows differ from the others in variance only: fewer rays
+//! (less time) against more noise per sample; efficiency says which wins at equal time.
 
 use std::path::Path;
 use std::time::Instant;
@@ -42,7 +44,14 @@ pub struct AccuracyOptions {
     pub bounce_sweep: Vec<u32>,
     pub depths: Vec<u32>,
     pub leaf_sizes: Vec<u32>,
+    /// Russian roulette sweep: off, then roulette after each of these many bounce rays.
+    pub rr_starts: Vec<u32>,
     pub seed: u32,
+    /// Independent renders per row (seeds `seed`, `seed + 1`, …); a row reports their mean
+    /// error, time and rays, and the standard error of the mean relMSE. One render's relMSE at a
+    /// few spp swings with its few brightest outliers, so comparing estimators (Russian roulette)
+    /// needs several.
+    pub repeats: u32,
 }
 
 impl AccuracyOptions {
@@ -59,7 +68,9 @@ impl AccuracyOptions {
             bounce_sweep: vec![1, 2, 3, 5, 8],
             depths: vec![8, 16, 32],
             leaf_sizes: vec![1, 4, 16],
+            rr_starts: vec![0, 1, 2, 3],
             seed: 1,
+            repeats: 1,
         }
     }
 
@@ -76,7 +87,9 @@ impl AccuracyOptions {
             bounce_sweep: vec![1, 2, 3, 4, 5, 6, 8],
             depths: vec![8, 12, 16, 24, 32],
             leaf_sizes: vec![1, 2, 4, 8, 16],
+            rr_starts: vec![0, 1, 2, 3],
             seed: 1,
+            repeats: 1,
         }
     }
 }
@@ -92,9 +105,13 @@ pub struct Row {
     pub seconds: f64,
     pub rmse: f64,
     pub rel_mse: f64,
+    /// Standard error of `rel_mse` over the row's repeats (0 for a single render).
+    pub rel_mse_se: f64,
     pub psnr: f64,
     pub efficiency: f64,
     pub non_finite: u64,
+    /// Rays the timed render cast (camera, bounce, shadow).
+    pub rays: crate::render::RayTotals,
     /// Hard-case probes for robustness rows: (leaks, re-hits, false occlusions).
     pub probes: Option<(f64, f64, f64)>,
 }
@@ -113,16 +130,18 @@ pub struct Report {
 }
 
 /// The robustness variants whose trace-only cost is measured: robust, fast, and each knob alone
-/// switched to its fast setting.
-pub fn trace_variants() -> Vec<(String, Robustness)> {
+/// switched to its fast setting; and the f64-free shader module (the third field: forced with
+/// `Renderer::force_float64_free`), which runs the f32 fallback.
+pub fn trace_variants() -> Vec<(String, Robustness, bool)> {
     let d = Robustness::default();
     vec![
-        ("robust (default)".into(), d),
-        ("moller-trumbore".into(), Robustness { triangle: TriangleTest::MollerTrumbore, ..d }),
-        ("watertight f32 fallback".into(), Robustness { f64_fallback: false, ..d }),
-        ("no slab margin".into(), Robustness { slab_margin: false, ..d }),
-        ("no non-finite rejection".into(), Robustness { reject_non_finite: false, ..d }),
-        ("fast (all off)".into(), Robustness::fast()),
+        ("robust (default)".into(), d, false),
+        ("moller-trumbore".into(), Robustness { triangle: TriangleTest::MollerTrumbore, ..d }, false),
+        ("watertight f32 fallback".into(), Robustness { f64_fallback: false, ..d }, false),
+        ("f64-free module".into(), Robustness { f64_fallback: false, ..d }, true),
+        ("no slab margin".into(), Robustness { slab_margin: false, ..d }, false),
+        ("no non-finite rejection".into(), Robustness { reject_non_finite: false, ..d }, false),
+        ("fast (all off)".into(), Robustness::fast(), false),
     ]
 }
 
@@ -145,13 +164,14 @@ pub fn trace_costs(ctx: &Context, scene: &Scene, rays: usize, repeats: u32) -> R
     let variants = trace_variants();
     let mut best = vec![f64::INFINITY; variants.len()];
     for _ in 0..3 {
-        for (i, (_, v)) in variants.iter().enumerate() {
+        for (i, (_, v, float64_free)) in variants.iter().enumerate() {
             r.set_robustness(*v);
+            r.force_float64_free(*float64_free);
             let (_, times) = r.trace_timed(&batch, Accel::Bih, NodeMemory::Storage, false, repeats)?;
             best[i] = times.iter().copied().fold(best[i], f64::min);
         }
     }
-    for ((name, _), t) in variants.into_iter().zip(best) {
+    for ((name, _, _), t) in variants.into_iter().zip(best) {
         out.push((name, t, rays as f64 / t * 1e-6));
     }
     Ok(out)
@@ -181,10 +201,14 @@ struct Config {
     robustness: Robustness,
     spp: u32,
     bounces: u32,
+    roulette: Option<u32>,
+    float64_free: bool,
 }
 
 fn configs(o: &AccuracyOptions) -> Vec<Config> {
-    let base = |knob, setting: String| Config { knob, setting, bih: BihParams::default(), robustness: Robustness::default(), spp: o.knob_spp, bounces: o.bounces };
+    let base = |knob, setting: String| Config {
+        knob, setting, bih: BihParams::default(), robustness: Robustness::default(), spp: o.knob_spp, bounces: o.bounces, roulette: None, float64_free: false,
+    };
     let mut v = Vec::new();
     for &spp in &o.spp {
         v.push(Config { spp, ..base("spp", spp.to_string()) });
@@ -192,10 +216,17 @@ fn configs(o: &AccuracyOptions) -> Vec<Config> {
     for &b in &o.bounce_sweep {
         v.push(Config { bounces: b, ..base("bounces", b.to_string()) });
     }
+    v.push(base("russian-roulette", "off".into()));
+    for &start in &o.rr_starts {
+        v.push(Config { roulette: Some(start), ..base("russian-roulette", format!("after {start}")) });
+    }
     for (name, t) in [("moller-trumbore", TriangleTest::MollerTrumbore), ("watertight", TriangleTest::Watertight)] {
         v.push(Config { robustness: Robustness { triangle: t, ..Default::default() }, ..base("intersection", name.into()) });
     }
     v.push(Config { robustness: Robustness { f64_fallback: false, ..Default::default() }, ..base("intersection", "watertight-f32-fallback".into()) });
+    // The f64-free module computes the f32 fallback (bit for bit: tests/hard_cases.rs), so its
+    // probes are the f32 fallback's; what this row adds is the module's own time.
+    v.push(Config { robustness: Robustness { f64_fallback: false, ..Default::default() }, float64_free: true, ..base("intersection", "watertight-f64-free-module".into()) });
     for (name, m) in [("none", false), ("ize-gamma8", true)] {
         v.push(Config { robustness: Robustness { slab_margin: m, ..Default::default() }, ..base("slab-margin", name.into()) });
     }
@@ -246,6 +277,8 @@ pub fn run(ctx: &Context, scene: &Scene, name: &str, camera: Camera, o: &Accurac
     let mut ref_settings = settings(o.reference_spp, o.reference_bounces);
     ref_settings.seed = o.seed.wrapping_add(1000);
     renderers[i].1.set_robustness(Robustness::default());
+    renderers[i].1.set_russian_roulette(None);
+    renderers[i].1.force_float64_free(false);
     let start = Instant::now();
     let (reference, ref_stats) = renderers[i].1.render(&ref_settings, |_| {})?;
     let reference_seconds = ref_stats.gpu_seconds.unwrap_or(start.elapsed().as_secs_f64());
@@ -257,11 +290,30 @@ pub fn run(ctx: &Context, scene: &Scene, name: &str, camera: Camera, o: &Accurac
         let i = renderer_for(ctx, scene, c.bih, &mut renderers)?;
         let r = &mut renderers[i].1;
         r.set_robustness(c.robustness);
+        r.set_russian_roulette(c.roulette);
+        r.force_float64_free(c.float64_free);
         // One warm-up frame compiles the pipeline outside the timed render.
         r.render(&settings(1, c.bounces), |_| {})?;
-        let (img, stats) = r.render(&settings(c.spp, c.bounces), |_| {})?;
-        let (rmse, rel_mse, psnr) = metrics(&img.pixels, &reference.pixels);
-        let seconds = time_of(&stats);
+        let repeats = o.repeats.max(1);
+        let (mut rmse, mut psnr, mut seconds, mut non_finite) = (0.0, 0.0, 0.0, 0);
+        let mut rel: Vec<f64> = Vec::new();
+        let mut rays = crate::render::RayTotals::default();
+        for k in 0..repeats {
+            let (img, stats) = r.render(&RenderSettings { seed: o.seed.wrapping_add(k), ..settings(c.spp, c.bounces) }, |_| {})?;
+            let m = metrics(&img.pixels, &reference.pixels);
+            rmse += m.0 / repeats as f64;
+            rel.push(m.1);
+            psnr += m.2 / repeats as f64;
+            seconds += time_of(&stats) / repeats as f64;
+            non_finite += stats.non_finite_samples;
+            rays.camera += stats.rays.camera;
+            rays.bounce += stats.rays.bounce;
+            rays.shadow += stats.rays.shadow;
+        }
+        let n = repeats as f64;
+        let rel_mse = rel.iter().sum::<f64>() / n;
+        let rel_mse_se = if repeats > 1 { (rel.iter().map(|x| (x - rel_mse).powi(2)).sum::<f64>() / (n - 1.0) / n).sqrt() } else { 0.0 };
+        let rays = crate::render::RayTotals { camera: rays.camera / repeats as u64, bounce: rays.bounce / repeats as u64, shadow: rays.shadow / repeats as u64 };
         let robust_row = matches!(c.knob, "intersection" | "slab-margin" | "ray-offset" | "all-robustness");
         let probes = if robust_row {
             let p = match probe_cache.iter().find(|(rb, _)| *rb == c.robustness) {
@@ -287,9 +339,11 @@ pub fn run(ctx: &Context, scene: &Scene, name: &str, camera: Camera, o: &Accurac
             seconds,
             rmse,
             rel_mse,
+            rel_mse_se,
             psnr,
             efficiency: 1.0 / (rel_mse * seconds).max(1e-30),
-            non_finite: stats.non_finite_samples,
+            non_finite,
+            rays,
             probes,
         });
     }
@@ -301,12 +355,13 @@ pub fn run(ctx: &Context, scene: &Scene, name: &str, camera: Camera, o: &Accurac
 
 impl Report {
     pub fn csv(&self) -> String {
-        let mut s = String::from("scene,device,knob,setting,spp,bounces,seconds,rmse,rel_mse,psnr_db,efficiency,non_finite,leaks,rehits,false_occlusions\n");
+        let mut s = String::from("scene,device,knob,setting,spp,bounces,seconds,rmse,rel_mse,psnr_db,efficiency,non_finite,leaks,rehits,false_occlusions,camera_rays,bounce_rays,shadow_rays,repeats,rel_mse_se\n");
         for r in &self.rows {
             let (l, h, o) = r.probes.map(|p| (p.0.to_string(), p.1.to_string(), p.2.to_string())).unwrap_or_default();
             s += &format!(
-                "{},{},{},{},{},{},{:.6},{:.6e},{:.6e},{:.3},{:.6e},{},{l},{h},{o}\n",
-                self.scene, self.device.replace(',', " "), r.knob, r.setting, r.spp, r.bounces, r.seconds, r.rmse, r.rel_mse, r.psnr, r.efficiency, r.non_finite
+                "{},{},{},{},{},{},{:.6},{:.6e},{:.6e},{:.3},{:.6e},{},{l},{h},{o},{},{},{},{},{:.6e}\n",
+                self.scene, self.device.replace(',', " "), r.knob, r.setting, r.spp, r.bounces, r.seconds, r.rmse, r.rel_mse, r.psnr, r.efficiency, r.non_finite,
+                r.rays.camera, r.rays.bounce, r.rays.shadow, self.options.repeats.max(1), r.rel_mse_se
             );
         }
         s
@@ -317,13 +372,19 @@ impl Report {
         let mut s = format!(
             "# Accuracy versus time: {}\n\nDevice: {}. Image {}×{}; reference {} spp, {} bounces, robust defaults ({:.2} s). \
              Knob rows: {} spp, {} bounces, every other knob at its default. Time is GPU time (timestamps) of the timed render; \
-             Δtime is relative to the default row of the same sweep.\n",
-            self.scene, self.device, o.width, o.height, o.reference_spp, o.reference_bounces, self.reference_seconds, o.knob_spp, o.bounces
+             Δtime is relative to the default row of the same sweep.{}\n",
+            self.scene, self.device, o.width, o.height, o.reference_spp, o.reference_bounces, self.reference_seconds, o.knob_spp, o.bounces,
+            if o.repeats > 1 {
+                format!(" Every row is the mean of {} independent renders (seeds {}…{}): time, rays and errors are means, relMSE ± the standard error of its mean.", o.repeats, o.seed, o.seed + o.repeats - 1)
+            } else {
+                String::new()
+            }
         );
         let default_of = |knob: &str| -> Option<f64> {
             let pick = |r: &&Row| match knob {
                 "intersection" => r.setting == "watertight",
                 "slab-margin" => r.setting == "ize-gamma8",
+                "russian-roulette" => r.setting == "off",
                 "ray-offset" => r.setting == "error-bound",
                 "all-robustness" => r.setting == "robust",
                 "bih-depth" => r.setting == BihParams::default().max_depth.to_string(),
@@ -342,14 +403,16 @@ impl Report {
             s += "\nRenders:\n";
         }
         {
-            s += "\n| knob | setting | spp | bounces | time (s) | Δtime | RMSE | relMSE | PSNR (dB) | efficiency 1/(relMSE·s) | NaN | leaks | re-hits | false occl. |\n|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n";
+            s += "\n| knob | setting | spp | bounces | time (s) | Δtime | rays (M) | RMSE | relMSE | PSNR (dB) | efficiency 1/(relMSE·s) | NaN | leaks | re-hits | false occl. |\n|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n";
         }
         for r in &self.rows {
             let d = default_of(r.knob).map(|t| format!("{:+.1}%", (r.seconds / t - 1.0) * 100.0)).unwrap_or_default();
             let (l, h, oc) = r.probes.map(|p| (p.0.to_string(), p.1.to_string(), p.2.to_string())).unwrap_or_default();
             s += &format!(
-                "| {} | {} | {} | {} | {:.4} | {d} | {:.4e} | {:.4e} | {:.2} | {:.3e} | {} | {l} | {h} | {oc} |\n",
-                r.knob, r.setting, r.spp, r.bounces, r.seconds, r.rmse, r.rel_mse, r.psnr, r.efficiency, r.non_finite
+                "| {} | {} | {} | {} | {:.4} | {d} | {:.3} | {:.4e} | {:.4e}{} | {:.2} | {:.3e} | {} | {l} | {h} | {oc} |\n",
+                r.knob, r.setting, r.spp, r.bounces, r.seconds, r.rays.total() as f64 * 1e-6, r.rmse, r.rel_mse,
+                if r.rel_mse_se > 0.0 { format!(" ± {:.1e}", r.rel_mse_se) } else { String::new() },
+                r.psnr, r.efficiency, r.non_finite
             );
         }
         s

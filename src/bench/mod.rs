@@ -1,9 +1,13 @@
 //! `strahl bench`: the seed's methodology (seconds to render 200 frames, every seed scene under
 //! the seed's setups), with GPU timestamps, exact ray counts, warm-up and medians of repeats.
 //!
+//! `--sweep` (in [`sweep`]) sweeps BIH max depth, leaf size and scene size instead.
+//!
 //! Results go to a folder as JSON (machine-readable, with device, driver, settings and git
 //! revision), CSV, a Markdown table and PNG charts.
 
+pub mod effects;
+pub mod sweep;
 pub mod trace;
 
 use std::path::{Path, PathBuf};
@@ -14,7 +18,7 @@ use crate::bih::BihParams;
 use crate::error::{Error, Result};
 use crate::gpu::Context;
 use crate::render::sort::SortScope;
-use crate::render::{Accel, Assign, NodeMemory, RenderSettings, Renderer, SceneData};
+use crate::render::{Accel, Assign, Divergence, ExecutionModel, NodeMemory, RenderSettings, Renderer, SceneData};
 use crate::scene::Scene;
 
 /// The git revision the binary was built from (`build.rs`), `-dirty` when the tree had changes.
@@ -30,6 +34,8 @@ pub struct Setup {
     #[serde(serialize_with = "accel_name")]
     pub accel: Accel,
     pub assign: Assign,
+    /// Megakernel or wavefront (`--kernel`; src/render/wavefront.rs).
+    pub kernel: ExecutionModel,
 }
 
 fn accel_name<S: serde::Serializer>(a: &Accel, s: S) -> std::result::Result<S::Ok, S::Error> {
@@ -40,7 +46,7 @@ fn accel_name<S: serde::Serializer>(a: &Accel, s: S) -> std::result::Result<S::O
 /// count; (4) no BIH, bit path; (5) BIH over faces only, bit path; (6) BIH over objects only,
 /// bit path; (7) a repeat of (2), which the seed lists twice: a run-to-run noise check.
 pub fn seed_setups() -> Vec<Setup> {
-    let s = |number, name: &str, accel, assign| Setup { number, name: name.into(), accel, assign };
+    let s = |number, name: &str, accel, assign| Setup { number, name: name.into(), accel, assign, kernel: ExecutionModel::Mega };
     vec![
         s(1, "BIH, no reassignment", Accel::Bih, Assign::Tiles),
         s(2, "BIH, bit path", Accel::Bih, Assign::Bitpath),
@@ -52,9 +58,21 @@ pub fn seed_setups() -> Vec<Setup> {
     ]
 }
 
-/// Every assignment strategy with the full BIH (issue 3's table, megakernel).
-pub fn strategy_setups() -> Vec<Setup> {
-    Assign::ALL.iter().enumerate().map(|(i, &a)| Setup { number: 10 + i as u32, name: format!("BIH, {}", a.name()), accel: Accel::Bih, assign: a }).collect()
+/// Every assignment strategy with the full BIH (issue 3's table) in each of `kernels`: setups
+/// 10 + i in the megakernel, 20 + i in the wavefront (the strategy then reorders the ray queue
+/// between bounces instead of the pixels between frames).
+pub fn strategy_setups(kernels: &[ExecutionModel]) -> Vec<Setup> {
+    let mut setups = Vec::new();
+    for &kernel in kernels {
+        for (i, &a) in Assign::ALL.iter().enumerate() {
+            let (number, name) = match kernel {
+                ExecutionModel::Mega => (10 + i as u32, format!("BIH, {}", a.name())),
+                ExecutionModel::Wavefront => (20 + i as u32, format!("wavefront, BIH, {}", a.name())),
+            };
+            setups.push(Setup { number, name, accel: Accel::Bih, assign: a, kernel });
+        }
+    }
+    setups
 }
 
 pub const SEED_SCENES: [&str; 8] = ["base", "cube", "monkey", "spheres1", "spheres2", "spheres3", "spheres4", "spheres5"];
@@ -79,6 +97,10 @@ pub struct BenchOptions {
     /// which are tens of times slower; their 200-frame time is scaled from these frames.
     pub slow_frames: u32,
     pub scenes: Vec<PathBuf>,
+    /// After the timed repeats, one more render of the same settings with the divergence
+    /// counters compiled in (untimed: counting perturbs the time it measures) for SIMD
+    /// utilisation and node visits per ray. On for `--strategies`, `--divergence` elsewhere.
+    pub divergence: bool,
 }
 
 #[derive(Clone, Copy, Debug, Serialize)]
@@ -102,6 +124,7 @@ impl BenchOptions {
             linear_triangle_limit: 0,
             slow_frames: 20,
             scenes: SEED_SCENES.iter().map(|s| scene_dir.join(format!("{s}.toml"))).collect(),
+            divergence: false,
         }
     }
 
@@ -138,6 +161,20 @@ pub struct BenchRow {
     pub seconds_for_200_frames: f64,
     pub bih_build_ms: f64,
     pub bih_nodes: u32,
+    /// The counted render's divergence counters (`BenchOptions::divergence`), per bounce.
+    pub divergence: Option<Divergence>,
+}
+
+impl BenchRow {
+    /// SIMD utilisation over all traversal of the counted render.
+    pub fn simd_utilisation(&self) -> Option<f64> {
+        self.divergence.as_ref().and_then(|d| d.simd_utilisation(&d.total()))
+    }
+
+    /// BIH nodes entered per ray (every kind) in the counted render.
+    pub fn nodes_per_ray(&self) -> Option<f64> {
+        self.divergence.as_ref().map(|d| d.total().nodes_per_ray())
+    }
 }
 
 #[derive(Clone, Debug, Serialize)]
@@ -216,6 +253,7 @@ pub fn run(ctx: &Context, options: &BenchOptions, setups: &[Setup], mut progress
                 tile: (8, 8),
             };
             renderer.set_assignment(setup.assign, SortScope::Global);
+            renderer.set_execution(setup.kernel);
             if options.warmup_frames > 0 {
                 renderer.render(&RenderSettings { frames: options.warmup_frames, ..settings.clone() }, |_| {})?;
             }
@@ -236,6 +274,14 @@ pub fn run(ctx: &Context, options: &BenchOptions, setups: &[Setup], mut progress
             }
             let rays = rays.unwrap_or_default();
             let seconds = median(&times);
+            let divergence = if options.divergence {
+                renderer.set_divergence_counters(true)?;
+                let counted = renderer.render(&settings, |_| {});
+                renderer.set_divergence_counters(false)?;
+                counted?.1.divergence
+            } else {
+                None
+            };
             rows.push(BenchRow {
                 scene: name.clone(),
                 setup: setup.number,
@@ -258,6 +304,7 @@ pub fn run(ctx: &Context, options: &BenchOptions, setups: &[Setup], mut progress
                 seconds_for_200_frames: seconds * 200.0 / frames as f64,
                 bih_build_ms: build_ms,
                 bih_nodes: nodes,
+                divergence,
             });
         }
     }
@@ -314,13 +361,26 @@ impl BenchReport {
             }
             s += "\n";
         }
-        s += "\n## Every measurement\n\n| scene | setup | frames | ms/frame | render ms/frame | sort ms/frame | Mrays/s | camera rays | bounce rays | shadow rays | repeats (s) | BIH build ms | BIH nodes |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|\n";
+        s += "\n## Every measurement\n\n| scene | setup | frames | ms/frame | speedup vs tiles | render ms/frame | sort ms/frame | Mrays/s | SIMD utilisation | nodes/ray | camera rays | bounce rays | shadow rays | repeats (s) | BIH build ms | BIH nodes |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n";
         for r in &self.rows {
             let reps: Vec<String> = r.repeat_seconds.iter().map(|t| format!("{t:.4}")).collect();
+            // Net speedup, sort included, over the same scene, hierarchy and execution model
+            // without reassignment.
+            let kernel = self.setups.iter().find(|st| st.number == r.setup).map(|st| st.kernel);
+            let tiles = self.rows.iter().find(|t| t.scene == r.scene && t.accel == r.accel && self.setups.iter().any(|st| st.number == t.setup && st.assign == Assign::Tiles && Some(st.kernel) == kernel));
+            let speedup = tiles.map_or("-".into(), |t| format!("{:.3}", t.ms_per_frame / r.ms_per_frame));
+            let simd = r.simd_utilisation().map_or("-".into(), |u| format!("{:.1}%", 100.0 * u));
+            let visits = r.nodes_per_ray().map_or("-".into(), |v| format!("{v:.2}"));
             s += &format!(
-                "| {} | ({}) {} | {} | {:.3} | {:.3} | {:.3} | {:.1} | {} | {} | {} | {} | {:.3} | {} |\n",
+                "| {} | ({}) {} | {} | {:.3} | {speedup} | {:.3} | {:.3} | {:.1} | {simd} | {visits} | {} | {} | {} | {} | {:.3} | {} |\n",
                 r.scene, r.setup, r.setup_name, r.frames, r.ms_per_frame, r.pass_ms_per_frame[0].1, r.pass_ms_per_frame[1].1, r.rays_per_second / 1e6, r.camera_rays, r.bounce_rays, r.shadow_rays, reps.join(", "), r.bih_build_ms, r.bih_nodes
             );
+        }
+        if self.rows.iter().any(|r| r.divergence.is_some()) {
+            s += "\n## Divergence per bounce (counted render, untimed)\n\nSIMD utilisation: active lanes ÷ (traversal iterations × subgroup size), from subgroupBallot in the traversal loop (glsl/divergence.glsl).\n";
+            for r in self.rows.iter().filter(|r| r.divergence.is_some()) {
+                s += &format!("\n### {} ({}) {}\n\n{}\n", r.scene, r.setup, r.setup_name, r.divergence.as_ref().unwrap());
+            }
         }
         for (scene, setup, why) in &self.skipped {
             s += &format!("\nSkipped: {scene} ({setup}): {why}.");
@@ -329,11 +389,13 @@ impl BenchReport {
     }
 
     pub fn csv(&self) -> String {
-        let mut s = String::from("scene,setup,setup_name,accel,triangles,vertices,seconds,ms_per_frame,seconds_for_200_frames,camera_rays,bounce_rays,shadow_rays,rays_per_second,bih_build_ms,bih_nodes\n");
+        let mut s = String::from("scene,setup,setup_name,accel,triangles,vertices,seconds,ms_per_frame,seconds_for_200_frames,camera_rays,bounce_rays,shadow_rays,rays_per_second,bih_build_ms,bih_nodes,simd_utilisation,nodes_per_ray\n");
         for r in &self.rows {
+            let opt = |v: Option<f64>| v.map_or(String::new(), |v| format!("{v:.5}"));
             s += &format!(
-                "{},{},\"{}\",{},{},{},{:.6},{:.6},{:.6},{},{},{},{:.1},{:.4},{}\n",
-                r.scene, r.setup, r.setup_name, r.accel, r.triangles, r.vertices, r.seconds, r.ms_per_frame, r.seconds_for_200_frames, r.camera_rays, r.bounce_rays, r.shadow_rays, r.rays_per_second, r.bih_build_ms, r.bih_nodes
+                "{},{},\"{}\",{},{},{},{:.6},{:.6},{:.6},{},{},{},{:.1},{:.4},{},{},{}\n",
+                r.scene, r.setup, r.setup_name, r.accel, r.triangles, r.vertices, r.seconds, r.ms_per_frame, r.seconds_for_200_frames, r.camera_rays, r.bounce_rays, r.shadow_rays, r.rays_per_second, r.bih_build_ms, r.bih_nodes,
+                opt(r.simd_utilisation()), opt(r.nodes_per_ray())
             );
         }
         s

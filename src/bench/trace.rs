@@ -5,6 +5,12 @@
 //! camera hit one cosine-distributed direction about the facing normal, traced as a diffuse
 //! bounce (closest hit) and as an ambient-occlusion/shadow ray (any hit, t ≤ 10% of the scene
 //! diagonal). Only the dispatch is timed (GPU timestamps), median of repeats after a warm-up.
+//!
+//! With `--backend rtpipeline` the same batches go through the driver's own acceleration
+//! structure and ray tracing pipeline instead (`crate::rtpipeline`); with `--backend both`
+//! through both, on identical rays and triangles, with the ratio of their Mrays/s and a
+//! ray-by-ray cross-check of their hits. The secondary batches start from strahl's camera hits
+//! (from the driver's with `rtpipeline` alone).
 
 use glam::{Vec3, Vec4};
 use serde::Serialize;
@@ -15,12 +21,38 @@ use crate::gpu::Context;
 use crate::layout::{limits, GpuHit, GpuRay};
 use crate::reference::sampling::{pcg_hash, sample_cosine};
 use crate::render::{Accel, NodeMemory, Renderer, SceneData};
+use crate::rtpipeline::{CrossCheck, RtPipeline};
 use crate::scene::Scene;
+
+/// Whose traversal `strahl bench --trace` measures.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum)]
+pub enum Backend {
+    /// strahl's own traversal (`--accel`, by default the BIH).
+    #[default]
+    Bih,
+    /// The driver's acceleration structure and ray tracing pipeline (`crate::rtpipeline`).
+    Rtpipeline,
+    /// Both, on the same batches, with the ratio and the cross-check of their hits.
+    Both,
+}
+
+impl Backend {
+    pub fn strahl(self) -> bool {
+        matches!(self, Backend::Bih | Backend::Both)
+    }
+
+    pub fn driver(self) -> bool {
+        matches!(self, Backend::Rtpipeline | Backend::Both)
+    }
+}
 
 #[derive(Clone, Debug, Serialize)]
 pub struct TraceRow {
     pub scene: String,
     pub triangles: u64,
+    /// `strahl` (its own traversal) or `rtpipeline` (the driver's).
+    pub backend: String,
+    /// strahl's `--accel`; `driver` for the driver's acceleration structure.
     pub accel: String,
     /// `camera`, `diffuse` or `ao`.
     pub batch: String,
@@ -31,6 +63,64 @@ pub struct TraceRow {
     pub median_ms: f64,
     pub mrays_per_second: f64,
     pub repeat_ms: Vec<f64>,
+}
+
+/// strahl's traversal against the driver's on one batch (`--backend both`).
+#[derive(Clone, Debug, Serialize)]
+pub struct PeerRow {
+    pub scene: String,
+    pub batch: String,
+    pub query: String,
+    pub rays: u64,
+    pub strahl_mrays_per_second: f64,
+    pub driver_mrays_per_second: f64,
+    /// strahl's Mrays/s divided by the driver's (above 1: strahl is faster).
+    pub ratio: f64,
+    pub check: CrossCheck,
+}
+
+/// The driver's acceleration structures of one scene (GPU build time, as the driver sized them).
+#[derive(Clone, Debug, Serialize)]
+pub struct BuildRow {
+    pub scene: String,
+    pub triangles: u64,
+    pub blas: u32,
+    pub instances: u64,
+    pub build_ms: Option<f64>,
+    pub structure_bytes: u64,
+}
+
+/// Everything `strahl bench --trace` measured.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct TraceReport {
+    pub rows: Vec<TraceRow>,
+    /// `--backend both`: one row per batch.
+    pub peer: Vec<PeerRow>,
+    /// The driver's acceleration structure builds (`rtpipeline`, `both`).
+    pub builds: Vec<BuildRow>,
+    /// Why the driver's peer did not run (`both` on a device without its ray tracing).
+    pub peer_skipped: Option<String>,
+}
+
+/// The median of `times` and the row it makes.
+#[allow(clippy::too_many_arguments)]
+fn row(scene: &str, triangles: u64, backend: &str, accel: &str, batch: &str, any: bool, rays: usize, hits: &[GpuHit], times: &[f64]) -> TraceRow {
+    let mut sorted = times.to_vec();
+    sorted.sort_by(|a, b| a.total_cmp(b));
+    let median = sorted[sorted.len() / 2];
+    TraceRow {
+        scene: scene.into(),
+        triangles,
+        backend: backend.into(),
+        accel: accel.into(),
+        batch: batch.into(),
+        query: if any { "any" } else { "closest" }.into(),
+        rays: rays as u64,
+        hits: hits.iter().filter(|h| h.instance != limits::NONE).count() as u64,
+        median_ms: median * 1e3,
+        mrays_per_second: rays as f64 / median / 1e6,
+        repeat_ms: times.iter().map(|t| t * 1e3).collect(),
+    }
 }
 
 fn gpu_ray(origin: Vec3, direction: Vec3, tmax: f32) -> GpuRay {
@@ -84,9 +174,20 @@ pub fn secondary_rays(data: &SceneData, camera: &[GpuRay], hits: &[GpuHit], tmax
         .collect()
 }
 
-/// Measures every batch of every scene.
-pub fn run(ctx: &Context, scenes: &[std::path::PathBuf], width: u32, height: u32, repeats: u32, accel: Accel, mut progress: impl FnMut(&str)) -> Result<Vec<TraceRow>> {
-    let mut rows = Vec::new();
+/// Measures every batch of every scene with `backend`. `--backend rtpipeline` on a device
+/// without the driver's ray tracing is [`Error::NoDevice`](crate::Error::NoDevice), before
+/// anything is measured; `both` there measures strahl alone and says why in `peer_skipped`.
+#[allow(clippy::too_many_arguments)]
+pub fn run(
+    ctx: &Context, scenes: &[std::path::PathBuf], width: u32, height: u32, repeats: u32, accel: Accel, backend: Backend, mut progress: impl FnMut(&str),
+) -> Result<TraceReport> {
+    let mut report = TraceReport::default();
+    let missing = if backend.driver() { crate::rtpipeline::unsupported(ctx) } else { None };
+    if let (Backend::Rtpipeline, Some(why)) = (backend, &missing) {
+        return Err(crate::Error::NoDevice(why.clone()));
+    }
+    let driver = backend.driver() && missing.is_none();
+    report.peer_skipped = missing;
     for path in scenes {
         let scene = Scene::load(path)?;
         let name = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
@@ -95,41 +196,115 @@ pub fn run(ctx: &Context, scenes: &[std::path::PathBuf], width: u32, height: u32
         let triangles = scene.stats().triangles;
         let data = SceneData::build(&scene, &BihParams::default())?;
         let ao_tmax = 0.1 * data.bounds.extent().length();
-        let mut renderer = Renderer::new(ctx, data.clone())?;
-        let cam = camera_rays(&data, &camera, width, height);
-        let mut batches: Vec<(&str, Vec<GpuRay>, bool)> = Vec::new();
-        let (cam_hits, _) = renderer.trace_timed(&cam, accel, NodeMemory::Storage, false, 1)?;
-        batches.push(("camera", cam.clone(), false));
-        batches.push(("diffuse", secondary_rays(&data, &cam, &cam_hits, f32::INFINITY), false));
-        batches.push(("ao", secondary_rays(&data, &cam, &cam_hits, ao_tmax), true));
-        for (batch, rays, any) in batches {
-            // One untimed pass warms caches and clocks; then the timed repeats.
-            let (hits, mut times) = renderer.trace_timed(&rays, accel, NodeMemory::Storage, any, repeats + 1)?;
-            times.remove(0);
-            let mut sorted = times.clone();
-            sorted.sort_by(|a, b| a.total_cmp(b));
-            let median = sorted[sorted.len() / 2];
-            rows.push(TraceRow {
+        let mut renderer = if backend.strahl() { Some(Renderer::new(ctx, data.clone())?) } else { None };
+        let mut peer = if driver { Some(RtPipeline::new(ctx, &data)?) } else { None };
+        if let Some(p) = &peer {
+            report.builds.push(BuildRow {
                 scene: name.clone(),
                 triangles,
-                accel: accel.name().into(),
-                batch: batch.into(),
-                query: if any { "any" } else { "closest" }.into(),
-                rays: rays.len() as u64,
-                hits: hits.iter().filter(|h| h.instance != limits::NONE).count() as u64,
-                median_ms: median * 1e3,
-                mrays_per_second: rays.len() as f64 / median / 1e6,
-                repeat_ms: times.iter().map(|t| t * 1e3).collect(),
+                blas: p.blas_count(),
+                instances: data.instances.len() as u64,
+                build_ms: p.build_seconds().map(|s| s * 1e3),
+                structure_bytes: p.structure_bytes(),
             });
         }
+        let cam = camera_rays(&data, &camera, width, height);
+        let cam_hits = match (&mut renderer, &mut peer) {
+            (Some(r), _) => r.trace_timed(&cam, accel, NodeMemory::Storage, false, 1)?.0,
+            (None, Some(p)) => p.trace(&cam, false)?,
+            (None, None) => unreachable!("a backend runs"),
+        };
+        let mut batches: Vec<(&str, Vec<GpuRay>, bool)> = Vec::new();
+        batches.push(("diffuse", secondary_rays(&data, &cam, &cam_hits, f32::INFINITY), false));
+        batches.push(("ao", secondary_rays(&data, &cam, &cam_hits, ao_tmax), true));
+        batches.insert(0, ("camera", cam, false));
+        for (batch, rays, any) in batches {
+            // One untimed pass warms caches and clocks; then the timed repeats.
+            let mut strahl = None;
+            if let Some(r) = &mut renderer {
+                let (hits, mut times) = r.trace_timed(&rays, accel, NodeMemory::Storage, any, repeats + 1)?;
+                times.remove(0);
+                report.rows.push(row(&name, triangles, "strahl", accel.name(), batch, any, rays.len(), &hits, &times));
+                strahl = Some(hits);
+            }
+            if let Some(p) = &mut peer {
+                let (hits, mut times) = p.trace_timed(&rays, any, repeats + 1)?;
+                times.remove(0);
+                report.rows.push(row(&name, triangles, "rtpipeline", "driver", batch, any, rays.len(), &hits, &times));
+                if let Some(strahl) = &strahl {
+                    let n = report.rows.len();
+                    let (s, d) = (&report.rows[n - 2], &report.rows[n - 1]);
+                    report.peer.push(PeerRow {
+                        scene: name.clone(),
+                        batch: batch.into(),
+                        query: d.query.clone(),
+                        rays: rays.len() as u64,
+                        strahl_mrays_per_second: s.mrays_per_second,
+                        driver_mrays_per_second: d.mrays_per_second,
+                        ratio: s.mrays_per_second / d.mrays_per_second,
+                        check: CrossCheck::new(strahl, &hits, any),
+                    });
+                }
+            }
+        }
+        // The peer's structures go before the renderer's buffers (both before the next scene's).
+        drop(peer);
+        drop(renderer);
     }
-    Ok(rows)
+    Ok(report)
 }
 
 pub fn markdown(rows: &[TraceRow]) -> String {
-    let mut s = String::from("| scene | triangles | accel | batch | query | rays | hits | median ms | Mrays/s |\n|---|---|---|---|---|---|---|---|---|\n");
+    let mut s = String::from("| scene | triangles | backend | accel | batch | query | rays | hits | median ms | Mrays/s |\n|---|---|---|---|---|---|---|---|---|---|\n");
     for r in rows {
-        s += &format!("| {} | {} | {} | {} | {} | {} | {} | {:.3} | {:.1} |\n", r.scene, r.triangles, r.accel, r.batch, r.query, r.rays, r.hits, r.median_ms, r.mrays_per_second);
+        s += &format!("| {} | {} | {} | {} | {} | {} | {} | {} | {:.3} | {:.1} |\n", r.scene, r.triangles, r.backend, r.accel, r.batch, r.query, r.rays, r.hits, r.median_ms, r.mrays_per_second);
+    }
+    s
+}
+
+/// Mismatches listed per batch in the Markdown (trace.json lists up to `CrossCheck::MAX_LISTED`).
+const MARKDOWN_MISMATCHES: usize = 10;
+
+/// The report's tables: every measurement, then (when the driver ran or was skipped) its
+/// structures, the strahl ÷ driver ratios with the cross-check, and the mismatches.
+pub fn report_markdown(report: &TraceReport) -> String {
+    let mut s = markdown(&report.rows);
+    if let Some(why) = &report.peer_skipped {
+        s += &format!("\nThe driver's ray tracing pipeline (`--backend rtpipeline`) was skipped: {why}.\n");
+    }
+    if !report.builds.is_empty() {
+        s += "\n## The driver's acceleration structures\n\nOne BLAS per mesh (opaque triangles, PREFER_FAST_TRACE, not compacted), one TLAS instance per strahl instance; build time on the GPU.\n\n| scene | triangles | BLAS | instances | build ms | MiB |\n|---|---|---|---|---|---|\n";
+        for b in &report.builds {
+            let ms = b.build_ms.map_or("-".into(), |m| format!("{m:.3}"));
+            s += &format!("| {} | {} | {} | {} | {} | {:.2} |\n", b.scene, b.triangles, b.blas, b.instances, ms, b.structure_bytes as f64 / 1048576.0);
+        }
+    }
+    if !report.peer.is_empty() {
+        s += &format!(
+            "\n## strahl against the driver, same rays\n\nRatio: strahl's Mrays/s ÷ the driver's. Agreement: rays whose hit/miss agree and, where both hit a closest-hit query, whose triangle or t (within {} relative) agree; any-hit queries compare hit/miss only.\n\n| scene | batch | query | rays | strahl Mrays/s | driver Mrays/s | strahl ÷ driver | hit/miss agree | both hit | same triangle | triangle or t | agreement | mismatches |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
+            CrossCheck::T_TOLERANCE
+        );
+        for p in &report.peer {
+            let c = &p.check;
+            let closest = |v: u64| if p.query == "any" { "-".to_string() } else { v.to_string() };
+            s += &format!(
+                "| {} | {} | {} | {} | {:.1} | {:.1} | {:.3} | {} | {} | {} | {} | {:.5} | {} |\n",
+                p.scene, p.batch, p.query, p.rays, p.strahl_mrays_per_second, p.driver_mrays_per_second, p.ratio, c.hit_miss_agree, c.both_hit,
+                closest(c.same_triangle), closest(c.hits_agree), c.agreement, c.mismatch_count()
+            );
+        }
+        let listed: Vec<&PeerRow> = report.peer.iter().filter(|p| !p.check.mismatches.is_empty()).collect();
+        if !listed.is_empty() {
+            s += "\n### Mismatches\n\n(t, triangle, instance) of each; 4294967295 is a miss, 4294967294 an any-hit query's unknown triangle.\n\n| scene | batch | ray | strahl | driver |\n|---|---|---|---|---|\n";
+            for p in listed {
+                for m in p.check.mismatches.iter().take(MARKDOWN_MISMATCHES) {
+                    s += &format!("| {} | {} | {} | {:?} | {:?} |\n", p.scene, p.batch, m.ray, m.strahl, m.driver);
+                }
+                if p.check.mismatch_count() > MARKDOWN_MISMATCHES as u64 {
+                    s += &format!("| {} | {} | ... | {} more | |\n", p.scene, p.batch, p.check.mismatch_count() - MARKDOWN_MISMATCHES as u64);
+                }
+            }
+        }
     }
     s
 }

@@ -1,4 +1,4 @@
-//! `strahl accuracy SCENE --out DIR [--quick]`: a converged reference, then one sweep per knob,
+//! `strahl accuracy SCENE --out DIR [--quick] [--repeats N]`: a converged reference, then one sweep per knob,
 //! each render's GPU time and error (see `strahl::accuracy`); writes CSV, Markdown and a log–log
 //! plot of error against time.
 
@@ -27,6 +27,10 @@ pub struct AccuracyArgs {
     /// Samples per pixel of the reference (defaults: 256 quick, 8192 full).
     #[arg(long)]
     reference_spp: Option<u32>,
+    /// Independent renders per row (seeds 1, 2, …), averaged: errors of single renders at a few
+    /// spp swing with their brightest outliers (default 1).
+    #[arg(long)]
+    repeats: Option<u32>,
     /// Vulkan device index (see `strahl info`).
     #[arg(long)]
     device: Option<usize>,
@@ -48,8 +52,11 @@ pub fn run(a: AccuracyArgs) -> Result<(), Error> {
     if let Some(s) = a.reference_spp {
         o.reference_spp = s;
     }
-    if o.width == 0 || o.height == 0 || o.reference_spp == 0 {
-        return Err(Error::Invalid("width, height and reference spp must be at least 1".into()));
+    if let Some(r) = a.repeats {
+        o.repeats = r;
+    }
+    if o.width == 0 || o.height == 0 || o.reference_spp == 0 || o.repeats == 0 {
+        return Err(Error::Invalid("width, height, reference spp and repeats must be at least 1".into()));
     }
     let ctx = Context::new(&ContextOptions { device_index: a.device, validation: false })?;
     let name = a.scene.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();

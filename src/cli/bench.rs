@@ -1,14 +1,16 @@
-//! `strahl bench`: the seed's table (and with `--trace`, trace-only throughput).
+//! `strahl bench`: the seed's table (with `--trace`, trace-only throughput; with `--sweep`, the
+//! BIH depth, leaf-size and scene-size sweeps).
 
 use std::path::PathBuf;
 
+use strahl::bench::sweep::{SweepKind, SweepOptions};
 use strahl::bench::{self, BenchOptions};
 use strahl::gpu::{Context, ContextOptions};
 use strahl::render::Accel;
 
 #[derive(clap::Args)]
 pub struct BenchArgs {
-    /// Folder for bench.json, bench.csv, bench.md and bench.png (or trace.*).
+    /// Folder for bench.json, bench.csv, bench.md and bench.png (or trace.*, or sweep*).
     #[arg(long, default_value = "bench-results")]
     out: PathBuf,
     /// Small sizes that suit lavapipe: 64x48, 4 frames, 3 repeats.
@@ -44,14 +46,58 @@ pub struct BenchArgs {
     /// Trace-only throughput of camera, diffuse and AO ray batches instead of the seed table.
     #[arg(long)]
     trace: bool,
-    /// Every ray-assignment strategy with the full BIH, instead of the seed's seven setups.
+    /// Every ray-assignment strategy with the full BIH, instead of the seed's seven setups
+    /// (with divergence counters: SIMD utilisation and node visits per ray).
     #[arg(long)]
     strategies: bool,
+    /// Execution models --strategies measures: `mega`, `wavefront` (per-bounce passes over ray
+    /// queues), or both (the default). The seed table runs the megakernel.
+    #[arg(long, value_enum, requires = "strategies")]
+    kernel: Option<strahl::render::ExecutionModel>,
+    /// Also run each setup once with the divergence counters compiled in (untimed).
+    #[arg(long)]
+    divergence: bool,
+    /// Specialised against über-kernel ms/frame (issue 5) for the seed scenes, a point-lit
+    /// `base` and the ../shared/models files found (or the --scenes given), instead of the seed table.
+    #[arg(long, conflicts_with_all = ["trace", "strategies"])]
+    effects: bool,
+    /// Where --effects looks for glTF sample models.
+    #[arg(long, default_value = "../shared/models")]
+    models_dir: PathBuf,
     /// Hierarchy for --trace.
     #[arg(long, value_enum, default_value_t = Accel::Bih)]
     accel: Accel,
+    /// Whose traversal --trace measures: strahl's (`bih`, with --accel), the driver's ray
+    /// tracing pipeline (`rtpipeline`: VK_KHR_acceleration_structure + VK_KHR_ray_tracing_pipeline),
+    /// or `both` on the same rays, with the ratio and a cross-check of their hits.
+    #[arg(long, value_enum, default_value_t = bench::trace::Backend::Bih)]
+    backend: bench::trace::Backend,
     #[arg(long)]
     device: Option<usize>,
+    /// Sweeps instead of the seed table: BIH max depth 1..N and leaf size per scene (ms/frame),
+    /// and scene size 10..2M generated triangles, BIH against linear scan (trace-only time per
+    /// ray). Without a value: all three.
+    #[arg(long, value_enum, num_args = 0..=1, default_missing_value = "all", conflicts_with_all = ["trace", "strategies", "effects"])]
+    sweep: Option<SweepKind>,
+    /// Depth sweep: max depths 1..=N (default 24; --quick 16).
+    #[arg(long)]
+    max_depth: Option<u32>,
+    /// Leaf sweep: the leaf sizes (default 1,2,4,8,16).
+    #[arg(long, value_delimiter = ',')]
+    leaf_sizes: Vec<u32>,
+    /// Size sweep: the triangle counts (default 10,30,100,...,1000000,2000000).
+    #[arg(long, value_delimiter = ',')]
+    sizes: Vec<u32>,
+    /// Size sweep: camera rays per batch, as a square grid (default 1048576; --quick 4096).
+    #[arg(long)]
+    rays: Option<u32>,
+    /// Size sweep: stop the linear series after a point whose batches take longer than this
+    /// many ms (default 10000; --quick 4000).
+    #[arg(long)]
+    linear_cap_ms: Option<f64>,
+    /// Size sweep: seed of the generated scenes.
+    #[arg(long)]
+    size_seed: Option<u64>,
 }
 
 pub fn run(a: BenchArgs) -> Result<(), strahl::Error> {
@@ -64,6 +110,7 @@ pub fn run(a: BenchArgs) -> Result<(), strahl::Error> {
     o.warmup_frames = a.warmup.unwrap_or(o.warmup_frames);
     o.linear_triangle_limit = a.linear_limit.unwrap_or(o.linear_triangle_limit);
     o.slow_frames = a.slow_frames.unwrap_or(o.slow_frames);
+    o.divergence = a.divergence || a.strategies;
     if !a.scenes.is_empty() {
         o.scenes = a.scenes.clone();
     }
@@ -73,29 +120,72 @@ pub fn run(a: BenchArgs) -> Result<(), strahl::Error> {
         }
     }
     let command = format!("strahl {}", std::env::args().skip(1).collect::<Vec<_>>().join(" "));
-    let ctx = Context::new(&ContextOptions { device_index: a.device, validation: false })?;
-    let bar = indicatif::ProgressBar::new(1);
-    bar.set_style(indicatif::ProgressStyle::with_template("{bar:30} {pos}/{len} {msg} ({elapsed})").unwrap());
+    if let Some(kind) = a.sweep {
+        return sweep(&a, kind, &command);
+    }
+    if a.backend != bench::trace::Backend::Bih && !a.trace {
+        return Err(strahl::Error::Invalid("--backend applies to --trace only".into()));
+    }
+    let ctx = if a.trace && a.backend.driver() {
+        // Only this run asks for the driver's ray tracing (and device-address memory).
+        let features = strahl::gpu::context::ContextFeatures { ray_tracing: true };
+        Context::with_features(&ContextOptions { device_index: a.device, validation: false }, &Default::default(), &features)?
+    } else {
+        Context::new(&ContextOptions { device_index: a.device, validation: false })?
+    };
+    if a.trace && a.backend.driver() {
+        if let Some(why) = strahl::rtpipeline::unsupported(&ctx) {
+            if a.backend == bench::trace::Backend::Rtpipeline {
+                return Err(strahl::Error::NoDevice(format!("{why} (`--backend bih` traces with strahl's own traversal alone)")));
+            }
+            eprintln!("skipped --backend rtpipeline (strahl's traversal still runs): {why}");
+        }
+    }
+    let bar = progress_bar();
     if a.trace {
         bar.set_length(o.scenes.len() as u64);
-        let rows = bench::trace::run(&ctx, &o.scenes, o.width, o.height, o.repeats, a.accel, |name| {
+        let report = bench::trace::run(&ctx, &o.scenes, o.width, o.height, o.repeats, a.accel, a.backend, |name| {
             bar.set_message(name.to_string());
             bar.inc(1);
         })?;
         bar.finish_and_clear();
         std::fs::create_dir_all(&a.out).map_err(|source| strahl::Error::Io { path: a.out.clone(), source })?;
+        let tables = bench::trace::report_markdown(&report);
         let md = format!(
-            "# strahl bench --trace\n\n{} (driver {}), {}, git {}.\n\n{}×{} rays per batch, median of {} timed dispatches after one warm-up.\n\nReproduce: `{command}`\n\n{}",
-            ctx.info.name, ctx.info.driver, bench::utc_now(), bench::GIT_REVISION, o.width, o.height, o.repeats, bench::trace::markdown(&rows)
+            "# strahl bench --trace\n\n{} (driver {}), {}, git {}.\n\n{}×{} rays per batch, median of {} timed dispatches after one warm-up; backend {}.\n\nReproduce: `{command}`\n\n{tables}",
+            ctx.info.name, ctx.info.driver, bench::utc_now(), bench::GIT_REVISION, o.width, o.height, o.repeats, format!("{:?}", a.backend).to_lowercase()
         );
-        let json = serde_json::json!({ "device": ctx.info.name, "driver": ctx.info.driver, "git_revision": bench::GIT_REVISION, "date_utc": bench::utc_now(), "command": command, "rows": rows });
+        let json = serde_json::json!({
+            "device": ctx.info.name, "driver": ctx.info.driver, "git_revision": bench::GIT_REVISION, "date_utc": bench::utc_now(), "command": command,
+            "backend": format!("{:?}", a.backend).to_lowercase(), "rows": report.rows, "peer": report.peer, "builds": report.builds, "peer_skipped": report.peer_skipped,
+        });
         strahl::render::image::write_atomically(&a.out.join("trace.md"), md.as_bytes())?;
         strahl::render::image::write_atomically(&a.out.join("trace.json"), serde_json::to_string_pretty(&json).unwrap().as_bytes())?;
-        print!("{}", bench::trace::markdown(&rows));
+        print!("{tables}");
         eprintln!("wrote {}/trace.md and trace.json", a.out.display());
         return Ok(());
     }
-    let setups = if a.strategies { bench::strategy_setups() } else { bench::seed_setups() };
+    if a.effects {
+        let scenes = if a.scenes.is_empty() { bench::effects::default_scenes(&a.scene_dir, &a.models_dir)? } else { bench::effects::scenes_from_files(&a.scenes)? };
+        let options = bench::effects::EffectsOptions { width: o.width, height: o.height, frames: o.frames, bounces: o.bounces, repeats: o.repeats, warmup_frames: o.warmup_frames };
+        let report = bench::effects::run(&ctx, &options, &scenes, |done, total, what| {
+            bar.set_length(total as u64);
+            bar.set_position(done as u64);
+            bar.set_message(what.to_string());
+        })?;
+        bar.finish_and_clear();
+        let written = report.write(&a.out, &command)?;
+        print!("{}", report.markdown(&command));
+        for w in written {
+            eprintln!("wrote {}", w.display());
+        }
+        return Ok(());
+    }
+    let kernels = match a.kernel {
+        Some(k) => vec![k],
+        None => strahl::render::ExecutionModel::ALL.to_vec(),
+    };
+    let setups = if a.strategies { bench::strategy_setups(&kernels) } else { bench::seed_setups() };
     let report = bench::run(&ctx, &o, &setups, |done, total, what| {
         bar.set_length(total as u64);
         bar.set_position(done as u64);
@@ -104,6 +194,59 @@ pub fn run(a: BenchArgs) -> Result<(), strahl::Error> {
     bar.finish_and_clear();
     let written = report.write(&a.out, &command)?;
     print!("{}", report.markdown(&command));
+    for w in written {
+        eprintln!("wrote {}", w.display());
+    }
+    Ok(())
+}
+
+fn progress_bar() -> indicatif::ProgressBar {
+    let bar = indicatif::ProgressBar::new(1);
+    bar.set_style(indicatif::ProgressStyle::with_template("{bar:30} {pos}/{len} {msg} ({elapsed})").unwrap());
+    bar
+}
+
+/// `strahl bench --sweep`: the options above over the sweep's defaults, then the report.
+fn sweep(a: &BenchArgs, kind: SweepKind, command: &str) -> Result<(), strahl::Error> {
+    let mut o = if a.quick { SweepOptions::quick(&a.scene_dir, kind) } else { SweepOptions::gpu(&a.scene_dir, kind) };
+    o.width = a.width.unwrap_or(o.width);
+    o.height = a.height.unwrap_or(o.height);
+    o.frames = a.frames.unwrap_or(o.frames);
+    o.bounces = a.bounces.unwrap_or(o.bounces);
+    o.repeats = a.repeats.unwrap_or(o.repeats);
+    o.warmup_frames = a.warmup.unwrap_or(o.warmup_frames);
+    if let Some(n) = a.max_depth {
+        o.depths = (1..=n).collect();
+    }
+    if !a.leaf_sizes.is_empty() {
+        o.leaf_sizes = a.leaf_sizes.clone();
+    }
+    if !a.sizes.is_empty() {
+        o.sizes = a.sizes.clone();
+    }
+    o.size_rays = a.rays.unwrap_or(o.size_rays);
+    o.linear_cap_ms = a.linear_cap_ms.unwrap_or(o.linear_cap_ms);
+    o.size_seed = a.size_seed.unwrap_or(o.size_seed);
+    if !a.scenes.is_empty() {
+        o.scenes = a.scenes.clone();
+    }
+    if kind != SweepKind::Size {
+        for s in &o.scenes {
+            if !s.exists() {
+                return Err(strahl::Error::Invalid(format!("{}: no such scene (use --scene-dir or --scenes)", s.display())));
+            }
+        }
+    }
+    let ctx = Context::new(&ContextOptions { device_index: a.device, validation: false })?;
+    let bar = progress_bar();
+    let report = bench::sweep::run(&ctx, &o, command, |done, total, what| {
+        bar.set_length(total as u64);
+        bar.set_position(done as u64);
+        bar.set_message(what.to_string());
+    })?;
+    bar.finish_and_clear();
+    let written = report.write(&a.out)?;
+    print!("{}", report.markdown());
     for w in written {
         eprintln!("wrote {}", w.display());
     }

@@ -4,6 +4,7 @@
 
 mod bench;
 mod info;
+mod profile;
 mod render;
 mod selftest;
 mod accuracy;
@@ -53,6 +54,8 @@ enum Command {
     Selftest(selftest::SelftestArgs),
     /// Accuracy versus time: a reference, then a sweep per knob (CSV, Markdown, log-log plot).
     Accuracy(accuracy::AccuracyArgs),
+    /// One render with every pass timed and counted: a Chrome/Perfetto trace and a summary.
+    Profile(profile::ProfileArgs),
 }
 
 pub fn run(cli: Cli) -> Result<(), strahl::Error> {
@@ -64,5 +67,6 @@ pub fn run(cli: Cli) -> Result<(), strahl::Error> {
         Command::Bench(args) => bench::run(args),
         Command::Selftest(args) => selftest::run(args),
         Command::Accuracy(args) => accuracy::run(args),
+        Command::Profile(args) => profile::run(args),
     }
 }

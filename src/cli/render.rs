@@ -36,9 +36,14 @@ pub struct RenderArgs {
     /// Ray assignment: which invocation traces which pixel (see README).
     #[arg(long, value_enum, default_value_t = strahl::render::Assign::Tiles)]
     assign: strahl::render::Assign,
-    /// Sort the assignment keys over the whole image, or only within each workgroup's block.
+    /// Sort the assignment keys over the whole image, or only within each workgroup's block, or
+    /// bin them within each block by subgroup ballots (no sort).
     #[arg(long, value_enum, default_value_t = Scope::Global)]
     sort_scope: Scope,
+    /// Subgroup size the kernels require (VK_EXT_subgroup_size_control; default: the device's
+    /// default size; see `strahl info` for the range).
+    #[arg(long, value_name = "N")]
+    subgroup_size: Option<u32>,
     #[arg(long)]
     seed: Option<u32>,
     /// Vulkan device index (see `strahl info`); default: the first discrete GPU.
@@ -53,12 +58,28 @@ pub struct RenderArgs {
     /// Effects compiled into the render kernel: `auto` only the scene's, `all` the über-kernel.
     #[arg(long, value_enum, default_value_t = EffectMode::Auto)]
     effects: EffectMode,
+    /// Russian roulette (unbiased path termination) after the first RR_START bounce rays.
+    #[arg(long)]
+    rr: bool,
+    /// Execution model: `mega`, one dispatch per frame (each invocation follows one path), or
+    /// `wavefront`, per-bounce passes over compacted ray queues (Laine et al. 2013).
+    #[arg(long, value_enum, default_value_t = strahl::render::ExecutionModel::Mega)]
+    kernel: strahl::render::ExecutionModel,
+    /// Bounce rays every path casts before Russian roulette may end it (implies --rr).
+    #[arg(long, value_name = "S")]
+    rr_start: Option<u32>,
 }
+
+/// Bounce rays cast before Russian roulette starts, for `--rr` without `--rr-start`: direct
+/// light and the first indirect bounce are never cut (pbrt-v4 starts after one bounce ray,
+/// Mitsuba 3 after five; docs/results/russian-roulette-lavapipe.md measures 1, 2 and 3).
+pub const DEFAULT_RR_START: u32 = 2;
 
 #[derive(Clone, Copy, Debug, clap::ValueEnum)]
 enum Scope {
     Global,
     Local,
+    Ballot,
 }
 
 pub fn run(a: RenderArgs) -> Result<(), strahl::Error> {
@@ -86,8 +107,18 @@ pub fn run(a: RenderArgs) -> Result<(), strahl::Error> {
     let scope = match a.sort_scope {
         Scope::Global => strahl::render::sort::SortScope::Global,
         Scope::Local => strahl::render::sort::SortScope::Local,
+        Scope::Ballot => strahl::render::sort::SortScope::Ballot,
     };
     renderer.set_assignment(a.assign, scope);
+    renderer.set_subgroup_size(a.subgroup_size)?;
+    log::info!("subgroup size {}{}", renderer.subgroup_size(), if renderer.subgroup_size_required() {
+        " (required of every kernel: VK_EXT_subgroup_size_control)"
+    } else {
+        " (the device's default; no subgroup size control, so the driver picks)"
+    });
+    let roulette = a.rr_start.or(a.rr.then_some(DEFAULT_RR_START));
+    renderer.set_russian_roulette(roulette);
+    renderer.set_execution(a.kernel);
     log::info!("effects: {}", renderer.effects().names().join(" "));
     // A persistent pipeline cache makes the next run skip compilation; failing to open one only
     // costs time, so it is a warning, not an error.
@@ -118,6 +149,14 @@ pub fn run(a: RenderArgs) -> Result<(), strahl::Error> {
     // ms/frame at full precision: ci/effects-gain.sh compares the two effect modes with it.
     let per_frame = stats.gpu_seconds.map(|g| format!(" (GPU {:.4} ms/frame)", g * 1e3 / frames as f64)).unwrap_or_default();
     let effects = format!(", effects {}{per_frame}, pipelines {:.1} ms", a.effects.name(), renderer.pipeline_seconds() * 1e3);
+    let effects = match roulette {
+        Some(s) => format!("{effects}, Russian roulette after {s} bounce rays ({} bounce rays cast)", stats.rays.bounce),
+        None => effects,
+    };
+    let effects = match a.kernel {
+        strahl::render::ExecutionModel::Mega => effects,
+        k => format!("{effects}, kernel {}", k.name()),
+    };
     eprintln!(
         "{}: {}x{}, {} frames, {} bounces, accel {} on {}: {:.3} s{gpu}{effects}{dropped}",
         a.output.display(), settings.width, settings.height, frames, settings.bounces, a.accel.name(), ctx.info.name, stats.seconds

@@ -12,7 +12,8 @@ use super::BihArgs;
 
 const CONTROLS: &str = "Mouse: left drag orbits, right drag or wheel dollies, middle or shift+left drag pans.
 Keys: W/A/S/D/Q/E or arrows fly; 1-4 accel bih/faces/objects/linear; N node memory storage/uniform;
-[ and ] bounces; F effects auto/all; - and = exposure; R restart; C reset the camera; Esc quits.
+[ and ] bounces; F effects auto/all; O ray assignment tiles/bounce/bitpath/morton/terminate/
+material/compact; L sort scope global/local/ballot; - and = exposure; R restart; C reset the camera; Esc quits.
 The title bar shows samples per pixel, ms/frame and Mrays/s (rays counted on the GPU).";
 
 /// Arguments of `strahl view` (see `CONTROLS` for the mouse and keys).

@@ -38,6 +38,59 @@ pub struct ContextExtensions {
     pub device: Vec<&'static CStr>,
 }
 
+/// Optional capabilities a caller of [`Context::with_features`] asks for; all off by default, so
+/// ordinary runs create exactly the device they did before.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct ContextFeatures {
+    /// The driver's ray tracing (only `strahl bench --trace --backend rtpipeline|both` asks,
+    /// for `crate::rtpipeline`): VK_KHR_acceleration_structure, VK_KHR_ray_tracing_pipeline and
+    /// VK_KHR_deferred_host_operations with the `accelerationStructure`, `rayTracingPipeline`
+    /// and (Vulkan 1.2) `bufferDeviceAddress` features, and an allocator that allocates memory
+    /// with device addresses. Enabled only where the device offers all of it; otherwise the
+    /// context is created without it and [`Context::ray_tracing`] says what was missing.
+    pub ray_tracing: bool,
+}
+
+/// Whether a context has the driver's ray tracing enabled ([`ContextFeatures::ray_tracing`]).
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub enum RayTracing {
+    /// Not asked for (every context but `strahl bench --backend rtpipeline|both`'s).
+    #[default]
+    NotRequested,
+    /// Asked for, but the device lacks these extensions or features (named as Vulkan names them).
+    Missing(Vec<String>),
+    /// Enabled: the extensions, their features, `bufferDeviceAddress`, and device-address memory.
+    Enabled,
+}
+
+/// The extensions and features the driver's ray tracing needs that `pd` lacks (none: all there).
+fn ray_tracing_missing(instance: &ash::Instance, pd: vk::PhysicalDevice, available: &[vk::ExtensionProperties]) -> Vec<String> {
+    let offered = |name: &CStr| available.iter().any(|e| e.extension_name_as_c_str() == Ok(name));
+    let extensions = [ash::khr::ray_tracing_pipeline::NAME, ash::khr::acceleration_structure::NAME, ash::khr::deferred_host_operations::NAME];
+    let mut missing: Vec<String> = extensions.iter().filter(|n| !offered(n)).map(|n| n.to_string_lossy().into_owned()).collect();
+    let mut f12 = vk::PhysicalDeviceVulkan12Features::default();
+    let mut accel = vk::PhysicalDeviceAccelerationStructureFeaturesKHR::default();
+    let mut rt = vk::PhysicalDeviceRayTracingPipelineFeaturesKHR::default();
+    let mut f2 = vk::PhysicalDeviceFeatures2::default().push_next(&mut f12);
+    // An extension's feature struct may be chained only where the device offers the extension.
+    let chain = missing.is_empty();
+    if chain {
+        f2 = f2.push_next(&mut accel).push_next(&mut rt);
+    }
+    // SAFETY: plain queries on a physical device of this instance.
+    unsafe { instance.get_physical_device_features2(pd, &mut f2) };
+    if f12.buffer_device_address != vk::TRUE {
+        missing.push("bufferDeviceAddress".into());
+    }
+    if chain && accel.acceleration_structure != vk::TRUE {
+        missing.push("accelerationStructure".into());
+    }
+    if chain && rt.ray_tracing_pipeline != vk::TRUE {
+        missing.push("rayTracingPipeline".into());
+    }
+    missing
+}
+
 /// A host engine's Vulkan objects, handed to [`Context::from_raw`].
 ///
 /// strahl keeps clones of the handles and never destroys any of them: the host destroys its
@@ -52,7 +105,8 @@ pub struct RawContext {
     /// The host's device, created with at least [`crate::embed::required_features`] enabled.
     pub device: ash::Device,
     /// The features the host enabled on `device` (at least the required ones). strahl uses the
-    /// optional ones only when they are set here, e.g. f64 fallbacks only with `shader_float64`.
+    /// optional ones only when they are set here, e.g. f64 fallbacks only with `shader_float64`,
+    /// required subgroup sizes only with `subgroup_size_control`.
     pub features: crate::embed::DeviceFeatures,
     /// A queue family of `device` with compute support.
     pub queue_family: u32,
@@ -84,6 +138,11 @@ pub struct DeviceInfo {
     pub driver: String,
     /// Default subgroup size.
     pub subgroup_size: u32,
+    /// Subgroup operations compute shaders may use (0 where the device offers none to compute).
+    pub subgroup_operations: vk::SubgroupFeatureFlags,
+    /// VK_EXT_subgroup_size_control (core in Vulkan 1.3): the subgroup sizes a pipeline may
+    /// require; `None` where the device does not offer the extension.
+    pub subgroup_size_control: Option<SubgroupSizeControl>,
     /// `maxUniformBufferRange`, bytes.
     pub max_uniform_range: u32,
     /// `maxStorageBufferRange`, bytes.
@@ -106,12 +165,46 @@ pub struct DeviceInfo {
     pub device_local_bytes: u64,
 }
 
+/// What VK_EXT_subgroup_size_control offers on a device (`VkPhysicalDeviceSubgroupSizeControl
+/// Properties` and `...Features`). strahl requires a subgroup size for its render and sort
+/// pipelines where it can (`crate::gpu::pipeline::subgroup_request`), so that the size the
+/// kernels run with is known rather than the driver's choice.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct SubgroupSizeControl {
+    /// `minSubgroupSize`: the smallest size a pipeline may require.
+    pub min_size: u32,
+    /// `maxSubgroupSize`: the largest.
+    pub max_size: u32,
+    /// `maxComputeWorkgroupSubgroups`: a compute workgroup with a required size may have at
+    /// most this many subgroups.
+    pub max_compute_workgroup_subgroups: u32,
+    /// `requiredSubgroupSizeStages`: the stages a size may be required for.
+    pub required_size_stages: vk::ShaderStageFlags,
+    /// The `subgroupSizeControl` feature: supported ([`list_devices`]) or enabled (a context).
+    pub size_control: bool,
+    /// The `computeFullSubgroups` feature (REQUIRE_FULL_SUBGROUPS): supported or enabled, as above.
+    pub full_subgroups: bool,
+}
+
+impl SubgroupSizeControl {
+    /// Whether compute pipelines may require a subgroup size (the feature, and compute among
+    /// `requiredSubgroupSizeStages`).
+    pub fn compute(&self) -> bool {
+        self.size_control && self.required_size_stages.contains(vk::ShaderStageFlags::COMPUTE)
+    }
+}
+
 impl std::fmt::Display for DeviceInfo {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         let v = self.api_version;
         writeln!(f, "{} ({:?}), Vulkan {}.{}.{}, driver {}", self.name, self.device_type,
             vk::api_version_major(v), vk::api_version_minor(v), vk::api_version_patch(v), self.driver)?;
-        writeln!(f, "  subgroup size            {}", self.subgroup_size)?;
+        writeln!(f, "  subgroup size            {} (default)", self.subgroup_size)?;
+        match &self.subgroup_size_control {
+            Some(c) => writeln!(f, "  subgroup size control    min {}, max {}, {} subgroups per workgroup; required sizes in compute: {}, full subgroups: {}",
+                c.min_size, c.max_size, c.max_compute_workgroup_subgroups, if c.compute() { "yes" } else { "no" }, if c.full_subgroups { "yes" } else { "no" })?,
+            None => writeln!(f, "  subgroup size control    no (no VK_EXT_subgroup_size_control; the driver picks the size)")?,
+        }
         writeln!(f, "  max uniform range        {} bytes", self.max_uniform_range)?;
         writeln!(f, "  max storage range        {} bytes", self.max_storage_range)?;
         writeln!(f, "  shared memory            {} bytes", self.max_shared_memory)?;
@@ -165,6 +258,19 @@ pub struct Context {
     command_pool: vk::CommandPool,
     /// Whether strahl created (and so destroys) the instance and device.
     owns_device: bool,
+    /// `pipelineStatisticsQuery` is enabled (strahl's device: where supported; a host's: as it said).
+    pipeline_statistics: bool,
+    /// VK_KHR_pipeline_executable_properties with `pipelineExecutableInfo`, where the device
+    /// offers it (`crate::profile` reads shader statistics through it).
+    pub(crate) executable_properties: Option<ash::khr::pipeline_executable_properties::Device>,
+    /// VK_NV_device_diagnostic_checkpoints, where offered: a checkpoint at every label boundary
+    /// tells which pass the GPU had reached when a device is lost (`crate::profile`).
+    pub(crate) checkpoints: Option<ash::nv::device_diagnostic_checkpoints::Device>,
+    /// The labels of the submission in flight and the attached profiler, if any.
+    pub(crate) passes: crate::profile::Passes,
+    /// The driver's ray tracing: enabled only where [`ContextFeatures::ray_tracing`] asked and
+    /// the device has it.
+    ray_tracing: RayTracing,
 }
 
 /// Loads the Vulkan loader; a missing `libvulkan.so.1` becomes one clear error.
@@ -259,6 +365,7 @@ fn device_info(instance: &ash::Instance, pd: vk::PhysicalDevice) -> DeviceInfo {
         .unwrap_or(0);
     let queues = unsafe { instance.get_physical_device_queue_family_properties(pd) };
     let timestamp_valid_bits = queues.iter().find(|q| q.queue_flags.contains(vk::QueueFlags::COMPUTE)).map_or(0, |q| q.timestamp_valid_bits);
+    let subgroup_size_control = subgroup_size_control(instance, pd);
     let driver_name = driver.driver_name_as_c_str().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
     let driver_info = driver.driver_info_as_c_str().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
     DeviceInfo {
@@ -267,6 +374,12 @@ fn device_info(instance: &ash::Instance, pd: vk::PhysicalDevice) -> DeviceInfo {
         api_version: p.api_version,
         driver: format!("{driver_name} {driver_info}").trim().to_string(),
         subgroup_size: subgroup.subgroup_size,
+        subgroup_operations: if subgroup.supported_stages.contains(vk::ShaderStageFlags::COMPUTE) {
+            subgroup.supported_operations
+        } else {
+            vk::SubgroupFeatureFlags::empty()
+        },
+        subgroup_size_control,
         max_uniform_range: p.limits.max_uniform_buffer_range,
         max_storage_range: p.limits.max_storage_buffer_range,
         max_shared_memory: p.limits.max_compute_shared_memory_size,
@@ -277,6 +390,32 @@ fn device_info(instance: &ash::Instance, pd: vk::PhysicalDevice) -> DeviceInfo {
         loop_iteration_limit: (driver.driver_id == vk::DriverId::MESA_LLVMPIPE).then_some(65535),
         device_local_bytes,
     }
+}
+
+/// What VK_EXT_subgroup_size_control offers on `pd` (what it supports), `None` where the device
+/// does not list the extension. strahl's instance is Vulkan 1.2, so on a 1.3 device too the
+/// extension (which 1.3 drivers keep listing) is what makes the 1.3 feature usable.
+fn subgroup_size_control(instance: &ash::Instance, pd: vk::PhysicalDevice) -> Option<SubgroupSizeControl> {
+    // SAFETY: plain queries on a physical device of this instance; the extension's structs are
+    // chained only when the device lists the extension.
+    let extensions = unsafe { instance.enumerate_device_extension_properties(pd) }.ok()?;
+    if !extensions.iter().any(|e| e.extension_name_as_c_str() == Ok(ash::ext::subgroup_size_control::NAME)) {
+        return None;
+    }
+    let mut props = vk::PhysicalDeviceSubgroupSizeControlProperties::default();
+    let mut props2 = vk::PhysicalDeviceProperties2::default().push_next(&mut props);
+    unsafe { instance.get_physical_device_properties2(pd, &mut props2) };
+    let mut features = vk::PhysicalDeviceSubgroupSizeControlFeatures::default();
+    let mut features2 = vk::PhysicalDeviceFeatures2::default().push_next(&mut features);
+    unsafe { instance.get_physical_device_features2(pd, &mut features2) };
+    Some(SubgroupSizeControl {
+        min_size: props.min_subgroup_size,
+        max_size: props.max_subgroup_size,
+        max_compute_workgroup_subgroups: props.max_compute_workgroup_subgroups,
+        required_size_stages: props.required_subgroup_size_stages,
+        size_control: features.subgroup_size_control == vk::TRUE,
+        full_subgroups: features.compute_full_subgroups == vk::TRUE,
+    })
 }
 
 /// Every Vulkan device the loader reports, in its order (the order `--device N` indexes).
@@ -299,6 +438,13 @@ impl Context {
     /// Creates a context as [`Context::new`] does, with `extensions` enabled on top of strahl's
     /// own (the viewer passes its surface and swapchain extensions here).
     pub fn with_extensions(options: &ContextOptions, extensions: &ContextExtensions) -> Result<Context> {
+        Context::with_features(options, extensions, &ContextFeatures::default())
+    }
+
+    /// [`Context::with_extensions`] with optional `features` on top (the driver's ray tracing
+    /// for `crate::rtpipeline`). A feature the device lacks is left off, not an error:
+    /// [`Context::ray_tracing`] says what was enabled.
+    pub fn with_features(options: &ContextOptions, extensions: &ContextExtensions, features: &ContextFeatures) -> Result<Context> {
         let entry = load_entry()?;
         let validation = validation_requested(options);
         let (instance, validation, debug_utils) = create_instance(&entry, validation, &extensions.instance)?;
@@ -334,7 +480,7 @@ impl Context {
                 discrete.unwrap_or(physical_devices[0])
             }
         };
-        let info = device_info(&instance, physical_device);
+        let mut info = device_info(&instance, physical_device);
         if info.api_version < vk::API_VERSION_1_2 {
             return Err(Error::NoDevice(format!("{} supports Vulkan {}.{}; strahl needs 1.2", info.name,
                 vk::api_version_major(info.api_version), vk::api_version_minor(info.api_version))));
@@ -352,10 +498,46 @@ impl Context {
                 return Err(Error::NoDevice(format!("{} lacks {}", info.name, name.to_string_lossy())));
             }
         }
-        let device_ext_ptrs: Vec<*const i8> = extensions.device.iter().map(|n| n.as_ptr()).collect();
+        let mut device_ext_ptrs: Vec<*const i8> = extensions.device.iter().map(|n| n.as_ptr()).collect();
+        // Optional extensions for profiling and device-loss reports, enabled where offered
+        // (enabling them changes nothing until they are used).
+        let offered = |name: &CStr| available.iter().any(|e| e.extension_name_as_c_str() == Ok(name));
+        let mut exec_features = vk::PhysicalDevicePipelineExecutablePropertiesFeaturesKHR::default();
+        let executable_properties = offered(ash::khr::pipeline_executable_properties::NAME) && {
+            let mut f2 = vk::PhysicalDeviceFeatures2::default().push_next(&mut exec_features);
+            unsafe { instance.get_physical_device_features2(physical_device, &mut f2) };
+            exec_features.pipeline_executable_info == vk::TRUE
+        };
+        let checkpoints = offered(ash::nv::device_diagnostic_checkpoints::NAME);
+        // The driver's ray tracing, only when asked for and only where all of it is offered.
+        let ray_tracing = if features.ray_tracing {
+            let missing = ray_tracing_missing(&instance, physical_device, &available);
+            if missing.is_empty() { RayTracing::Enabled } else { RayTracing::Missing(missing) }
+        } else {
+            RayTracing::NotRequested
+        };
+        let rt_on = ray_tracing == RayTracing::Enabled;
+        for name in [ash::khr::acceleration_structure::NAME, ash::khr::ray_tracing_pipeline::NAME, ash::khr::deferred_host_operations::NAME] {
+            if rt_on && !extensions.device.contains(&name) {
+                device_ext_ptrs.push(name.as_ptr());
+            }
+        }
+        let mut accel_features = vk::PhysicalDeviceAccelerationStructureFeaturesKHR::default().acceleration_structure(true);
+        let mut rt_features = vk::PhysicalDeviceRayTracingPipelineFeaturesKHR::default().ray_tracing_pipeline(true);
+        // Subgroup size control, where the device has the feature: required subgroup sizes for
+        // the render and sort kernels (`pipeline::subgroup_request`), full subgroups with it.
+        let size_control = info.subgroup_size_control.is_some_and(|c| c.size_control);
+        for (on, name) in [(executable_properties, ash::khr::pipeline_executable_properties::NAME), (checkpoints, ash::nv::device_diagnostic_checkpoints::NAME),
+            (size_control, ash::ext::subgroup_size_control::NAME)] {
+            if on && !extensions.device.contains(&name) {
+                device_ext_ptrs.push(name.as_ptr());
+            }
+        }
+        let mut exec_features = vk::PhysicalDevicePipelineExecutablePropertiesFeaturesKHR::default().pipeline_executable_info(true);
         let priorities = [1.0f32];
         let queue_info = [vk::DeviceQueueCreateInfo::default().queue_family_index(queue_family).queue_priorities(&priorities)];
         let mut features12 = vk::PhysicalDeviceVulkan12Features::default()
+            .buffer_device_address(rt_on)
             .scalar_block_layout(true)
             .host_query_reset(required.host_query_reset);
         let features = vk::PhysicalDeviceFeatures::default()
@@ -367,15 +549,27 @@ impl Context {
             .enabled_extension_names(&device_ext_ptrs)
             .enabled_features(&features)
             .push_next(&mut features12);
+        let device_info_ci = if executable_properties { device_info_ci.push_next(&mut exec_features) } else { device_info_ci };
+        let mut size_features = vk::PhysicalDeviceSubgroupSizeControlFeatures::default()
+            .subgroup_size_control(true)
+            .compute_full_subgroups(info.subgroup_size_control.is_some_and(|c| c.full_subgroups));
+        let device_info_ci = if size_control { device_info_ci.push_next(&mut size_features) } else { device_info_ci };
+        let device_info_ci = if rt_on { device_info_ci.push_next(&mut accel_features).push_next(&mut rt_features) } else { device_info_ci };
+        // From here `info` says what is enabled: without the extension, no full subgroups either.
+        if let (false, Some(c)) = (size_control, info.subgroup_size_control.as_mut()) {
+            c.full_subgroups = false;
+        }
         let device = unsafe { instance.create_device(physical_device, &device_info_ci, None) }.vk("vkCreateDevice")?;
         partial.device = Some(device.clone());
         let queue = unsafe { device.get_device_queue(queue_family, 0) };
 
-        let allocator = create_allocator(&instance, &device, physical_device)?;
+        let allocator = create_allocator(&instance, &device, physical_device, rt_on)?;
         let command_pool = create_command_pool(&device, queue_family)?;
 
         std::mem::forget(partial);
         let debug_device = debug_instance.as_ref().map(|_| ash::ext::debug_utils::Device::new(&instance, &device));
+        let executable_properties = executable_properties.then(|| ash::khr::pipeline_executable_properties::Device::new(&instance, &device));
+        let checkpoints = checkpoints.then(|| ash::nv::device_diagnostic_checkpoints::Device::new(&instance, &device));
         let ctx = Context {
             entry,
             instance,
@@ -392,6 +586,11 @@ impl Context {
             validation: counter,
             command_pool,
             owns_device: true,
+            pipeline_statistics: required.pipeline_statistics,
+            executable_properties,
+            checkpoints,
+            passes: Default::default(),
+            ray_tracing,
         };
         ctx.name(ctx.command_pool, "strahl command pool");
         ctx.name(ctx.queue, "strahl compute queue");
@@ -426,6 +625,12 @@ impl Context {
         let mut info = device_info(&instance, physical_device);
         // What the device supports is not what the host enabled: only enabled features count.
         info.shader_float64 = features.shader_float64;
+        // Likewise subgroup size control: the properties stay (for reports), the features are
+        // what the host says it enabled (both or neither, see `DeviceFeatures`).
+        if let Some(c) = info.subgroup_size_control.as_mut() {
+            c.size_control &= features.subgroup_size_control;
+            c.full_subgroups &= features.subgroup_size_control;
+        }
         if !crate::embed::required_features().is_subset_of(&features) {
             return Err(Error::NoDevice(format!("the host's device lacks features strahl needs: {:?} are required, {features:?} are enabled",
                 crate::embed::required_features())));
@@ -443,7 +648,7 @@ impl Context {
 
         let (allocator, owns_allocator) = match allocator {
             Some(shared) => (shared, false),
-            None => (Arc::new(Mutex::new(create_allocator(&instance, &device, physical_device)?)), true),
+            None => (Arc::new(Mutex::new(create_allocator(&instance, &device, physical_device, false)?)), true),
         };
         let (debug_instance, debug_device) = if debug_utils {
             (Some(ash::ext::debug_utils::Instance::new(&entry, &instance)), Some(ash::ext::debug_utils::Device::new(&instance, &device)))
@@ -484,6 +689,12 @@ impl Context {
             validation: counter,
             command_pool,
             owns_device: false,
+            // strahl cannot know which optional extensions a host enabled, so it uses none.
+            pipeline_statistics: features.pipeline_statistics_query,
+            executable_properties: None,
+            checkpoints: None,
+            passes: Default::default(),
+            ray_tracing: RayTracing::NotRequested,
         };
         ctx.name(ctx.command_pool, "strahl command pool (embedded)");
         Ok(ctx)
@@ -509,19 +720,58 @@ impl Context {
         }
     }
 
-    /// Opens a debug label region on `cmd` (visible in RenderDoc and Nsight Graphics).
+    /// Opens a debug label region on `cmd` (visible in RenderDoc and Nsight Graphics). In a
+    /// command buffer of [`Context::submit_and_wait`] the region is also a pass scope: named on
+    /// device loss, and timed and counted while a [`crate::profile::Profiler`] is attached.
     pub fn begin_label(&self, cmd: vk::CommandBuffer, label: &str) {
         if let Some(d) = &self.debug_device {
             let name = CString::new(label).unwrap_or_default();
             unsafe { d.cmd_begin_debug_utils_label(cmd, &vk::DebugUtilsLabelEXT::default().label_name(&name)) };
         }
+        self.passes.begin(self, cmd, label);
     }
 
     /// Closes the innermost label region opened by [`Context::begin_label`] on `cmd`.
     pub fn end_label(&self, cmd: vk::CommandBuffer) {
+        self.passes.end(self, cmd);
         if let Some(d) = &self.debug_device {
             unsafe { d.cmd_end_debug_utils_label(cmd) };
         }
+    }
+
+    /// Whether compute pipelines may require a subgroup size on this device: VK_EXT_subgroup_size_control's
+    /// `subgroupSizeControl` is enabled (strahl's device: where offered; a host's: as its
+    /// [`crate::embed::DeviceFeatures::subgroup_size_control`] says) and covers compute.
+    pub fn subgroup_size_control_enabled(&self) -> bool {
+        self.info.subgroup_size_control.is_some_and(|c| c.compute())
+    }
+
+    /// Whether `pipelineStatisticsQuery` is enabled on the device (profiling counts invocations).
+    pub fn pipeline_statistics_enabled(&self) -> bool {
+        self.pipeline_statistics
+    }
+
+    /// Whether VK_KHR_pipeline_executable_properties is enabled (shader statistics when profiling).
+    pub fn executable_properties_enabled(&self) -> bool {
+        self.executable_properties.is_some()
+    }
+
+    /// Whether VK_NV_device_diagnostic_checkpoints is enabled (device-loss reports name the pass reached).
+    pub fn checkpoints_enabled(&self) -> bool {
+        self.checkpoints.is_some()
+    }
+
+    /// Whether the driver's ray tracing is enabled ([`ContextFeatures::ray_tracing`]), or why not.
+    pub fn ray_tracing(&self) -> &RayTracing {
+        &self.ray_tracing
+    }
+
+    /// Tells an attached profiler about a pipeline strahl just created from `spirv` with
+    /// `specialization` and `subgroup` on `layout` (for its shader statistics); a no-op otherwise.
+    pub(crate) fn pipeline_created(
+        &self, name: &str, spirv: &[u8], specialization: &[(u32, u32)], layout: vk::PipelineLayout, subgroup: Option<super::pipeline::SubgroupRequest>,
+    ) {
+        self.passes.pipeline_created(self, name, spirv, specialization, layout, subgroup);
     }
 
     /// Locks the allocator (strahl's own or the host's shared one).
@@ -557,20 +807,20 @@ impl Context {
                 self.device
                     .begin_command_buffer(cmd, &vk::CommandBufferBeginInfo::default().flags(vk::CommandBufferUsageFlags::ONE_TIME_SUBMIT))
                     .vk("vkBeginCommandBuffer")?;
+                self.passes.start(cmd, label);
                 self.begin_label(cmd, label);
                 record(cmd);
                 self.end_label(cmd);
-                self.device.end_command_buffer(cmd).vk("vkEndCommandBuffer")?;
+                self.passes.finish_recording(self, cmd);
+                // Every failure from here on goes through `passes.failure`, which forgets the
+                // submission's labels and turns a lost device into an error naming its pass.
+                self.device.end_command_buffer(cmd).map_err(|r| self.passes.failure(self, cmd, "vkEndCommandBuffer", r))?;
                 let cmds = [cmd];
                 let submit = [vk::SubmitInfo::default().command_buffers(&cmds)];
-                self.device.queue_submit(self.queue, &submit, fence).vk("vkQueueSubmit")?;
-                self.device.wait_for_fences(&[fence], true, u64::MAX).map_err(|result| {
-                    if result == vk::Result::ERROR_DEVICE_LOST {
-                        Error::Vulkan { what: "device lost while running pass", result }
-                    } else {
-                        Error::Vulkan { what: "vkWaitForFences", result }
-                    }
-                })
+                let submitted = std::time::Instant::now();
+                self.device.queue_submit(self.queue, &submit, fence).map_err(|r| self.passes.failure(self, cmd, "vkQueueSubmit", r))?;
+                self.device.wait_for_fences(&[fence], true, u64::MAX).map_err(|r| self.passes.failure(self, cmd, "vkWaitForFences", r))?;
+                self.passes.complete(self, cmd, submitted)
             }
         })();
         unsafe {
@@ -590,7 +840,9 @@ struct RequiredFeatures {
 }
 
 /// The allocator strahl creates when the host gives none (leaks are logged by name on drop).
-fn create_allocator(instance: &ash::Instance, device: &ash::Device, physical_device: vk::PhysicalDevice) -> Result<Allocator> {
+/// With `buffer_device_address` (only where the feature is enabled) every allocation gets
+/// `VK_MEMORY_ALLOCATE_DEVICE_ADDRESS_BIT`, which acceleration structures and their inputs need.
+fn create_allocator(instance: &ash::Instance, device: &ash::Device, physical_device: vk::PhysicalDevice, buffer_device_address: bool) -> Result<Allocator> {
     let mut debug_settings = gpu_allocator::AllocatorDebugSettings::default();
     debug_settings.log_leaks_on_shutdown = true;
     Allocator::new(&AllocatorCreateDesc {
@@ -598,7 +850,7 @@ fn create_allocator(instance: &ash::Instance, device: &ash::Device, physical_dev
         device: device.clone(),
         physical_device,
         debug_settings,
-        buffer_device_address: false,
+        buffer_device_address,
         allocation_sizes: Default::default(),
     })
     .map_err(|e| Error::Allocation { name: "allocator".into(), message: e.to_string() })
@@ -675,6 +927,8 @@ impl Drop for Context {
     fn drop(&mut self) {
         unsafe {
             let _ = self.device.device_wait_idle();
+            // A profiler still attached (one leaked with mem::forget) loses its query pools here.
+            self.passes.detach(self);
             self.device.destroy_command_pool(self.command_pool, None);
             // An owned allocator frees its memory blocks here (and logs any leaked allocation by
             // name); a host-shared one only loses strahl's reference.

@@ -15,8 +15,9 @@ pub mod spirv {
 
 /// Bindings that are uniform buffers; every other binding of set 0 is a storage buffer.
 const UNIFORM_BINDINGS: [u32; 2] = [binding::PARAMS, binding::NODES_UNIFORM];
-/// Number of bindings in set 0 (they are numbered densely from 0).
-pub const BINDING_COUNT: u32 = binding::ASSIGN_PERMUTATION + 1;
+/// Number of bindings in set 0 (they are numbered densely from 0, up to the wavefront's
+/// buffers; `TARGET`, which the embedding API binds in set 1, has an unused slot here too).
+pub const BINDING_COUNT: u32 = binding::WF_COUNTS + 1;
 /// Bytes of push constants any kernel may use.
 pub const PUSH_CONSTANT_BYTES: u32 = 16;
 
@@ -76,6 +77,78 @@ pub fn compute_pipeline(ctx: &Context, layouts: &Layouts, name: &str, spirv: &[u
 pub fn compute_pipeline_cached(
     ctx: &Context, layouts: &Layouts, name: &str, spirv: &[u8], specialization: &[(u32, u32)], cache: vk::PipelineCache,
 ) -> Result<vk::Pipeline> {
+    compute_pipeline_sized(ctx, layouts, name, spirv, specialization, cache, None)
+}
+
+/// A subgroup size a compute pipeline is created with (VK_EXT_subgroup_size_control, core in
+/// Vulkan 1.3): `VkPipelineShaderStageRequiredSubgroupSizeCreateInfo::requiredSubgroupSize`,
+/// and with `full` the `REQUIRE_FULL_SUBGROUPS` stage flag (every subgroup of a workgroup has
+/// all `size` invocations active). Made by [`subgroup_request`], which checks it against the
+/// device.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub struct SubgroupRequest {
+    pub size: u32,
+    pub full: bool,
+}
+
+/// Checks a subgroup size asked for (`None`: the device's default size) against the device
+/// alone: a power of two within [`minSubgroupSize`, `maxSubgroupSize`]. `Ok(None)` where the
+/// device (or the host, for `Context::from_raw`) has no subgroup size control and nothing was
+/// asked: pipelines are then created as before and the driver picks the size.
+///
+/// # Errors
+/// [`Error::NoDevice`] for a size asked of a device without subgroup size control;
+/// [`Error::Invalid`] for a size outside the device's range or not a power of two.
+pub fn check_subgroup_size(ctx: &Context, size: Option<u32>) -> Result<Option<u32>> {
+    let info = &ctx.info;
+    let control = info.subgroup_size_control.filter(|c| c.compute());
+    let Some(c) = control else {
+        return match size {
+            None => Ok(None),
+            Some(s) => Err(Error::NoDevice(format!(
+                "{}: subgroup size {s} asked for, but the device has no subgroup size control (VK_EXT_subgroup_size_control with subgroupSizeControl for compute{}); its default size is {}",
+                info.name, if ctx.owns_device() { "" } else { ", enabled by the host" }, info.subgroup_size
+            ))),
+        };
+    };
+    let s = size.unwrap_or(info.subgroup_size);
+    if !s.is_power_of_two() || s < c.min_size || s > c.max_size {
+        return Err(Error::Invalid(format!(
+            "{}: subgroup size {s} is not supported: required sizes must be powers of two from {} to {} (default {})",
+            info.name, c.min_size, c.max_size, info.subgroup_size
+        )));
+    }
+    Ok(Some(s))
+}
+
+/// The [`SubgroupRequest`] for a kernel of workgroup size `local` (x, y, z) with subgroup size
+/// `size` ([`check_subgroup_size`]'s answer; `None` gives `None`). Full subgroups are required
+/// where the device has `computeFullSubgroups` and `local.x` is a multiple of the size, which
+/// Vulkan demands for the flag (VUID-VkPipelineShaderStageCreateInfo-flags-02759).
+///
+/// # Errors
+/// [`Error::Invalid`] when the workgroup has more than `maxComputeWorkgroupSubgroups` subgroups
+/// of that size (VUID-VkPipelineShaderStageCreateInfo-pNext-02757).
+pub fn subgroup_request(ctx: &Context, size: Option<u32>, local: (u32, u32, u32)) -> Result<Option<SubgroupRequest>> {
+    let (Some(size), Some(c)) = (size, ctx.info.subgroup_size_control) else { return Ok(None) };
+    let invocations = local.0 * local.1 * local.2;
+    if invocations > size * c.max_compute_workgroup_subgroups {
+        return Err(Error::Invalid(format!(
+            "{}: a workgroup of {invocations} invocations needs more than maxComputeWorkgroupSubgroups ({}) subgroups of {size}",
+            ctx.info.name, c.max_compute_workgroup_subgroups
+        )));
+    }
+    Ok(Some(SubgroupRequest { size, full: c.full_subgroups && local.0 % size == 0 }))
+}
+
+/// [`compute_pipeline_cached`] with a required subgroup size (`None`: the driver's choice).
+pub fn compute_pipeline_sized(
+    ctx: &Context, layouts: &Layouts, name: &str, spirv: &[u8], specialization: &[(u32, u32)], cache: vk::PipelineCache,
+    subgroup: Option<SubgroupRequest>,
+) -> Result<vk::Pipeline> {
+    if subgroup.is_some() && !ctx.subgroup_size_control_enabled() {
+        return Err(Error::NoDevice(format!("{name}: a required subgroup size needs subgroup size control, which {} lacks", ctx.info.name)));
+    }
     let code = ash::util::read_spv(&mut Cursor::new(spirv)).map_err(|e| Error::Invalid(format!("embedded SPIR-V of {name}: {e}")))?;
     let module = unsafe { ctx.device.create_shader_module(&vk::ShaderModuleCreateInfo::default().code(&code), None) }.vk("vkCreateShaderModule")?;
     ctx.name(module, name);
@@ -86,11 +159,18 @@ pub fn compute_pipeline_cached(
         .collect();
     let data: Vec<u8> = specialization.iter().flat_map(|&(_, v)| v.to_ne_bytes()).collect();
     let spec = vk::SpecializationInfo::default().map_entries(&entries).data(&data);
-    let stage = vk::PipelineShaderStageCreateInfo::default()
+    let mut required = vk::PipelineShaderStageRequiredSubgroupSizeCreateInfo::default().required_subgroup_size(subgroup.map_or(0, |r| r.size));
+    let mut stage = vk::PipelineShaderStageCreateInfo::default()
         .stage(vk::ShaderStageFlags::COMPUTE)
         .module(module)
         .name(c"main")
         .specialization_info(&spec);
+    if let Some(r) = subgroup {
+        stage = stage.push_next(&mut required);
+        if r.full {
+            stage = stage.flags(vk::PipelineShaderStageCreateFlags::REQUIRE_FULL_SUBGROUPS);
+        }
+    }
     let info = [vk::ComputePipelineCreateInfo::default().stage(stage).layout(layouts.pipeline)];
     let result = unsafe { ctx.device.create_compute_pipelines(cache, &info, None) };
     unsafe { ctx.device.destroy_shader_module(module, None) };

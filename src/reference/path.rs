@@ -125,6 +125,16 @@ pub struct PathTracer<'a> {
 /// The robustness knobs a CPU render uses (the GPU's `Variant::robustness`).
 type Knobs<'r> = &'r Robustness;
 
+/// Russian roulette's survival probability q = clamp(max component of the throughput, RR_Q_MIN,
+/// RR_Q_MAX), as `glsl/path.glsl` computes it (see the reasoning and references there).
+pub const RR_Q_MIN: f32 = 0.05;
+pub const RR_Q_MAX: f32 = 0.95;
+
+/// The survival probability of a path with `throughput` at a roulette (mirrors `glsl/path.glsl`).
+pub fn roulette_probability(throughput: Vec3) -> f32 {
+    throughput.max_element().clamp(RR_Q_MIN, RR_Q_MAX)
+}
+
 impl PathTracer<'_> {
     fn offset(&self, s: &Surface, side: f32, r: Knobs) -> Vec3 {
         match r.ray_offset {
@@ -215,7 +225,13 @@ impl PathTracer<'_> {
     }
 
     /// [`PathTracer::trace_path`] with the robustness knobs `r`.
-    pub fn trace_path_with(&self, mut origin: Vec3, mut direction: Vec3, rng: &mut u32, r: Knobs) -> Vec3 {
+    pub fn trace_path_with(&self, origin: Vec3, direction: Vec3, rng: &mut u32, r: Knobs) -> Vec3 {
+        self.trace_path_with_roulette(origin, direction, rng, r, None)
+    }
+
+    /// [`PathTracer::trace_path_with`] with Russian roulette after `roulette` bounce rays (None:
+    /// off), as `Renderer::set_russian_roulette` compiles it into the GPU kernel.
+    pub fn trace_path_with_roulette(&self, mut origin: Vec3, mut direction: Vec3, rng: &mut u32, r: Knobs, roulette: Option<u32>) -> Vec3 {
         let mut radiance = Vec3::ZERO;
         let mut throughput = Vec3::ONE;
         let mut specular = true;
@@ -279,6 +295,14 @@ impl PathTracer<'_> {
             if throughput == Vec3::ZERO {
                 break;
             }
+            // Russian roulette on bounce ray depth + 1 (glsl/path.glsl): unbiased, see there.
+            if roulette.is_some_and(|start| depth >= start) {
+                let q = roulette_probability(throughput);
+                if rng_next(rng) >= q {
+                    break;
+                }
+                throughput /= q;
+            }
             depth += 1;
         }
         radiance
@@ -292,6 +316,11 @@ impl PathTracer<'_> {
 
     /// [`PathTracer::render`] with the robustness knobs `r`.
     pub fn render_with(&self, frames: u32, r: Knobs) -> (Image, u64) {
+        self.render_with_roulette(frames, r, None)
+    }
+
+    /// [`PathTracer::render_with`] with Russian roulette after `roulette` bounce rays (None: off).
+    pub fn render_with_roulette(&self, frames: u32, r: Knobs, roulette: Option<u32>) -> (Image, u64) {
         let (w, h) = (self.params.width, self.params.height);
         let p = &self.params;
         let rows: Vec<(Vec<Vec3>, u64)> = (0..h)
@@ -308,7 +337,7 @@ impl PathTracer<'_> {
                             let jy = rng_next(&mut rng);
                             let ndc = Vec2::new((x as f32 + jx) / w as f32, (y as f32 + jy) / h as f32) * 2.0 - 1.0;
                             let dir = Vec3::from(p.camera_forward) + ndc.x * Vec3::from(p.camera_right) - ndc.y * Vec3::from(p.camera_up);
-                            let l = self.trace_path_with(p.camera_origin.into(), dir, &mut rng, r);
+                            let l = self.trace_path_with_roulette(p.camera_origin.into(), dir, &mut rng, r, roulette);
                             if l.is_finite() { sum += l } else { bad += 1 }
                         }
                         sum / frames as f32

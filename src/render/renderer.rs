@@ -8,14 +8,16 @@ use gpu_allocator::MemoryLocation;
 use super::image::Image;
 use super::scene_data::{Accel, SceneData};
 use crate::error::{Error, Result, VkContext};
-use crate::gpu::pipeline::{self, compute_pipeline_cached, descriptor_type, Layouts, BINDING_COUNT};
+use crate::gpu::pipeline::{self, check_subgroup_size, compute_pipeline_sized, descriptor_type, subgroup_request, Layouts, SubgroupRequest, BINDING_COUNT};
 use crate::gpu::{Buffer, Context};
 use crate::layout::*;
 use crate::gpu::pipeline_cache::PipelineCache;
 use crate::scene::effects::{EffectMode, Effects};
 use crate::scene::Camera;
 use super::assign::Assign;
+use super::divergence::Divergence;
 use super::sort::{RadixSort, SortScope};
+use super::wavefront::{ExecutionModel, WavefrontState};
 
 /// Where the BIH nodes live on the GPU.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, clap::ValueEnum)]
@@ -58,6 +60,9 @@ pub struct RenderStats {
     /// (zero for `Assign::Tiles`). None without timestamps.
     pub render_gpu_seconds: Option<f64>,
     pub sort_gpu_seconds: Option<f64>,
+    /// SIMD utilisation, node visits and triangle tests per bounce; only when
+    /// `Renderer::set_divergence_counters(true)` compiled the counters in.
+    pub divergence: Option<Divergence>,
 }
 
 /// Rays cast by a render, by kind (summed over frames from the GPU's `RayCounters`).
@@ -75,10 +80,20 @@ impl RayTotals {
 }
 
 #[derive(Clone, Copy, PartialEq, Eq, Hash)]
-enum Kernel {
+pub(crate) enum Kernel {
     Render,
     Trace,
     LayoutProbe,
+    /// A pass of the wavefront execution model (src/render/wavefront.rs).
+    Wavefront(super::wavefront::Pass),
+}
+
+impl Kernel {
+    /// Kernels that run the path tracer (glsl/path.glsl): they take the renderer's effects,
+    /// roulette and assignment.
+    fn shades(self) -> bool {
+        matches!(self, Kernel::Render | Kernel::Wavefront(_))
+    }
 }
 
 /// Everything that selects a specialised pipeline; each field becomes specialization constants
@@ -95,18 +110,26 @@ pub struct Variant {
     pub robustness: crate::robust::Robustness,
     /// Ray assignment of the render kernel (the renderer sets it from `Renderer::set_assignment`).
     pub assign: Assign,
+    /// Divergence counters compiled in (the renderer sets it from `set_divergence_counters`).
+    pub divergence: bool,
+    /// Russian roulette after this many bounce rays (None: off), render kernel only (the
+    /// renderer sets it from `set_russian_roulette`; `glsl/path.glsl`).
+    pub roulette: Option<u32>,
+    /// Build from the f64-free SPIR-V module (`*_NO_FLOAT64`, build.rs); the renderer sets it
+    /// where the device lacks shaderFloat64 or `force_float64_free` asked for it.
+    pub float64_free: bool,
 }
 
 impl Default for Variant {
     fn default() -> Self {
-        Variant { accel: Accel::Bih, nodes: NodeMemory::Storage, tile: (8, 8), effects: Effects::all(), robustness: Default::default(), assign: Assign::Tiles }
+        Variant { accel: Accel::Bih, nodes: NodeMemory::Storage, tile: (8, 8), effects: Effects::all(), robustness: Default::default(), assign: Assign::Tiles, divergence: false, roulette: None, float64_free: false }
     }
 }
 
 impl Variant {
     /// The variant a render with `settings` uses.
     pub fn of(settings: &RenderSettings) -> Variant {
-        Variant { accel: settings.accel, nodes: settings.nodes, tile: settings.tile, effects: Effects::all(), robustness: Default::default(), assign: Assign::Tiles }
+        Variant { accel: settings.accel, nodes: settings.nodes, tile: settings.tile, effects: Effects::all(), robustness: Default::default(), assign: Assign::Tiles, divergence: false, roulette: None, float64_free: false }
     }
 
     /// `(constant id, value)` pairs for a scene whose BIH has `max_depth`.
@@ -119,6 +142,8 @@ impl Variant {
             (spec::TILE_X, self.tile.0),
             (spec::TILE_Y, self.tile.1),
             (spec::ASSIGN, self.assign.spec_value()),
+            (spec::DIVERGENCE, self.divergence as u32),
+            (spec::RR_START, self.roulette.unwrap_or(limits::NONE)),
         ]
         .into_iter()
         .chain(self.effects.specialization())
@@ -150,7 +175,8 @@ pub struct Renderer<'c> {
     pool: vk::DescriptorPool,
     set: vk::DescriptorSet,
     scene: SceneBuffers,
-    pipelines: HashMap<PipelineKey, vk::Pipeline>,
+    /// By kernel, variant and the required subgroup size it was created with (`None`: none).
+    pipelines: HashMap<(PipelineKey, Option<SubgroupRequest>), vk::Pipeline>,
     timestamps: vk::QueryPool,
     /// What the scene contains (`Effects::of(&data)`), and what render pipelines compile in:
     /// the same unless `set_effect_mode` / `set_effects` asked otherwise.
@@ -169,11 +195,31 @@ pub struct Renderer<'c> {
     sort_scope: SortScope,
     sorter: Option<RadixSort<'c>>,
     sorter_capacity: u32,
+    /// Divergence counters in later render and trace pipelines, and the last trace's counts.
+    divergence: bool,
+    trace_divergence: Option<Divergence>,
+    /// Russian roulette of later renders (`set_russian_roulette`).
+    roulette: Option<u32>,
+    /// Pipelines come from the f64-free modules: the device lacks shaderFloat64, or
+    /// `force_float64_free` asked for them.
+    float64_free: bool,
+    /// The subgroup size later render, trace and sort pipelines require (`set_subgroup_size`,
+    /// checked), `None` where the device has no subgroup size control; and the one the sorter
+    /// was made with.
+    subgroup_size: Option<u32>,
+    sorter_subgroup_size: Option<u32>,
+    /// The execution model of later renders (`set_execution`) and the wavefront's buffers and
+    /// sort timestamps (src/render/wavefront.rs).
+    pub(crate) execution: ExecutionModel,
+    pub(crate) wavefront: WavefrontState,
 }
 
 fn usage_for(b: u32) -> vk::BufferUsageFlags {
     if descriptor_type(b) == vk::DescriptorType::UNIFORM_BUFFER {
         vk::BufferUsageFlags::UNIFORM_BUFFER
+    } else if b == binding::WF_COUNTS {
+        // The wavefront's queue counts also hold its vkCmdDispatchIndirect arguments.
+        vk::BufferUsageFlags::STORAGE_BUFFER | vk::BufferUsageFlags::INDIRECT_BUFFER
     } else {
         vk::BufferUsageFlags::STORAGE_BUFFER
     }
@@ -224,6 +270,19 @@ impl<'c> Renderer<'c> {
             sort_scope: SortScope::Global,
             sorter: None,
             sorter_capacity: 0,
+            divergence: false,
+            trace_divergence: None,
+            roulette: None,
+            float64_free: !ctx.info.shader_float64,
+            // The device's default size, required where the device has subgroup size control
+            // (a default outside the device's own range would be a driver bug: then none).
+            subgroup_size: check_subgroup_size(ctx, None).unwrap_or_else(|e| {
+                log::warn!("{e}; pipelines are created without a required subgroup size");
+                None
+            }),
+            sorter_subgroup_size: None,
+            execution: ExecutionModel::Mega,
+            wavefront: WavefrontState::default(),
         };
         // From here `r`'s Drop cleans up whatever exists if a step fails.
         r.layouts = Some(Layouts::new(ctx)?);
@@ -265,6 +324,22 @@ impl<'c> Renderer<'c> {
             // Bound to the sorter's buffers while a reassigning strategy renders.
             (binding::ASSIGN_KEYS, "assignment keys (unused)", vec![0u8; 16]),
             (binding::ASSIGN_PERMUTATION, "assignment permutation (unused)", vec![0u8; 16]),
+            (binding::DIVERGENCE, "divergence counters", vec![0u8; 4 * crate::layout::divergence::WORDS as usize]),
+            // The embedding API binds its target in set 1; set 0's slot holds a placeholder.
+            (binding::TARGET, "target slot (set 1; unused in set 0)", vec![0u8; 16]),
+            // The wavefront's path state and queues, sized per render (src/render/wavefront.rs).
+            (binding::WF_RAYS, "wavefront rays (unused)", vec![0u8; 16]),
+            (binding::WF_THROUGHPUT, "wavefront throughput (unused)", vec![0u8; 16]),
+            (binding::WF_RADIANCE, "wavefront radiance (unused)", vec![0u8; 16]),
+            (binding::WF_RNG, "wavefront rng state (unused)", vec![0u8; 16]),
+            (binding::WF_DEPTH, "wavefront depth and flags (unused)", vec![0u8; 16]),
+            (binding::WF_MIS_PDF, "wavefront MIS pdf (unused)", vec![0u8; 16]),
+            (binding::WF_HITS, "wavefront hits (unused)", vec![0u8; 20]),
+            (binding::WF_QUEUES, "wavefront ray queues (unused)", vec![0u8; 16]),
+            (binding::WF_SHADOW_RAYS, "wavefront shadow rays (unused)", vec![0u8; 32]),
+            (binding::WF_SHADOW_CONTRIBUTION, "wavefront shadow contributions (unused)", vec![0u8; 16]),
+            (binding::WF_SHADOW_QUEUE, "wavefront shadow queue (unused)", vec![0u8; 16]),
+            (binding::WF_COUNTS, "wavefront queue counts", vec![0u8; 4 * crate::layout::wavefront::WORDS as usize]),
         ];
         for (b, name, bytes) in contents {
             debug_assert_eq!(b as usize, r.scene.buffers.len());
@@ -355,11 +430,44 @@ impl<'c> Renderer<'c> {
         self.pipeline(PipelineKey { kernel: Kernel::Render, variant })
     }
 
-    /// Reorders later renders' invocations by `assign`'s key, sorted globally or only within
-    /// each workgroup-sized block (`scope`). `Assign::Tiles` turns reassignment off.
+    /// Reorders later renders' invocations by `assign`'s key, sorted globally, only within each
+    /// workgroup-sized block, or binned within each block by subgroup ballots (`scope`; see
+    /// [`SortScope`]). `Assign::Tiles` turns reassignment off.
     pub fn set_assignment(&mut self, assign: Assign, scope: SortScope) {
         self.assign = assign;
         self.sort_scope = scope;
+    }
+
+    /// Requires subgroups of `size` invocations (`None`: the device's default size) in later
+    /// render, trace and assignment-sort pipelines, through VK_EXT_subgroup_size_control's
+    /// `requiredSubgroupSize` (core in Vulkan 1.3), with `REQUIRE_FULL_SUBGROUPS` where the
+    /// device has `computeFullSubgroups` and the workgroup's x size is a multiple of `size`.
+    /// Without subgroup size control (a device without the extension, or a host device whose
+    /// [`crate::embed::DeviceFeatures::subgroup_size_control`] is false) only `None` is
+    /// accepted, and the driver picks the size. The sort's block size follows the subgroup size
+    /// (`RadixSort::block_size`), so a change makes a new sorter on the next reassigning render
+    /// or `record`, which (as after `set_assignment`) must then run while nothing recorded by
+    /// `record` is pending.
+    ///
+    /// # Errors
+    /// [`Error::NoDevice`] for a size asked without subgroup size control; [`Error::Invalid`]
+    /// for a size that is not a power of two within the device's [`minSubgroupSize`,
+    /// `maxSubgroupSize`]. The setting is unchanged after an error.
+    pub fn set_subgroup_size(&mut self, size: Option<u32>) -> Result<()> {
+        self.subgroup_size = check_subgroup_size(self.ctx, size)?;
+        Ok(())
+    }
+
+    /// The subgroup size of the renderer's pipelines: the size they require where
+    /// [`Renderer::subgroup_size_required`], else the device's default `subgroupSize` (what a
+    /// driver without subgroup size control uses for compute).
+    pub fn subgroup_size(&self) -> u32 {
+        self.subgroup_size.unwrap_or(self.ctx.info.subgroup_size)
+    }
+
+    /// Whether the renderer's pipelines are created with a required subgroup size.
+    pub fn subgroup_size_required(&self) -> bool {
+        self.subgroup_size.is_some()
     }
 
     /// After a reassigning render: the sorted keys and the permutation (invocation → pixel)
@@ -380,11 +488,44 @@ impl<'c> Renderer<'c> {
 
     /// The robustness knobs in use (after `set_robustness`'s device check).
     pub fn robustness(&self) -> crate::robust::Robustness {
-        self.robustness
+        // The f64-free module has no f64 fallback to switch on.
+        crate::robust::Robustness { f64_fallback: self.robustness.f64_fallback && !self.float64_free, ..self.robustness }
+    }
+
+    /// Builds later pipelines from the f64-free SPIR-V modules even where the device has
+    /// shaderFloat64 (for tests, and to measure what the f64-free module costs); `false` goes back
+    /// to the device's choice. The f64-free module always uses the watertight test's conservative
+    /// f32 fallback (`robustness().f64_fallback` reads false).
+    pub fn force_float64_free(&mut self, on: bool) {
+        self.float64_free = on || !self.ctx.info.shader_float64;
+    }
+
+    /// Whether later pipelines come from the f64-free modules (no `Float64` capability).
+    pub fn float64_free(&self) -> bool {
+        self.float64_free
+    }
+
+    /// Russian roulette in later renders: after `start` bounce rays (None: off, the default) each
+    /// further bounce ray survives with probability q = clamp(max throughput component, 0.05,
+    /// 0.95) and the survivor's throughput is divided by q (unbiased; `glsl/path.glsl`). A
+    /// specialization constant: off, the roulette code is not in the kernel.
+    pub fn set_russian_roulette(&mut self, start: Option<u32>) {
+        self.roulette = start;
+    }
+
+    /// The Russian roulette of later renders (`set_russian_roulette`).
+    pub fn russian_roulette(&self) -> Option<u32> {
+        self.roulette
     }
 
     fn write_descriptors(&self) {
-        let infos: Vec<[vk::DescriptorBufferInfo; 1]> = self.scene.buffers.iter().map(|b| [b.descriptor()]).collect();
+        let mut infos: Vec<[vk::DescriptorBufferInfo; 1]> = self.scene.buffers.iter().map(|b| [b.descriptor()]).collect();
+        // Once a sorter exists its buffers stay bound as the kernel's keys and permutation, so
+        // replacing another buffer (a resize, moved instances) keeps a recorded reassignment going.
+        if let Some(sorter) = &self.sorter {
+            infos[binding::ASSIGN_KEYS as usize] = [sorter.keys().descriptor()];
+            infos[binding::ASSIGN_PERMUTATION as usize] = [sorter.values().descriptor()];
+        }
         let writes: Vec<vk::WriteDescriptorSet> = infos
             .iter()
             .enumerate()
@@ -415,10 +556,26 @@ impl<'c> Renderer<'c> {
     fn pipeline(&mut self, mut key: PipelineKey) -> Result<vk::Pipeline> {
         // Every render pipeline gets the renderer's effect set, whoever asks (render, embedding);
         // the other kernels don't read the effect constants, so one pipeline serves all sets.
-        key.variant.effects = if key.kernel == Kernel::Render { self.effects } else { Effects::all() };
-        key.variant.robustness = self.robustness;
-        key.variant.assign = if key.kernel == Kernel::Render { self.assign } else { Assign::Tiles };
-        if let Some(&p) = self.pipelines.get(&key) {
+        key.variant.effects = if key.kernel.shades() { self.effects } else { Effects::all() };
+        key.variant.robustness = self.robustness();
+        key.variant.roulette = if key.kernel.shades() { self.roulette } else { None };
+        key.variant.float64_free = self.float64_free;
+        key.variant.assign = if key.kernel.shades() { self.assign } else { Assign::Tiles };
+        key.variant.divergence = self.divergence && key.kernel != Kernel::LayoutProbe;
+        // The render and trace kernels run with the renderer's subgroup size (their subgroup
+        // sums, and the divergence counters' ballots, then see the size reported); the layout
+        // probe uses no subgroup operation.
+        let local = match key.kernel {
+            Kernel::Render => Some((key.variant.tile.0, key.variant.tile.1, 1)),
+            Kernel::Trace => Some((limits::GROUP_1D, 1, 1)),
+            Kernel::LayoutProbe => None,
+            Kernel::Wavefront(pass) => Some(pass.local_size(key.variant.tile)),
+        };
+        let subgroup = match local {
+            Some(local) => subgroup_request(self.ctx, self.subgroup_size, local)?,
+            None => None,
+        };
+        if let Some(&p) = self.pipelines.get(&(key, subgroup)) {
             return Ok(p);
         }
         if key.variant.nodes == NodeMemory::Uniform && self.data.nodes.len() > limits::UNIFORM_NODES as usize {
@@ -428,21 +585,29 @@ impl<'c> Renderer<'c> {
             )));
         }
         let (name, code) = match key.kernel {
-            Kernel::Render => ("render", pipeline::spirv::RENDER),
-            Kernel::Trace => ("trace", pipeline::spirv::TRACE),
+            Kernel::Render => ("render", if key.variant.float64_free { pipeline::spirv::RENDER_NO_FLOAT64 } else { pipeline::spirv::RENDER }),
+            Kernel::Trace => ("trace", if key.variant.float64_free { pipeline::spirv::TRACE_NO_FLOAT64 } else { pipeline::spirv::TRACE }),
             Kernel::LayoutProbe => ("layout_probe", pipeline::spirv::LAYOUT_PROBE),
+            Kernel::Wavefront(pass) => (pass.name(), pass.spirv(key.variant.float64_free)),
         };
         let spec = key.variant.specialization(self.data.max_depth);
         let v = &key.variant;
-        let effects = if key.kernel == Kernel::Render { v.effects.names().join(" ") } else { "-".into() };
-        let label = format!("{name} {:?} {:?} tile {:?}, depth {}, effects {effects}", v.accel, v.nodes, v.tile, self.data.max_depth);
+        let effects = if key.kernel.shades() { v.effects.names().join(" ") } else { "-".into() };
+        let label = format!("{name}{} {:?} {:?} tile {:?}, depth {}, effects {effects}{}", if v.float64_free { " (f64-free module)" } else { "" }, v.accel, v.nodes, v.tile, self.data.max_depth,
+            subgroup.map(|r| format!(", subgroup {}{}", r.size, if r.full { " full" } else { "" })).unwrap_or_default());
         let cache = self.cache.as_ref().map_or(vk::PipelineCache::null(), |c| c.handle);
         let start = std::time::Instant::now();
-        let p = compute_pipeline_cached(self.ctx, self.layouts.as_ref().unwrap(), &label, code, &spec, cache)?;
+        let p = compute_pipeline_sized(self.ctx, self.layouts.as_ref().unwrap(), &label, code, &spec, cache, subgroup)?;
+        self.ctx.pipeline_created(&label, code, &spec, self.layouts.as_ref().unwrap().pipeline, subgroup);
         self.pipeline_seconds += start.elapsed().as_secs_f64();
         log::debug!("pipeline {label}: {:.1} ms", start.elapsed().as_secs_f64() * 1e3);
-        self.pipelines.insert(key, p);
+        self.pipelines.insert((key, subgroup), p);
         Ok(p)
+    }
+
+    /// The pipeline of `kernel` for `variant`, with the renderer's settings (src/render/wavefront.rs).
+    pub(crate) fn kernel_pipeline(&mut self, kernel: Kernel, variant: Variant) -> Result<vk::Pipeline> {
+        self.pipeline(PipelineKey { kernel, variant })
     }
 
     pub(crate) fn bind(&self, cmd: vk::CommandBuffer, pipeline: vk::Pipeline) {
@@ -469,6 +634,33 @@ impl<'c> Renderer<'c> {
         }
     }
 
+    /// Compiles the divergence counters (SIMD utilisation, node visits and triangle tests per
+    /// bounce; `glsl/divergence.glsl`) into later render and trace pipelines, or takes them out.
+    /// Off (the default), the counting code is not in the kernel at all. Counting needs subgroup
+    /// ballot and vote operations, which Vulkan 1.1 devices report; without them this fails.
+    pub fn set_divergence_counters(&mut self, on: bool) -> Result<()> {
+        let needed = vk::SubgroupFeatureFlags::BALLOT | vk::SubgroupFeatureFlags::VOTE | vk::SubgroupFeatureFlags::ARITHMETIC;
+        if on && !self.ctx.info.subgroup_operations.contains(needed) {
+            return Err(Error::NoDevice(format!("{} lacks subgroup ballot/vote/arithmetic in compute shaders, which divergence counters need", self.ctx.info.name)));
+        }
+        self.divergence = on;
+        Ok(())
+    }
+
+    /// The divergence counters of the last `trace` (None unless they were compiled in).
+    pub fn last_trace_divergence(&self) -> Option<Divergence> {
+        self.trace_divergence
+    }
+
+    fn reset_divergence(&self, cmd: vk::CommandBuffer) {
+        unsafe { self.ctx.device.cmd_fill_buffer(cmd, self.scene.buffers[binding::DIVERGENCE as usize].raw, 0, vk::WHOLE_SIZE, 0) };
+    }
+
+    fn read_divergence(&self) -> Result<Divergence> {
+        let bytes = self.scene.buffers[binding::DIVERGENCE as usize].download(self.ctx, 4 * crate::layout::divergence::WORDS as u64)?;
+        Ok(Divergence::from_words(bytemuck::cast_slice(&bytes)))
+    }
+
     /// Renders `settings.frames` progressive frames and returns their average.
     /// `progress(frames_done)` is called after every submitted batch of frames.
     pub fn render(&mut self, settings: &RenderSettings, mut progress: impl FnMut(u32)) -> Result<(Image, RenderStats)> {
@@ -480,19 +672,17 @@ impl<'c> Renderer<'c> {
             return Err(Error::TooBig(format!("{}x{} needs an accumulation buffer beyond maxStorageBufferRange", settings.width, settings.height)));
         }
         self.check_loop_limit(settings)?;
-        let pipeline = self.pipeline(PipelineKey { kernel: Kernel::Render, variant: Variant::of(settings) })?;
+        let wavefront = self.execution == ExecutionModel::Wavefront;
+        if wavefront {
+            self.check_wavefront_size(settings)?;
+        }
+        let pipeline = if wavefront { vk::Pipeline::null() } else { self.pipeline(PipelineKey { kernel: Kernel::Render, variant: Variant::of(settings) })? };
         let params = self.data.frame_params(&settings.camera, settings.width, settings.height, settings.bounces, settings.seed);
         self.scene.buffers[binding::PARAMS as usize].upload(self.ctx, bytemuck::bytes_of(&params))?;
         self.replace_buffer(binding::ACCUMULATION, "accumulation", pixels * 16, None)?;
 
         let reassign = self.assign != Assign::Tiles;
-        let groups = if reassign {
-            // One tile's worth of invocations per workgroup, workgroups in a row (see render.comp).
-            ((pixels as u32).div_ceil(settings.tile.0 * settings.tile.1), 1)
-        } else {
-            (settings.width.div_ceil(settings.tile.0), settings.height.div_ceil(settings.tile.1))
-        };
-        if reassign {
+        if reassign && !wavefront {
             self.prepare_assignment(settings)?;
         }
 
@@ -500,6 +690,8 @@ impl<'c> Renderer<'c> {
         let per_frame_rays = pixels * (settings.bounces as u64 + 1);
         // Also bounds each batch's 32-bit ray counters: 2 * 50M < 2^32 even with a shadow ray per bounce.
         let batch = ((50_000_000 / per_frame_rays.max(1)) as u32).clamp(1, MAX_BATCH);
+        // The wavefront reorders between bounces instead (its own sorts; no frame permutation).
+        let wave = if wavefront { Some(self.prepare_wavefront(settings, batch)?) } else { None };
         let start = std::time::Instant::now();
         let mut gpu_seconds = 0.0;
         let (mut render_seconds, mut sort_seconds) = (0.0, 0.0);
@@ -507,6 +699,7 @@ impl<'c> Renderer<'c> {
         let mut frame = 0;
         let mut rays = RayTotals::default();
         let counters = self.scene.buffers[binding::COUNTERS as usize].raw;
+        let mut divergence = self.divergence.then(Divergence::default);
         while frame < settings.frames {
             let count = batch.min(settings.frames - frame);
             let ts = self.timestamps;
@@ -514,6 +707,9 @@ impl<'c> Renderer<'c> {
                 let d = &self.ctx.device;
                 // 32-bit counters are zeroed per batch and summed in 64 bits on the host.
                 d.cmd_fill_buffer(cmd, counters, 0, vk::WHOLE_SIZE, 0);
+                if divergence.is_some() {
+                    self.reset_divergence(cmd);
+                }
                 let barrier = [vk::MemoryBarrier::default()
                     .src_access_mask(vk::AccessFlags::TRANSFER_WRITE)
                     .dst_access_mask(vk::AccessFlags::SHADER_READ | vk::AccessFlags::SHADER_WRITE)];
@@ -524,32 +720,21 @@ impl<'c> Renderer<'c> {
                     d.cmd_write_timestamp(cmd, vk::PipelineStageFlags::TOP_OF_PIPE, ts, 0);
                 }
                 for (k, f) in (frame..frame + count).enumerate() {
-                    self.ctx.begin_label(cmd, &format!("frame {f}: render"));
-                    self.bind(cmd, pipeline);
-                    self.push(cmd, &[f]);
-                    d.cmd_dispatch(cmd, groups.0, groups.1, 1);
-                    self.compute_barrier(cmd);
-                    self.ctx.end_label(cmd);
-                    if ts != vk::QueryPool::null() {
-                        d.cmd_write_timestamp(cmd, vk::PipelineStageFlags::BOTTOM_OF_PIPE, ts, 1 + 2 * k as u32);
-                    }
-                    if let (true, Some(sorter)) = (reassign, &self.sorter) {
-                        self.ctx.begin_label(cmd, &format!("frame {f}: assignment sort ({})", self.assign.name()));
-                        sorter.record(cmd, pixels as u32, self.assign.key_bits(), self.sort_scope);
-                        self.compute_barrier(cmd);
-                        self.ctx.end_label(cmd);
-                    }
-                    if ts != vk::QueryPool::null() {
-                        d.cmd_write_timestamp(cmd, vk::PipelineStageFlags::BOTTOM_OF_PIPE, ts, 2 + 2 * k as u32);
+                    let queries = (ts != vk::QueryPool::null()).then_some((ts, 1 + 2 * k as u32));
+                    match &wave {
+                        Some(w) => self.record_wavefront_frame(cmd, w, f, k as u32, settings, queries),
+                        None => self.record_frame(cmd, pipeline, f, settings.width, settings.height, settings.tile, queries),
                     }
                 }
             })?;
             if have_gpu_time {
                 match self.pass_seconds(count) {
                     Some((total, render, sort)) => {
+                        // The wavefront's sorts run between its bounces, timed on their own.
+                        let between = if wave.is_some() { self.wavefront_sort_seconds(count) } else { 0.0 };
                         gpu_seconds += total;
-                        render_seconds += render;
-                        sort_seconds += sort;
+                        render_seconds += render - between;
+                        sort_seconds += sort + between;
                     }
                     None => have_gpu_time = false,
                 }
@@ -558,6 +743,9 @@ impl<'c> Renderer<'c> {
             rays.camera += c.camera as u64;
             rays.bounce += c.bounce as u64;
             rays.shadow += c.shadow as u64;
+            if let Some(d) = &mut divergence {
+                d.accumulate(&self.read_divergence()?);
+            }
             frame += count;
             progress(frame);
         }
@@ -581,6 +769,7 @@ impl<'c> Renderer<'c> {
             rays,
             render_gpu_seconds: have_gpu_time.then_some(render_seconds),
             sort_gpu_seconds: have_gpu_time.then_some(sort_seconds),
+            divergence,
         }))
     }
 
@@ -593,7 +782,9 @@ impl<'c> Renderer<'c> {
             return Ok(());
         }
         let triangles: u64 = self.data.instances.iter().map(|i| self.data.meshes[i.mesh as usize].triangle_count as u64).sum();
-        let worst = (2 * settings.bounces as u64 + 1) * (triangles + self.data.instances.len() as u64);
+        // A wavefront invocation traces one ray; a megakernel one a whole path's.
+        let rays = if self.execution == ExecutionModel::Wavefront { 1 } else { 2 * settings.bounces as u64 + 1 };
+        let worst = rays * (triangles + self.data.instances.len() as u64);
         if worst > limit {
             return Err(Error::TooBig(format!(
                 "{} ends shader loops after {limit} iterations per invocation; --accel {} over {triangles} triangles with {} bounces may need {worst}, so the image would be wrong: use --accel bih or faces, fewer bounces, or another device",
@@ -606,21 +797,81 @@ impl<'c> Renderer<'c> {
     /// Makes the sorter big enough, binds its buffers as the kernel's key and permutation
     /// buffers, and seeds the permutation with tile order (frame 0 runs as `Tiles` does).
     fn prepare_assignment(&mut self, settings: &RenderSettings) -> Result<()> {
-        let pixels = settings.width * settings.height;
-        if self.sorter.is_none() || self.sorter_capacity < pixels {
-            self.sorter = None;
-            self.sorter = Some(RadixSort::new(self.ctx, pixels)?);
-            self.sorter_capacity = pixels;
-        }
-        let sorter = self.sorter.as_ref().unwrap();
-        sorter.values().upload(self.ctx, bytemuck::cast_slice(&super::assign::tile_order(settings.width, settings.height, settings.tile)))?;
-        let infos = [[sorter.keys().descriptor()], [sorter.values().descriptor()]];
-        let writes = [
-            vk::WriteDescriptorSet::default().dst_set(self.set).dst_binding(binding::ASSIGN_KEYS).descriptor_type(vk::DescriptorType::STORAGE_BUFFER).buffer_info(&infos[0]),
-            vk::WriteDescriptorSet::default().dst_set(self.set).dst_binding(binding::ASSIGN_PERMUTATION).descriptor_type(vk::DescriptorType::STORAGE_BUFFER).buffer_info(&infos[1]),
-        ];
-        unsafe { self.ctx.device.update_descriptor_sets(&writes, &[]) };
+        let ctx = self.ctx;
+        let sorter = self.ensure_sorter(settings.width * settings.height)?;
+        sorter.values().upload(ctx, bytemuck::cast_slice(&super::assign::tile_order(settings.width, settings.height, settings.tile)))?;
         Ok(())
+    }
+
+    /// A sorter for at least `pixels` pairs, bound as the kernel's key and permutation buffers
+    /// (`write_descriptors`). Creating one replaces buffers and rewrites the descriptor set, so
+    /// it must happen while no submitted work uses them; a big enough sorter of the renderer's
+    /// subgroup size (`set_subgroup_size`) is kept as it is.
+    pub(crate) fn ensure_sorter(&mut self, pixels: u32) -> Result<&RadixSort<'c>> {
+        if self.sorter.is_none() || self.sorter_capacity < pixels || self.sorter_subgroup_size != self.subgroup_size {
+            self.sorter = None;
+            self.sorter_capacity = 0;
+            let made = RadixSort::with_subgroup_size(self.ctx, pixels, self.subgroup_size).map(|sorter| {
+                self.sorter = Some(sorter);
+                self.sorter_capacity = pixels;
+                self.sorter_subgroup_size = self.subgroup_size;
+            });
+            // Rebinds the keys and permutation, to the new sorter or (failed) the unused buffers.
+            self.write_descriptors();
+            made?;
+        }
+        Ok(self.sorter.as_ref().expect("made above"))
+    }
+
+    /// The sorter of reassigning renders, once one has been made.
+    pub(crate) fn sorter(&self) -> Option<&RadixSort<'c>> {
+        self.sorter.as_ref()
+    }
+
+    /// The sort scope later renders use (`set_assignment`).
+    pub fn sort_scope(&self) -> SortScope {
+        self.sort_scope
+    }
+
+    /// Records frame `frame` of a progressive `width` × `height` render with `pipeline` (a
+    /// render pipeline of the current assignment) into `cmd`: the render dispatch and, for a
+    /// reassigning strategy, the sort of the keys it wrote into the next frame's permutation
+    /// (the sorter must exist: `ensure_sorter`). Each is followed by a compute → compute barrier
+    /// (`SHADER_WRITE` → `SHADER_READ | SHADER_WRITE`), so the next frame sees both. With
+    /// `timestamps` = (pool, q) it writes timestamp q after the render and q + 1 after the sort.
+    /// `render` and the embedding API's `record` both record their frames with it.
+    pub(crate) fn record_frame(&self, cmd: vk::CommandBuffer, pipeline: vk::Pipeline, frame: u32, width: u32, height: u32, tile: (u32, u32), timestamps: Option<(vk::QueryPool, u32)>) {
+        let d = &self.ctx.device;
+        let reassign = self.assign != Assign::Tiles;
+        let groups = if reassign {
+            // One tile's worth of invocations per workgroup, workgroups in a row (see render.comp).
+            ((width * height).div_ceil(tile.0 * tile.1), 1)
+        } else {
+            (width.div_ceil(tile.0), height.div_ceil(tile.1))
+        };
+        // A `frame N` scope around the frame's passes (strahl profile folds frames by it); it
+        // closes before timestamp q + 1, so the frame scope lies within the frame's timestamps.
+        self.ctx.begin_label(cmd, &format!("frame {frame}"));
+        self.ctx.begin_label(cmd, "render");
+        // Bound every frame: the sort binds its own pipelines and descriptor set.
+        self.bind(cmd, pipeline);
+        self.push(cmd, &[frame]);
+        unsafe { d.cmd_dispatch(cmd, groups.0, groups.1, 1) };
+        self.compute_barrier(cmd);
+        self.ctx.end_label(cmd);
+        if let Some((pool, q)) = timestamps {
+            unsafe { d.cmd_write_timestamp(cmd, vk::PipelineStageFlags::BOTTOM_OF_PIPE, pool, q) };
+        }
+        if let (true, Some(sorter)) = (reassign, &self.sorter) {
+            self.ctx.begin_label(cmd, &format!("assignment sort ({})", self.assign.name()));
+            sorter.record(cmd, width * height, self.assign.key_bits(), self.sort_scope);
+            self.compute_barrier(cmd);
+            self.ctx.end_label(cmd);
+        }
+        self.ctx.end_label(cmd);
+        if let Some((pool, q)) = timestamps {
+            unsafe { d.cmd_write_timestamp(cmd, vk::PipelineStageFlags::BOTTOM_OF_PIPE, pool, q + 1) };
+        }
     }
 
     /// (total, render, sort) GPU seconds of the last batch of `frames` frames.
@@ -675,12 +926,22 @@ impl<'c> Renderer<'c> {
         let hit_bytes = (rays.len() * std::mem::size_of::<GpuHit>()) as u64;
         self.replace_buffer(binding::HITS, "hits", hit_bytes, None)?;
         let groups = (rays.len() as u32).div_ceil(limits::GROUP_1D);
+        let counting = self.divergence;
         self.ctx.submit_and_wait("trace rays", |cmd| unsafe {
+            if counting {
+                self.reset_divergence(cmd);
+                let barrier = [vk::MemoryBarrier::default()
+                    .src_access_mask(vk::AccessFlags::TRANSFER_WRITE)
+                    .dst_access_mask(vk::AccessFlags::SHADER_READ | vk::AccessFlags::SHADER_WRITE)];
+                self.ctx.device.cmd_pipeline_barrier(cmd, vk::PipelineStageFlags::TRANSFER, vk::PipelineStageFlags::COMPUTE_SHADER,
+                    vk::DependencyFlags::empty(), &barrier, &[], &[]);
+            }
             self.bind(cmd, pipeline);
             self.push(cmd, &[rays.len() as u32, any_hit as u32]);
             self.ctx.device.cmd_dispatch(cmd, groups, 1, 1);
         })?;
         let bytes = self.scene.buffers[binding::HITS as usize].download(self.ctx, hit_bytes)?;
+        self.trace_divergence = if counting { Some(self.read_divergence()?) } else { None };
         Ok(bytemuck::cast_slice(&bytes).to_vec())
     }
 
@@ -740,6 +1001,7 @@ impl Drop for Renderer<'_> {
             }
             cache.destroy(ctx);
         }
+        std::mem::take(&mut self.wavefront).destroy(ctx);
         unsafe {
             if self.timestamps != vk::QueryPool::null() {
                 ctx.device.destroy_query_pool(self.timestamps, None);

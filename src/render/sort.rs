@@ -23,16 +23,30 @@
 //! passes in one dispatch in shared memory (the "local sort" of Harada & Howes), for callers that
 //! only need coherence within a block and to measure what the global sort costs on top of it.
 //!
-//! The workgroup size is chosen from the device's subgroup size ([`crate::gpu::DeviceInfo`]):
-//! `min(256, 16 × subgroup size)`, so a workgroup has at most 16 subgroups and the per-subgroup
-//! digit counters (16 × 256 words) fit shared memory. Blocks are 8 keys per invocation: 2048 keys
-//! on a 32-wide NVIDIA GPU, 1024 on lavapipe (8-wide).
+//! [`SortScope::Ballot`] is no sort at all: one dispatch regroups each block into
+//! [`BALLOT_BINS`] bins, stably, with subgroup ballots (glsl/sort_ballot.comp). A key's bin is
+//! the [`BALLOT_BIN_BITS`] bits of `key & (2^key_bits - 1)` that end at the highest bit where
+//! the block's keys differ: with `x` the OR over the block of `key ^ first key` (both masked),
+//! `shift = max(msb(x) + 1 - BALLOT_BIN_BITS, 0)` (0 when `x` is 0) and
+//! `bin = (key >> shift) & (BALLOT_BINS - 1)`. Within a block the bin is monotone in the key,
+//! so the result is the block sorted by its keys' top varying 4 bits, equal bins in their
+//! original order: coarser than [`SortScope::Local`], at the cost of one ranking pass.
+//!
+//! The workgroup size is chosen from the subgroup size — the device's default, or one asked
+//! of [`RadixSort::with_subgroup_size`]: `min(256, 16 × subgroup size)`, so a workgroup has at
+//! most 16 subgroups and the per-subgroup digit counters (16 × 256 words) fit shared memory.
+//! Blocks are 8 keys per invocation: 2048 keys on a 32-wide NVIDIA GPU, 1024 on lavapipe
+//! (8-wide). The kernels' in-block layout (each subgroup owns `subgroup size × 8` consecutive
+//! keys) assumes full subgroups of that size, so where the device has subgroup size control
+//! (VK_EXT_subgroup_size_control) every sort pipeline requires that size and full subgroups
+//! (`crate::gpu::pipeline::subgroup_request`); elsewhere it relies on the driver using its
+//! default size, which is what drivers without the extension do.
 
 use ash::vk;
 use gpu_allocator::MemoryLocation;
 
 use crate::error::{Error, Result, VkContext};
-use crate::gpu::pipeline::{compute_pipeline, spirv, Layouts};
+use crate::gpu::pipeline::{check_subgroup_size, compute_pipeline_sized, spirv, subgroup_request, Layouts};
 use crate::gpu::{Buffer, Context};
 
 /// What a sort orders.
@@ -43,7 +57,30 @@ pub enum SortScope {
     /// Each block of [`RadixSort::block_size`] consecutive pairs on its own (the last block may
     /// be shorter); pairs never leave their block.
     Local,
+    /// No sort: each block of [`RadixSort::block_size`] pairs regrouped, stably, into
+    /// [`BALLOT_BINS`] bins of its keys' top varying bits by subgroup ballots (one dispatch; see
+    /// the module documentation for the bin). Pairs never leave their block.
+    Ballot,
 }
+
+impl SortScope {
+    pub const ALL: [SortScope; 3] = [SortScope::Global, SortScope::Local, SortScope::Ballot];
+
+    /// The name `--sort-scope` takes.
+    pub fn name(self) -> &'static str {
+        match self {
+            SortScope::Global => "global",
+            SortScope::Local => "local",
+            SortScope::Ballot => "ballot",
+        }
+    }
+}
+
+/// Key bits that pick a [`SortScope::Ballot`] bin (mirrors `BALLOT_BIN_BITS` in
+/// glsl/sort_ballot.comp).
+pub const BALLOT_BIN_BITS: u32 = 4;
+/// Bins of [`SortScope::Ballot`].
+pub const BALLOT_BINS: u32 = 1 << BALLOT_BIN_BITS;
 
 /// Digit width of one pass (mirrors `SORT_DIGIT_BITS` in glsl/sort_common.glsl).
 const DIGIT_BITS: u32 = 8;
@@ -82,6 +119,9 @@ pub struct RadixSort<'c> {
     ctx: &'c Context,
     capacity: u32,
     workgroup: u32,
+    /// The subgroup size the workgroup was chosen for, and whether the pipelines require it.
+    subgroup: u32,
+    subgroup_required: bool,
     set_layout: vk::DescriptorSetLayout,
     pipeline_layout: vk::PipelineLayout,
     pool: vk::DescriptorPool,
@@ -91,6 +131,7 @@ pub struct RadixSort<'c> {
     scan: vk::Pipeline,
     scatter: vk::Pipeline,
     local: vk::Pipeline,
+    ballot: vk::Pipeline,
     copy: vk::Pipeline,
     timestamps: vk::QueryPool,
     /// keys, values, keys (ping-pong), values (ping-pong), histogram, digit totals (fewer only
@@ -107,8 +148,21 @@ impl<'c> RadixSort<'c> {
     /// [`Error::Invalid`] when `capacity` needs more than 65535 blocks; Vulkan and allocation
     /// errors.
     pub fn new(ctx: &'c Context, capacity: u32) -> Result<RadixSort<'c>> {
+        Self::with_subgroup_size(ctx, capacity, None)
+    }
+
+    /// [`RadixSort::new`] for subgroups of `subgroup_size` (`None`: the device's default size):
+    /// the workgroup and block sizes follow from it, and where the device has subgroup size
+    /// control every pipeline requires it (and full subgroups).
+    ///
+    /// # Errors
+    /// As [`RadixSort::new`]; also [`Error::NoDevice`] for a size asked of a device without
+    /// subgroup size control and [`Error::Invalid`] for one outside the device's range
+    /// ([`crate::gpu::pipeline::check_subgroup_size`]).
+    pub fn with_subgroup_size(ctx: &'c Context, capacity: u32, subgroup_size: Option<u32>) -> Result<RadixSort<'c>> {
         let info = &ctx.info;
-        let subgroup = info.subgroup_size;
+        let required = check_subgroup_size(ctx, subgroup_size)?;
+        let subgroup = required.unwrap_or(info.subgroup_size);
         if !subgroup.is_power_of_two() || subgroup > MAX_WORKGROUP {
             return Err(Error::NoDevice(format!("{}: subgroup size {subgroup} is not a power of two up to {MAX_WORKGROUP}", info.name)));
         }
@@ -132,6 +186,7 @@ impl<'c> RadixSort<'c> {
         if info.max_shared_memory < SHARED_BYTES {
             return Err(Error::NoDevice(format!("{}: the radix sort needs {SHARED_BYTES} bytes of shared memory, the device has {}", info.name, info.max_shared_memory)));
         }
+        let request = subgroup_request(ctx, required, (workgroup, 1, 1))?;
         let block = workgroup * ITEMS;
         let max_blocks = capacity.div_ceil(block);
         if max_blocks > MAX_GROUPS {
@@ -144,6 +199,8 @@ impl<'c> RadixSort<'c> {
             ctx,
             capacity,
             workgroup,
+            subgroup,
+            subgroup_required: request.is_some(),
             set_layout: vk::DescriptorSetLayout::null(),
             pipeline_layout: vk::PipelineLayout::null(),
             pool: vk::DescriptorPool::null(),
@@ -152,6 +209,7 @@ impl<'c> RadixSort<'c> {
             scan: vk::Pipeline::null(),
             scatter: vk::Pipeline::null(),
             local: vk::Pipeline::null(),
+            ballot: vk::Pipeline::null(),
             copy: vk::Pipeline::null(),
             timestamps: vk::QueryPool::null(),
             buffers: Vec::new(),
@@ -182,11 +240,18 @@ impl<'c> RadixSort<'c> {
         // (destroyed by the sort, not through `Layouts::destroy`).
         let layouts = Layouts { set: sort.set_layout, pipeline: sort.pipeline_layout };
         let spec = [(0, workgroup)];
-        sort.hist = compute_pipeline(ctx, &layouts, "radix sort histogram", spirv::SORT_HIST, &spec)?;
-        sort.scan = compute_pipeline(ctx, &layouts, "radix sort scan", spirv::SORT_SCAN, &spec)?;
-        sort.scatter = compute_pipeline(ctx, &layouts, "radix sort scatter", spirv::SORT_SCATTER, &spec)?;
-        sort.local = compute_pipeline(ctx, &layouts, "radix sort local", spirv::SORT_LOCAL, &spec)?;
-        sort.copy = compute_pipeline(ctx, &layouts, "radix sort copy", spirv::SORT_COPY, &spec)?;
+        // Each pipeline is also reported to an attached profiler (its shader statistics).
+        let make = |name: &str, code: &[u8]| -> Result<vk::Pipeline> {
+            let p = compute_pipeline_sized(ctx, &layouts, name, code, &spec, vk::PipelineCache::null(), request)?;
+            ctx.pipeline_created(name, code, &spec, layouts.pipeline, request);
+            Ok(p)
+        };
+        sort.hist = make("radix sort histogram", spirv::SORT_HIST)?;
+        sort.scan = make("radix sort scan", spirv::SORT_SCAN)?;
+        sort.scatter = make("radix sort scatter", spirv::SORT_SCATTER)?;
+        sort.local = make("radix sort local", spirv::SORT_LOCAL)?;
+        sort.ballot = make("ballot binning", spirv::SORT_BALLOT)?;
+        sort.copy = make("radix sort copy", spirv::SORT_COPY)?;
 
         let usage = vk::BufferUsageFlags::STORAGE_BUFFER | vk::BufferUsageFlags::TRANSFER_SRC | vk::BufferUsageFlags::TRANSFER_DST;
         let pairs = 4 * capacity as u64;
@@ -233,7 +298,11 @@ impl<'c> RadixSort<'c> {
             sort.timestamps = unsafe { d.create_query_pool(&query, None) }.vk("vkCreateQueryPool")?;
             ctx.name(sort.timestamps, "radix sort timestamps");
         }
-        log::debug!("radix sort: capacity {capacity}, workgroup {workgroup} (subgroup {subgroup}), block {block}");
+        log::debug!("radix sort: capacity {capacity}, workgroup {workgroup} (subgroup {subgroup}{}), block {block}",
+            match request {
+                Some(r) => format!(", required{}", if r.full { ", full subgroups" } else { "" }),
+                None => ", the driver's choice".into(),
+            });
         Ok(sort)
     }
 
@@ -252,7 +321,20 @@ impl<'c> RadixSort<'c> {
         self.capacity
     }
 
-    /// Pairs per block: what [`SortScope::Local`] sorts together (workgroup size × 8).
+    /// The subgroup size the sort's workgroups are laid out for: the size its pipelines
+    /// require where [`RadixSort::subgroup_size_required`], else the device's default.
+    pub fn subgroup_size(&self) -> u32 {
+        self.subgroup
+    }
+
+    /// Whether the sort's pipelines were created with a required subgroup size (and full
+    /// subgroups): the device has subgroup size control.
+    pub fn subgroup_size_required(&self) -> bool {
+        self.subgroup_required
+    }
+
+    /// Pairs per block: what [`SortScope::Local`] sorts and [`SortScope::Ballot`] bins together
+    /// (workgroup size × 8).
     pub fn block_size(&self) -> u32 {
         self.workgroup * ITEMS
     }
@@ -304,6 +386,12 @@ impl<'c> RadixSort<'c> {
                 dispatch(self.local, self.sets[0], Push { count, shift: 0, bits: key_bits, blocks }, blocks);
                 ctx.end_label(cmd);
             }
+            SortScope::Ballot => {
+                // In place on the caller's buffers, one workgroup per block (sort_ballot.comp).
+                ctx.begin_label(cmd, "ballot binning");
+                dispatch(self.ballot, self.sets[0], Push { count, shift: 0, bits: key_bits, blocks }, blocks);
+                ctx.end_label(cmd);
+            }
             SortScope::Global => {
                 ctx.begin_label(cmd, "radix sort");
                 let passes = Self::passes(key_bits);
@@ -315,15 +403,26 @@ impl<'c> RadixSort<'c> {
                     if pass > 0 {
                         barrier(); // the previous scatter's output is this pass's input
                     }
-                    dispatch(self.hist, set, push, blocks);
+                    // One label per digit pass and per kernel: each is a pass scope of its own
+                    // (RenderDoc, Nsight, `strahl profile`).
+                    ctx.begin_label(cmd, &format!("digit pass {pass} (bits {shift}-{})", shift + bits - 1));
+                    let labelled = |name: &str, pipeline: vk::Pipeline, groups: u32| {
+                        ctx.begin_label(cmd, name);
+                        dispatch(pipeline, set, push, groups);
+                        ctx.end_label(cmd);
+                    };
+                    labelled("histogram", self.hist, blocks);
                     barrier();
-                    dispatch(self.scan, set, push, 1 << bits);
+                    labelled("scan", self.scan, 1 << bits);
                     barrier();
-                    dispatch(self.scatter, set, push, blocks);
+                    labelled("scatter", self.scatter, blocks);
+                    ctx.end_label(cmd);
                 }
                 if passes % 2 == 1 {
                     barrier();
+                    ctx.begin_label(cmd, "copy back");
                     dispatch(self.copy, self.sets[1], Push { count, shift: 0, bits: 0, blocks }, blocks);
+                    ctx.end_label(cmd);
                 }
                 ctx.end_label(cmd);
             }
@@ -478,7 +577,7 @@ impl Drop for RadixSort<'_> {
             buffer.destroy(ctx);
         }
         unsafe {
-            for pipeline in [self.copy, self.local, self.scatter, self.scan, self.hist] {
+            for pipeline in [self.copy, self.ballot, self.local, self.scatter, self.scan, self.hist] {
                 if pipeline != vk::Pipeline::null() {
                     d.destroy_pipeline(pipeline, None);
                 }

@@ -208,3 +208,39 @@ pub fn torus_knot(k: &TorusKnot, material: u32) -> Mesh {
     }
     finish("torus_knot", positions, normals, uvs, triangles, material)
 }
+
+/// `count` small triangles at random in the box `[-0.5, 0.5]³`, for scene-size sweeps
+/// (`strahl bench --sweep size`): exactly `count` triangles, three vertices of their own each
+/// (`3 * count` positions), flat, one material, the same mesh for the same `seed`.
+///
+/// Each triangle's corners are its centre plus independent offsets in a cube of side `edge`, so
+/// its size does not depend on the others. With `edge` ∝ 1/√count the triangles' total area stays
+/// the same at every count: a ray crosses about as many triangles whatever `count` is, so the
+/// traversal cost measures the hierarchy, not a denser or emptier scene. Centres keep every corner
+/// inside the box. A corner set that is (nearly) collinear gives a sliver, which is harmless: it
+/// is still a valid triangle for the BIH and the intersection test.
+pub fn random_triangles(count: u32, edge: f32, seed: u64, material: u32) -> Mesh {
+    // SplitMix64 (Steele, Lea & Flood 2014): one 64-bit state, good enough statistics for
+    // placing geometry, and the same sequence on every platform.
+    let mut state = seed ^ 0x9e37_79b9_7f4a_7c15;
+    let mut next = move || {
+        state = state.wrapping_add(0x9e37_79b9_7f4a_7c15);
+        let mut z = state;
+        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+        z ^= z >> 31;
+        // 24 random bits give a float in [0, 1) without rounding up to 1.
+        (z >> 40) as f32 / 16_777_216.0
+    };
+    let edge = edge.clamp(0.0, 1.0);
+    let spread = 1.0 - edge;
+    let mut positions = Vec::with_capacity(3 * count as usize);
+    for _ in 0..count {
+        let centre = Vec3::new(next() - 0.5, next() - 0.5, next() - 0.5) * spread;
+        for _ in 0..3 {
+            positions.push(centre + Vec3::new(next() - 0.5, next() - 0.5, next() - 0.5) * edge);
+        }
+    }
+    let triangles = (0..count).map(|i| [3 * i, 3 * i + 1, 3 * i + 2]).collect();
+    finish("random_triangles", positions, Vec::new(), Vec::new(), triangles, material)
+}

@@ -4,7 +4,17 @@
 //! swapchain extensions, records strahl's pass with [`Renderer::record`] into an 8-bit storage
 //! image of its own every frame, blits that into the swapchain image and presents it. Camera
 //! motion changes the request's camera, which restarts the accumulation; keys switch the
-//! acceleration structure, node memory, bounces, effects and exposure live.
+//! acceleration structure, node memory, ray assignment and sort scope, bounces, effects and
+//! exposure live.
+//!
+//! Mouse: left drag orbits, right drag or the wheel dollies, middle or shift+left drag pans.
+//! Keys: W/A/S/D/Q/E or the arrows fly; 1–4 switch the acceleration structure (bih, faces,
+//! objects, linear); N toggles node memory (storage, uniform); O cycles the ray assignment
+//! (tiles, bounce, bitpath, morton, terminate, material, compact: `--assign` of `strahl
+//! render`); L cycles its sort scope (global, local, ballot); `[` and `]` change bounces; F toggles
+//! effects (auto, all); `-` and `=` change exposure (without restarting); R restarts; C resets
+//! the camera; Esc quits. The title bar shows the scene, accel, node memory, assignment,
+//! bounces, effects, samples per pixel, ms/frame and Mrays/s.
 //!
 //! One frame is in flight at a time, so scene updates, resizes and the ray-counter readback for
 //! the title bar happen while strahl is idle, as the embedding contract requires.
@@ -25,7 +35,8 @@ use winit::window::{Window, WindowId};
 use crate::embed::FrameRequest;
 use crate::error::{Error, Result, VkContext};
 use crate::gpu::{Context, ContextExtensions, ContextOptions};
-use crate::render::{Accel, NodeMemory, Renderer, SceneData, Variant};
+use crate::render::sort::SortScope;
+use crate::render::{Accel, Assign, NodeMemory, Renderer, SceneData, Variant};
 use crate::scene::effects::EffectMode;
 use crate::scene::Camera;
 
@@ -60,7 +71,9 @@ pub struct ViewOptions {
     /// Stop accumulating after this many samples per pixel (None: never).
     pub frames: Option<u32>,
     /// Once `frames` are accumulated, write what the window shows (the presented swapchain
-    /// image, read back) to this PNG and exit (after `hold`).
+    /// image, read back) to this PNG and exit (after `hold`). A change during the hold restarts
+    /// the accumulation; the screenshot is then written again once it has converged, and the
+    /// hold starts over.
     pub screenshot: Option<PathBuf>,
     /// With `screenshot`: keep showing the finished image this long before exiting.
     pub hold: Duration,
@@ -118,6 +131,9 @@ struct Viewer<'c> {
     camera: OrbitCamera,
     accel: Accel,
     nodes: NodeMemory,
+    /// Ray assignment and sort scope (keys O and L), set on the renderer as they change.
+    assign: Assign,
+    scope: SortScope,
     bounces: u32,
     effects: EffectMode,
     exposure: f32,
@@ -139,6 +155,8 @@ impl<'c> Viewer<'c> {
             camera,
             accel: options.accel,
             nodes: options.nodes,
+            assign: renderer.assignment(),
+            scope: renderer.sort_scope(),
             bounces: options.bounces,
             effects: options.effects,
             exposure: options.exposure,
@@ -211,6 +229,36 @@ impl<'c> Viewer<'c> {
                     self.bounces = (self.bounces + 1).min(64);
                     self.changed(format!("bounces {}", self.bounces));
                 }
+                // The renderer takes the new assignment at the next `record`, which runs after
+                // the frame in flight has finished (`draw` waits for it), as `record` requires
+                // of the first reassigning call.
+                "o" => {
+                    let next = (Assign::ALL.iter().position(|&a| a == self.assign).unwrap_or(0) + 1) % Assign::ALL.len();
+                    // A reassigning dispatch runs its workgroups in a row (render.comp): refuse,
+                    // and stay, where the window has more tiles than one dispatch row may hold.
+                    let tile = self.request().variant.tile;
+                    if let (Some(p), true) = (&self.presenter, Assign::ALL[next] != Assign::Tiles) {
+                        let e = p.extent();
+                        let groups = (e.width * e.height).div_ceil(tile.0 * tile.1);
+                        // SAFETY: a property query on the context's own physical device.
+                        let limit = unsafe { self.ctx.instance.get_physical_device_properties(self.ctx.physical_device) }.limits.max_compute_work_group_count[0];
+                        if groups > limit {
+                            println!("strahl view: assignment stays tiles: {}x{} needs {groups} workgroups in one row, the device takes {limit}", e.width, e.height);
+                            return;
+                        }
+                    }
+                    self.assign = Assign::ALL[next];
+                    self.renderer.set_assignment(self.assign, self.scope);
+                    self.renderer.restart();
+                    self.changed(format!("assign {}", self.assignment_name()));
+                }
+                "l" => {
+                    let next = (SortScope::ALL.iter().position(|&s| s == self.scope).unwrap_or(0) + 1) % SortScope::ALL.len();
+                    self.scope = SortScope::ALL[next];
+                    self.renderer.set_assignment(self.assign, self.scope);
+                    self.renderer.restart();
+                    self.changed(format!("assign {}", self.assignment_name()));
+                }
                 "f" => {
                     self.effects = if self.effects == EffectMode::Auto { EffectMode::All } else { EffectMode::Auto };
                     self.renderer.set_effect_mode(self.effects);
@@ -248,6 +296,14 @@ impl<'c> Viewer<'c> {
         }
     }
 
+    /// The strategy, with its sort scope where it sorts: "tiles", "morton global", ...
+    fn assignment_name(&self) -> String {
+        match self.assign {
+            Assign::Tiles => "tiles".into(),
+            a => format!("{} {}", a.name(), self.scope.name()),
+        }
+    }
+
     fn fly(&mut self, local: glam::Vec3) {
         self.camera.fly(local);
         self.changed("camera moved".into());
@@ -267,9 +323,9 @@ impl<'c> Viewer<'c> {
         };
         let ms = if self.stats.frames > 0 { elapsed * 1e3 / self.stats.frames as f64 } else { 0.0 };
         let title = format!(
-            "strahl view: {} | {} {} | {} bounces | effects {} | {} spp | {:.1} ms/frame | {:.2} Mrays/s",
-            self.options.title, self.accel.name(), format!("{:?}", self.nodes).to_lowercase(), self.bounces, self.effects.name(),
-            self.frames, ms, rays as f64 / elapsed / 1e6
+            "strahl view: {} | {} {} | assign {} | {} bounces | effects {} | {} spp | {:.1} ms/frame | {:.2} Mrays/s",
+            self.options.title, self.accel.name(), format!("{:?}", self.nodes).to_lowercase(), self.assignment_name(), self.bounces,
+            self.effects.name(), self.frames, ms, rays as f64 / elapsed / 1e6
         );
         if let Some(w) = &self.window {
             w.set_title(&title);
@@ -294,9 +350,10 @@ impl<'c> Viewer<'c> {
         }
         self.update_title();
         let request = self.request();
+        // Whenever the accumulation reaches `frames` from below: the first time, and again after
+        // a change (a key, the mouse, a resize) restarted it during the hold.
         let screenshot = self.options.screenshot.is_some()
-            && self.screenshot_done.is_none()
-            && self.options.frames.is_some_and(|n| self.frames + request.samples >= n);
+            && self.options.frames.is_some_and(|n| self.frames < n && self.frames + request.samples >= n);
         let presenter = self.presenter.as_mut().expect("checked above");
         let frames = presenter.frame(self.ctx, &mut self.renderer, &request, screenshot)?;
         if let Some(f) = frames {
@@ -310,7 +367,8 @@ impl<'c> Viewer<'c> {
             self.screenshot_done = Some(Instant::now());
         }
         if let Some(t) = self.screenshot_done {
-            if t.elapsed() >= self.options.hold {
+            // Not while a restarted accumulation is still on its way to the next screenshot.
+            if t.elapsed() >= self.options.hold && self.converged() {
                 event_loop.exit();
             }
         }

@@ -6,9 +6,56 @@ use glam::{Mat4, Vec3};
 use strahl::gpu::{Context, ContextOptions};
 use strahl::scene::{Camera, Instance, Material, MaterialKind, Mesh, Scene};
 
-/// A context with the validation layer on when it is installed.
-pub fn context() -> Context {
-    Context::new(&ContextOptions { device_index: None, validation: true }).expect("a Vulkan device (lavapipe: apt-get install mesa-vulkan-drivers)")
+/// A context with the validation layer on when it is installed, held by one test at a time.
+///
+/// Why one at a time: on CI (lavapipe from Mesa 22.3 with the Khronos validation layer, two
+/// cores) a test binary whose tests each drove their own device from parallel test threads once
+/// died of glibc heap corruption (`malloc_consolidate(): unaligned fastbin chunk detected`)
+/// that twenty runs here (fresh caches, MALLOC_CHECK_=3, GPU-assisted validation) and a
+/// valgrind memcheck run of its GPU tests (no invalid write) did not reproduce. The CLI drives one device from one thread; the tests now do the same. CPU-only tests still
+/// run in parallel, and lavapipe spreads each dispatch over both cores anyway.
+pub fn context() -> GpuTest {
+    let guard = gpu_lock();
+    let ctx = Context::new(&ContextOptions { device_index: None, validation: true }).expect("a Vulkan device (lavapipe: apt-get install mesa-vulkan-drivers)");
+    GpuTest { ctx, _guard: guard }
+}
+
+/// A [`Context`] plus this test's turn on the device; derefs to the context.
+pub struct GpuTest {
+    // Declared first, so it is torn down while the lock is still held.
+    ctx: Context,
+    _guard: GpuGuard,
+}
+
+impl std::ops::Deref for GpuTest {
+    type Target = Context;
+    fn deref(&self) -> &Context {
+        &self.ctx
+    }
+}
+
+static GPU: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+thread_local! {
+    /// How many `GpuGuard`s this thread holds: a test that makes a second context (or a host
+    /// device of its own) under `gpu_lock` must not wait for itself.
+    static HELD: std::cell::Cell<u32> = const { std::cell::Cell::new(0) };
+}
+
+/// This thread's turn on the GPU, for tests that create Vulkan devices without `context()`.
+pub struct GpuGuard(Option<std::sync::MutexGuard<'static, ()>>);
+
+pub fn gpu_lock() -> GpuGuard {
+    let guard = (HELD.get() == 0).then(|| GPU.lock().unwrap_or_else(|poisoned| poisoned.into_inner()));
+    HELD.set(HELD.get() + 1);
+    GpuGuard(guard)
+}
+
+impl Drop for GpuGuard {
+    fn drop(&mut self) {
+        HELD.set(HELD.get() - 1);
+        drop(self.0.take());
+    }
 }
 
 /// Asserts the validation layer reported no error (when it is enabled).

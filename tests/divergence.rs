@@ -1,0 +1,129 @@
+//! Divergence counters (issue 3): they count what the kernel does, exactly, and cost nothing
+//! when compiled out (the image does not change).
+
+mod common;
+
+use glam::Vec3;
+use strahl::bih::BihParams;
+use strahl::layout::GpuRay;
+use strahl::render::{Accel, Divergence, NodeMemory, RenderSettings, Renderer, SceneData};
+use strahl::scene::Scene;
+
+fn seed_data(name: &str) -> (Scene, SceneData) {
+    let scene = Scene::load(&std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes").join(format!("{name}.toml"))).unwrap();
+    let data = SceneData::build(&scene, &BihParams::default()).unwrap();
+    (scene, data)
+}
+
+/// xorshift32 rays from random points in the scene's box towards random directions.
+fn incoherent_rays(data: &SceneData, n: usize) -> Vec<GpuRay> {
+    let mut s = 0x9e37_79b9u32;
+    let mut next = || {
+        s ^= s << 13;
+        s ^= s >> 17;
+        s ^= s << 5;
+        (s >> 8) as f32 / 16_777_216.0
+    };
+    let (lo, hi) = (data.bounds.min, data.bounds.max);
+    (0..n)
+        .map(|_| {
+            let o = lo + (hi - lo) * Vec3::new(next(), next(), next());
+            let d = (Vec3::new(next(), next(), next()) * 2.0 - 1.0).normalize_or(Vec3::Y);
+            GpuRay { origin: o.into(), tmin: 0.0, direction: d.into(), tmax: f32::INFINITY }
+        })
+        .collect()
+}
+
+#[test]
+fn trace_counters_account_for_every_ray_node_and_triangle() {
+    let ctx = common::context();
+    let (_, data) = seed_data("spheres2");
+    let triangles: u64 = data.instances.iter().map(|i| data.meshes[i.mesh as usize].triangle_count as u64).sum();
+    let mut r = Renderer::new(&ctx, data).unwrap();
+    let rays = incoherent_rays(r.data(), 1000);
+
+    // Off by default: nothing is counted.
+    r.trace(&rays, Accel::Bih, NodeMemory::Storage, false).unwrap();
+    assert!(r.last_trace_divergence().is_none());
+
+    r.set_divergence_counters(true).unwrap();
+    for any in [false, true] {
+        let hits = r.trace(&rays, Accel::Bih, NodeMemory::Storage, any).unwrap();
+        let d = r.last_trace_divergence().unwrap();
+        let slot = if any { Divergence::SHADOW } else { 0 };
+        let c = d.slots[slot];
+        // Every other slot is empty: a trace batch is one query per ray.
+        assert_eq!(d.total(), c, "any-hit {any}");
+        assert_eq!(c.rays, rays.len() as u64);
+        // The kernel's own per-ray work (nodes + triangles) is the same count, ray by ray.
+        let work: u64 = hits.iter().map(|h| h.work as u64).sum();
+        assert_eq!(c.nodes + c.triangles, work, "any-hit {any}");
+        assert!(c.nodes > 0 && c.triangles > 0);
+        assert_eq!(d.subgroup_size, ctx.info.subgroup_size);
+        let u = d.simd_utilisation(&c).unwrap();
+        assert!(u > 0.0 && u < 1.0, "incoherent rays leave lanes idle: utilisation {u}");
+        eprintln!("any-hit {any}: {d}");
+    }
+
+    // A linear scan tests every triangle once per ray and enters no node: exact counts.
+    let hits = r.trace(&rays, Accel::Linear, NodeMemory::Storage, false).unwrap();
+    let c = r.last_trace_divergence().unwrap().slots[0];
+    assert_eq!((c.rays, c.nodes, c.triangles), (1000, 0, 1000 * triangles));
+    assert_eq!(hits.iter().map(|h| h.work as u64).sum::<u64>(), 1000 * triangles);
+    drop(r);
+    common::assert_validation_clean(&ctx);
+}
+
+#[test]
+fn identical_rays_keep_every_lane_busy() {
+    let ctx = common::context();
+    let (_, data) = seed_data("spheres1");
+    let mut r = Renderer::new(&ctx, data).unwrap();
+    r.set_divergence_counters(true).unwrap();
+    // 256 copies of one ray: every lane takes the same path, so utilisation is exactly 1
+    // (256 is a whole number of workgroups, so no lane idles at the end of the dispatch).
+    let ray = incoherent_rays(r.data(), 1)[0];
+    let rays = vec![ray; 256];
+    let hits = r.trace(&rays, Accel::Bih, NodeMemory::Storage, false).unwrap();
+    let d = r.last_trace_divergence().unwrap();
+    let c = d.slots[0];
+    assert!(c.nodes > 0);
+    assert_eq!(c.nodes + c.triangles, 256 * hits[0].work as u64);
+    assert_eq!(c.iterations * d.subgroup_size as u64, c.active_lanes);
+    assert_eq!(d.simd_utilisation(&c), Some(1.0));
+    assert_eq!(c.iterations, c.nodes / d.subgroup_size as u64, "one iteration per node per subgroup");
+    drop(r);
+    common::assert_validation_clean(&ctx);
+}
+
+#[test]
+fn render_counters_match_the_ray_counts_and_leave_the_image_alone() {
+    let ctx = common::context();
+    let (scene, data) = seed_data("spheres5");
+    let camera = scene.camera(None).unwrap();
+    let mut r = Renderer::new(&ctx, data).unwrap();
+    let bounces = 5;
+    let settings = RenderSettings { width: 24, height: 16, frames: 3, bounces, seed: 11, accel: Accel::Bih, nodes: NodeMemory::Storage, camera, tile: (8, 8) };
+    let (plain, stats) = r.render(&settings, |_| {}).unwrap();
+    assert!(stats.divergence.is_none());
+    r.set_divergence_counters(true).unwrap();
+    let (counted, cstats) = r.render(&settings, |_| {}).unwrap();
+    // Counting changes no arithmetic of the path, so the image is bit-identical.
+    assert_eq!(plain.pixels, counted.pixels);
+    assert_eq!(stats.rays, cstats.rays);
+    let d = cstats.divergence.unwrap();
+    eprintln!("{d}");
+    let rays = cstats.rays;
+    assert_eq!(d.slots[0].rays, rays.camera, "camera rays are the bounce-0 queries");
+    assert_eq!(d.slots[1..Divergence::SHADOW].iter().map(|s| s.rays).sum::<u64>(), rays.bounce);
+    assert_eq!(d.slots[Divergence::SHADOW].rays, rays.shadow);
+    // A path of B bounces casts at most B + 1 closest-hit queries.
+    assert!(d.slots[bounces as usize + 1..Divergence::SHADOW].iter().all(|s| s.rays == 0));
+    assert!(d.slots[1].rays > 0 && d.slots[1].rays <= d.slots[0].rays);
+    for s in d.slots.iter().filter(|s| s.rays > 0) {
+        let u = d.simd_utilisation(s).unwrap();
+        assert!(u > 0.0 && u <= 1.0, "utilisation {u}");
+    }
+    drop(r);
+    common::assert_validation_clean(&ctx);
+}

@@ -1,0 +1,238 @@
+//! `strahl bench --sweep`: the generated scenes, the report's files and values, and the size
+//! sweep's two claims — BIH and linear scan find the same hits, and the linear scan's cost grows
+//! faster with the triangle count than the BIH's. Small sizes, seconds on lavapipe.
+
+mod common;
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use serde_json::Value;
+use strahl::bench::sweep::{self, SweepKind, SweepOptions};
+use strahl::bih::BihParams;
+use strahl::geometry::Ray;
+use strahl::layout::limits;
+use strahl::reference::trace_scene;
+use strahl::render::{Accel, NodeMemory, Renderer, SceneData};
+
+fn scene(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes").join(format!("{name}.toml"))
+}
+
+fn temp_dir(tag: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("strahl-sweep-{tag}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    dir
+}
+
+fn positive_finite(v: &Value) -> bool {
+    v.as_f64().is_some_and(|x| x.is_finite() && x > 0.0)
+}
+
+#[test]
+fn generated_scenes_have_exactly_the_requested_triangles_deterministically() {
+    for n in [1u32, 7, 1000, 65_536] {
+        let s = sweep::size_scene(n, 7);
+        let stats = s.stats();
+        assert_eq!(stats.triangles, n as u64, "{n} triangles requested");
+        assert_eq!(stats.vertices, 3 * n as u64);
+        s.validate().unwrap();
+        let b = s.world_bounds();
+        assert!(b.min.cmpge(glam::Vec3::splat(-0.5)).all() && b.max.cmple(glam::Vec3::splat(0.5)).all(), "{n}: corners leave the unit box: {b:?}");
+        // The same seed gives the same triangles; another seed other triangles.
+        assert_eq!(s.meshes[0].positions, sweep::size_scene(n, 7).meshes[0].positions);
+        assert_ne!(s.meshes[0].positions, sweep::size_scene(n, 8).meshes[0].positions);
+        let data = SceneData::build(&s, &BihParams::default()).unwrap();
+        assert_eq!(data.triangles.len(), n as usize);
+    }
+}
+
+#[test]
+fn bih_and_linear_trace_the_same_triangles_in_a_generated_scene() {
+    let ctx = common::context();
+    let s = sweep::size_scene(3000, 11);
+    let camera = s.camera(None).unwrap();
+    let data = SceneData::build(&s, &BihParams::default()).unwrap();
+    let rays = strahl::bench::trace::camera_rays(&data, &camera, 24, 24);
+    let mut renderer = Renderer::new(&ctx, data).unwrap();
+    let bih = renderer.trace(&rays, Accel::Bih, NodeMemory::Storage, false).unwrap();
+    let linear = renderer.trace(&rays, Accel::Linear, NodeMemory::Storage, false).unwrap();
+    let hits = bih.iter().filter(|h| h.instance != limits::NONE).count();
+    assert!(hits > rays.len() / 4 && hits < rays.len(), "{hits} of {} camera rays hit: the scene should be neither empty nor opaque", rays.len());
+    assert_eq!(sweep::hit_mismatches(&bih, &linear), 0);
+    // And against the CPU's linear scan, independently of the GPU's: same triangle, same t.
+    let data = renderer.data();
+    for ((r, b), l) in rays.iter().zip(&bih).zip(&linear) {
+        let ray = Ray { origin: r.origin.into(), direction: r.direction.into(), tmin: r.tmin, tmax: r.tmax };
+        let (cpu, work) = trace_scene(data, &ray, Accel::Linear, false);
+        assert_eq!(work, 3000, "a linear scan tests every triangle");
+        assert_eq!(l.work, 3000, "the GPU's linear scan counts every triangle");
+        match cpu {
+            None => assert_eq!(b.instance, limits::NONE, "BIH hit where the CPU scan missed: {ray:?}"),
+            Some(c) => {
+                assert_eq!(b.triangle, c.triangle, "BIH and CPU linear scan hit different triangles: {ray:?}");
+                assert!((b.t - c.t).abs() <= 1e-4 * c.t, "t {} (BIH) vs {} (CPU)", b.t, c.t);
+            }
+        }
+    }
+    let mean_work = bih.iter().map(|h| h.work as f64).sum::<f64>() / bih.len() as f64;
+    assert!(mean_work < 300.0, "BIH work per ray {mean_work} is no better than a tenth of the scan's 3000");
+    common::assert_validation_clean(&ctx);
+}
+
+#[test]
+fn sweep_report_has_one_row_per_point_with_the_expected_values() {
+    let ctx = common::context();
+    let dir = temp_dir("all");
+    let (depths, leaves, sizes) = (vec![1u32, 2, 3, 4], vec![1u32, 4, 16], vec![16u32, 256, 16_384]);
+    let options = SweepOptions {
+        kind: SweepKind::All,
+        width: 16,
+        height: 16,
+        frames: 1,
+        bounces: 2,
+        repeats: 2,
+        warmup_frames: 1,
+        scenes: vec![scene("cube"), scene("monkey")],
+        depths: depths.clone(),
+        leaf_sizes: leaves.clone(),
+        sizes: sizes.clone(),
+        size_rays: 256,
+        linear_cap_ms: 1e9,
+        ..SweepOptions::quick(Path::new("scenes"), SweepKind::All)
+    };
+    let mut calls = 0;
+    let report = sweep::run(&ctx, &options, "test", |done, total, _| {
+        assert!(done <= total);
+        calls += 1;
+    })
+    .unwrap();
+    assert_eq!(calls, 2 * depths.len() + 2 * leaves.len() + sizes.len() + 1, "one progress call per point, and one at the end");
+    let written = report.write(&dir).unwrap();
+    for name in ["sweep.json", "sweep.md", "sweep-depth.csv", "sweep-leaf.csv", "sweep-size.csv"] {
+        assert!(written.contains(&dir.join(name)), "{name} not written");
+    }
+
+    let json: Value = serde_json::from_str(&std::fs::read_to_string(dir.join("sweep.json")).unwrap()).unwrap();
+    assert_eq!(json["device"].as_str().unwrap(), ctx.info.name);
+    assert!(!json["git_revision"].as_str().unwrap().is_empty());
+    assert_eq!(json["options"]["depths"].as_array().unwrap().len(), depths.len());
+
+    // Depth and leaf sweeps: exactly one row per (scene, parameter), times positive and finite.
+    for (key, params, field) in [("depth", &depths, "max_depth"), ("leaf", &leaves, "leaf_size")] {
+        let rows = json[key].as_array().unwrap();
+        assert_eq!(rows.len(), 2 * params.len(), "{key} rows");
+        for sc in ["cube", "monkey"] {
+            for p in params.iter() {
+                let matching: Vec<&Value> = rows.iter().filter(|r| r["scene"] == sc && r[field].as_u64() == Some(*p as u64)).collect();
+                assert_eq!(matching.len(), 1, "{key} sweep: one row for ({sc}, {p})");
+                let r = matching[0];
+                assert!(positive_finite(&r["ms_per_frame"]), "{key} ({sc}, {p}): ms/frame {}", r["ms_per_frame"]);
+                assert!(r["repeat_ms_per_frame"].as_array().unwrap().iter().all(positive_finite));
+                assert!(positive_finite(&r["mean_work"]) && positive_finite(&r["rays_per_second"]));
+                assert!(r["tree_depth"].as_u64().unwrap() <= r["max_depth"].as_u64().unwrap(), "the tree respects its max depth");
+            }
+        }
+        // The CSV holds the same rows: a header, then one parsable line per point.
+        let csv = std::fs::read_to_string(dir.join(format!("sweep-{key}.csv"))).unwrap();
+        let lines: Vec<&str> = csv.lines().collect();
+        assert_eq!(lines.len(), 1 + rows.len(), "{key} CSV lines");
+        let header: Vec<&str> = lines[0].split(',').collect();
+        let col = |name: &str| header.iter().position(|h| *h == name).unwrap();
+        for line in &lines[1..] {
+            let cells: Vec<&str> = line.split(',').collect();
+            let ms: f64 = cells[col("ms_per_frame")].parse().unwrap();
+            assert!(ms.is_finite() && ms > 0.0, "CSV ms/frame {ms}");
+            let p: u32 = cells[col(field)].parse().unwrap();
+            assert!(params.contains(&p));
+        }
+    }
+    // A deeper tree never does more work per ray than depth 1 on monkey's 1000-triangle knot, and
+    // depth 4 does much less: the work column measures the hierarchy.
+    let work = |d: u64| report.depth.iter().find(|r| r.scene == "monkey" && r.max_depth as u64 == d).unwrap().mean_work;
+    assert!(work(4) < 0.5 * work(1), "monkey: work per ray {} at depth 4 vs {} at depth 1", work(4), work(1));
+    assert_eq!(report.best_depth.len(), 2);
+    for b in &report.best_depth {
+        assert!(depths.contains(&b.best) && depths.contains(&b.within_5_percent) && b.within_5_percent <= b.best);
+    }
+    // The exact work says the bigger scene wants the deeper tree: monkey's 1100 triangles still
+    // gain at depth 4, cube's 98 (mostly one box per object) gain nothing past depth 1.
+    let knee = |sc: &str| report.best_depth.iter().find(|b| b.scene == sc).unwrap().work_within_5_percent;
+    assert_eq!((knee("cube"), knee("monkey")), (1, 4));
+    assert!(report.depth_fit_work.as_ref().unwrap().slope > 0.0);
+    let fit = report.depth_fit.as_ref().expect("a fit over two scenes");
+    assert_eq!(fit.points, 2);
+    assert!(fit.slope.is_finite());
+    assert!(std::fs::read_to_string(dir.join("sweep.md")).unwrap().contains("Fit of the best depth against log2(triangles)"));
+
+    // Size sweep: one BIH and one linear row per size, all measured here (no cap, small sizes).
+    let size = json["size"].as_array().unwrap();
+    assert_eq!(size.len(), 2 * sizes.len());
+    let row = |n: u32, accel: &str| size.iter().find(|r| r["triangles"].as_u64() == Some(n as u64) && r["accel"] == accel).unwrap_or_else(|| panic!("no {accel} row for {n}"));
+    for &n in &sizes {
+        let (b, l) = (row(n, "bih"), row(n, "linear"));
+        for r in [b, l] {
+            assert_eq!(r["status"], "measured", "{n} {}", r["accel"]);
+            assert!(positive_finite(&r["ns_per_ray"]) && positive_finite(&r["median_ms"]));
+        }
+        assert_eq!(b["rays"], l["rays"], "both accels trace the same rays");
+        assert_eq!(b["hits"], l["hits"], "{n}: BIH and linear hit counts");
+        assert_eq!(l["hit_mismatches"].as_u64(), Some(0), "{n}: rays hit differently");
+        assert!(b["hits"].as_u64().unwrap() > 0);
+        // The linear scan tests every triangle of every ray.
+        assert_eq!(l["mean_work"].as_f64(), Some(n as f64));
+    }
+    let ns = |n: u32, accel: &str| row(n, accel)["ns_per_ray"].as_f64().unwrap();
+    // Times at 16 triangles are mostly fixed per-ray costs and the machine may be busy, so the
+    // time claim keeps a margin of 2; the exact work makes the same claim without noise.
+    let (linear_growth, bih_growth) = (ns(16_384, "linear") / ns(16, "linear"), ns(16_384, "bih") / ns(16, "bih"));
+    eprintln!("16 → 16384 triangles: time per ray linear ×{linear_growth:.1}, BIH ×{bih_growth:.1}");
+    assert!(linear_growth > 2.0 * bih_growth, "16 → 16384 triangles: linear time per ray ×{linear_growth:.2}, BIH ×{bih_growth:.2}");
+    let work_at = |n: u32, accel: &str| row(n, accel)["mean_work"].as_f64().unwrap();
+    let (linear_work_growth, bih_work_growth) = (work_at(16_384, "linear") / work_at(16, "linear"), work_at(16_384, "bih") / work_at(16, "bih"));
+    assert_eq!(linear_work_growth, 1024.0);
+    assert!(bih_work_growth < 30.0, "BIH work per ray grew ×{bih_work_growth:.1} for 1024× the triangles");
+    assert!(work_at(16_384, "bih") < 0.02 * work_at(16_384, "linear"), "BIH work at 16384 triangles: {}", work_at(16_384, "bih"));
+    let csv = std::fs::read_to_string(dir.join("sweep-size.csv")).unwrap();
+    assert_eq!(csv.lines().count(), 1 + size.len());
+
+    // Plots, when a font is installed (plot.rs refuses without one, and the report goes on).
+    for png in ["sweep-depth.png", "sweep-depth-work.png", "sweep-leaf.png", "sweep-size.png", "sweep-size-work.png"] {
+        if written.contains(&dir.join(png)) {
+            let img = image::open(dir.join(png)).unwrap();
+            assert_eq!((img.width(), img.height()), (1280, 720), "{png}");
+        }
+    }
+    common::assert_validation_clean(&ctx);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn the_command_line_sweep_caps_the_linear_series_and_records_refusals() {
+    let dir = temp_dir("cli");
+    // A cap of 0 ms stops the linear series after its first point; a linear scan of 70000
+    // triangles is beyond lavapipe's loop limit, so there it is refused rather than capped.
+    let out = Command::new(env!("CARGO_BIN_EXE_strahl"))
+        .args(["bench", "--sweep", "size", "--sizes", "64,512,70000", "--rays", "64", "--repeats", "1", "--linear-cap-ms", "0", "--out"])
+        .arg(&dir)
+        .env("STRAHL_CACHE_DIR", "")
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "strahl bench --sweep size failed: {}", String::from_utf8_lossy(&out.stderr));
+    let json: Value = serde_json::from_str(&std::fs::read_to_string(dir.join("sweep.json")).unwrap()).unwrap();
+    assert_eq!(json["depth"].as_array().unwrap().len(), 0, "--sweep size runs only the size sweep");
+    let size = json["size"].as_array().unwrap();
+    let status = |n: u64, accel: &str| size.iter().find(|r| r["triangles"].as_u64() == Some(n) && r["accel"] == accel).unwrap()["status"].as_str().unwrap().to_string();
+    for n in [64, 512, 70_000] {
+        assert_eq!(status(n, "bih"), "measured", "BIH at {n}");
+    }
+    assert_eq!(status(64, "linear"), "measured");
+    assert_eq!(status(512, "linear"), "capped");
+    let lavapipe = json["loop_iteration_limit"].as_u64().is_some_and(|l| l < 70_001);
+    assert_eq!(status(70_000, "linear"), if lavapipe { "refused" } else { "capped" });
+    let notes: Vec<&str> = json["notes"].as_array().unwrap().iter().map(|n| n.as_str().unwrap()).collect();
+    assert!(notes.iter().any(|n| n.contains("linear series stopped after 64 triangles")), "{notes:?}");
+    let md = std::fs::read_to_string(dir.join("sweep.md")).unwrap();
+    assert!(md.contains("capped") && md.contains("linear series stopped"));
+    let _ = std::fs::remove_dir_all(&dir);
+}
