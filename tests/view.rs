@@ -211,6 +211,14 @@ fn viewer_responds_to_keys_resizes_and_exits() {
     viewer.expect("camera moved", Duration::from_secs(10));
     xdotool(&["windowsize", &id, "80", "60"]);
     viewer.expect("resized to 80x60", Duration::from_secs(20));
+    // Minimised (on X11: unmapped, as a window manager iconifies) and restored, the viewer
+    // keeps going: it still takes keys and renders (the title readout below comes after this).
+    xdotool(&["windowunmap", "--sync", &id]);
+    std::thread::sleep(Duration::from_millis(500));
+    xdotool(&["windowmap", "--sync", &id]);
+    xdotool(&["windowfocus", "--sync", &id]);
+    xdotool(&["key", "bracketright"]);
+    viewer.expect("bounces 3", Duration::from_secs(10));
     // The title bar carries the live readout.
     std::thread::sleep(Duration::from_millis(1500));
     let title = Command::new("xdotool").args(["getwindowname", &id]).output().unwrap();
