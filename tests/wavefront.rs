@@ -195,3 +195,30 @@ fn divergence_counters_count_the_same_traversal_work_in_both_kernels() {
     drop(r);
     common::assert_validation_clean(&ctx);
 }
+
+#[test]
+fn the_command_line_renders_with_either_kernel() {
+    // `strahl render --kernel`: both kernels write the same image (the same paths; compared to
+    // the tolerance above through the EXR's linear floats, bit-identical on lavapipe), and
+    // `strahl bench --kernel` without --strategies is refused by the argument parser.
+    let _gpu = common::gpu_lock();
+    let dir = std::env::temp_dir().join(format!("strahl-wavefront-cli-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let scene = format!("{}/scenes/spheres1.toml", env!("CARGO_MANIFEST_DIR"));
+    let mut images = Vec::new();
+    for kernel in ["mega", "wavefront"] {
+        let out = dir.join(format!("{kernel}.exr"));
+        let run = std::process::Command::new(env!("CARGO_BIN_EXE_strahl"))
+            .args(["render", &scene, "-o", out.to_str().unwrap(), "--width", "20", "--height", "15", "--frames", "2", "--kernel", kernel])
+            .env("STRAHL_CACHE_DIR", "")
+            .output()
+            .expect("run strahl");
+        assert!(run.status.success(), "--kernel {kernel}: {}", String::from_utf8_lossy(&run.stderr));
+        images.push(image::open(&out).unwrap().into_rgb32f());
+    }
+    let worst = images[0].pixels().zip(images[1].pixels()).flat_map(|(a, b)| (0..3).map(move |c| (a[c] - b[c]).abs() / a[c].abs().max(1.0))).fold(0.0f32, f32::max);
+    assert!(worst <= 1e-5, "the kernels' images differ by {worst} relative");
+    let refused = std::process::Command::new(env!("CARGO_BIN_EXE_strahl")).args(["bench", "--kernel", "wavefront"]).output().expect("run strahl");
+    assert!(!refused.status.success(), "--kernel needs --strategies");
+    std::fs::remove_dir_all(&dir).unwrap();
+}

@@ -56,8 +56,8 @@ pub struct RenderStats {
     pub non_finite_samples: u64,
     /// Every ray the render cast, by kind.
     pub rays: RayTotals,
-    /// GPU seconds per pass, summed over frames: the render kernel, and the assignment sort
-    /// (zero for `Assign::Tiles`). None without timestamps.
+    /// GPU seconds per pass, summed over frames: the render kernel (in the wavefront, all its
+    /// passes), and the assignment sort (zero for `Assign::Tiles`). None without timestamps.
     pub render_gpu_seconds: Option<f64>,
     pub sort_gpu_seconds: Option<f64>,
     /// SIMD utilisation, node visits and triangle tests per bounce; only when

@@ -208,8 +208,8 @@ impl<'c> Renderer<'c> {
             let bytes = per_path * paths;
             if bytes > limit {
                 return Err(Error::TooBig(format!(
-                    "the wavefront's {name} for {}x{} need {} MiB, the device's maxStorageBufferRange is {} MiB; use --kernel mega or a smaller image",
-                    settings.width, settings.height, bytes >> 20, limit >> 20
+                    "the wavefront's {} for {}x{} need {} MiB, the device's maxStorageBufferRange is {} MiB; use --kernel mega or a smaller image",
+                    name.trim_start_matches("wavefront "), settings.width, settings.height, bytes >> 20, limit >> 20
                 )));
             }
             total += bytes;
