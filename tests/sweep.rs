@@ -236,3 +236,25 @@ fn the_command_line_sweep_caps_the_linear_series_and_records_refusals() {
     assert!(md.contains("capped") && md.contains("linear series stopped"));
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn the_generated_room_holds_the_cloud_it_asks_for() {
+    use strahl::bench::generated::room_with_cloud;
+    use strahl::scene::effects::Effects;
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes");
+    let base = strahl::scene::Scene::load(&dir.join("base.toml")).unwrap();
+    let room = room_with_cloud(&dir, 3000, 1).unwrap();
+    assert_eq!(room.stats().triangles, base.stats().triangles + 3000);
+    // The cloud sits inside the room, so the room's bounds don't grow.
+    let (a, b) = (base.world_bounds(), room.world_bounds());
+    assert!(b.min.cmpge(a.min).all() && b.max.cmple(a.max).all(), "{b:?} inside {a:?}");
+    // A third glass, a sixth mirror, the rest diffuse: the effect set says so.
+    let data = strahl::render::SceneData::build(&room, &strahl::bih::BihParams::default()).unwrap();
+    let e = Effects::of(&data);
+    assert!(e.diffuse && e.mirror && e.dielectric && e.area_lights, "{e:?}");
+    let cloud = room.meshes.last().unwrap();
+    let glass = cloud.triangle_materials.iter().filter(|&&m| room.materials[m as usize].kind == strahl::scene::MaterialKind::Dielectric).count();
+    assert_eq!(glass, 1000);
+    // Deterministic for its seed.
+    assert_eq!(room_with_cloud(&dir, 3000, 1).unwrap().meshes.last().unwrap().positions, cloud.positions);
+}

@@ -7,6 +7,7 @@
 //! revision), CSV, a Markdown table and PNG charts.
 
 pub mod effects;
+pub mod generated;
 pub mod sweep;
 pub mod trace;
 
@@ -101,6 +102,10 @@ pub struct BenchOptions {
     /// counters compiled in (untimed: counting perturbs the time it measures) for SIMD
     /// utilisation and node visits per ray. On for `--strategies`, `--divergence` elsewhere.
     pub divergence: bool,
+    /// After the files: `generated::room_with_cloud` scenes of these many extra triangles (the
+    /// seed's `base` room from `scene_dir` with a cloud of random triangles; issue 3's ≥ 1M scene).
+    pub generated: Vec<u32>,
+    pub scene_dir: PathBuf,
 }
 
 #[derive(Clone, Copy, Debug, Serialize)]
@@ -125,6 +130,8 @@ impl BenchOptions {
             slow_frames: 20,
             scenes: SEED_SCENES.iter().map(|s| scene_dir.join(format!("{s}.toml"))).collect(),
             divergence: false,
+            generated: Vec::new(),
+            scene_dir: scene_dir.to_path_buf(),
         }
     }
 
@@ -221,13 +228,21 @@ pub fn run(ctx: &Context, options: &BenchOptions, setups: &[Setup], mut progress
     if options.frames == 0 || options.repeats == 0 {
         return Err(Error::Invalid("frames and repeats must be at least 1".into()));
     }
-    let total = options.scenes.len() * setups.len();
+    let sources: Vec<(String, Option<&PathBuf>, u32)> = options
+        .scenes
+        .iter()
+        .map(|p| (p.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default(), Some(p), 0))
+        .chain(options.generated.iter().map(|&n| (format!("room+{n}"), None, n)))
+        .collect();
+    let total = sources.len() * setups.len();
     let mut rows = Vec::new();
     let mut skipped = Vec::new();
     let params = BihParams { max_depth: options.bih.max_depth, leaf_size: options.bih.leaf_size };
-    for (si, path) in options.scenes.iter().enumerate() {
-        let scene = Scene::load(path)?;
-        let name = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+    for (si, (name, path, generated)) in sources.into_iter().enumerate() {
+        let scene = match path {
+            Some(path) => Scene::load(path)?,
+            None => generated::room_with_cloud(&options.scene_dir, generated, 1)?,
+        };
         let stats = scene.stats();
         let camera = scene.camera(None)?;
         let data = SceneData::build(&scene, &params)?;

@@ -37,6 +37,10 @@ pub struct BenchArgs {
     /// Where the seed scenes are.
     #[arg(long, default_value = "scenes")]
     scene_dir: PathBuf,
+    /// Also bench generated scenes: the `base` room with a cloud of N random triangles (a third
+    /// glass, a sixth mirror), for each N given (e.g. 1000000).
+    #[arg(long, value_delimiter = ',')]
+    generated: Vec<u32>,
     /// Skip linear-scan setups above this many triangles (0: never).
     #[arg(long)]
     linear_limit: Option<u64>,
@@ -111,6 +115,7 @@ pub fn run(a: BenchArgs) -> Result<(), strahl::Error> {
     o.linear_triangle_limit = a.linear_limit.unwrap_or(o.linear_triangle_limit);
     o.slow_frames = a.slow_frames.unwrap_or(o.slow_frames);
     o.divergence = a.divergence || a.strategies;
+    o.generated = a.generated.clone();
     if !a.scenes.is_empty() {
         o.scenes = a.scenes.clone();
     }
