@@ -4,6 +4,7 @@
 
 mod bench;
 mod info;
+mod options;
 mod profile;
 mod render;
 mod selftest;

@@ -6,12 +6,10 @@ use std::path::PathBuf;
 
 use strahl::gpu::{Context, ContextOptions};
 use strahl::profile::Profiler;
-use strahl::render::sort::SortScope;
-use strahl::render::{Accel, NodeMemory, RenderSettings, Renderer, SceneData};
-use strahl::scene::effects::EffectMode;
+use strahl::render::{Renderer, SceneData};
 use strahl::scene::Scene;
 
-use super::BihArgs;
+use super::options::RenderOptions;
 
 #[derive(clap::Args)]
 pub struct ProfileArgs {
@@ -19,83 +17,21 @@ pub struct ProfileArgs {
     /// Folder for trace.json (chrome://tracing, ui.perfetto.dev) and profile.md.
     #[arg(long, default_value = "profile")]
     out: PathBuf,
-    #[arg(long)]
-    width: Option<u32>,
-    #[arg(long)]
-    height: Option<u32>,
-    /// Progressive frames, one sample per pixel each.
-    #[arg(long)]
-    frames: Option<u32>,
-    /// Reflections per path, counted as Mitsuba does (max_depth = bounces + 1).
-    #[arg(long)]
-    bounces: Option<u32>,
-    #[arg(long, value_enum, default_value_t = Accel::Bih)]
-    accel: Accel,
-    /// Where BIH nodes live on the GPU.
-    #[arg(long, value_enum, default_value_t = NodeMemory::Storage)]
-    nodes: NodeMemory,
     #[command(flatten)]
-    bih: BihArgs,
-    /// Ray assignment: which invocation traces which pixel (see README).
-    #[arg(long, value_enum, default_value_t = strahl::render::Assign::Tiles)]
-    assign: strahl::render::Assign,
-    /// Sort the assignment keys over the whole image, or only within each workgroup's block, or
-    /// bin them within each block by subgroup ballots (no sort).
-    #[arg(long, value_enum, default_value_t = Scope::Global)]
-    sort_scope: Scope,
-    /// Subgroup size the kernels require (VK_EXT_subgroup_size_control; default: the device's
-    /// default size; see `strahl info` for the range).
-    #[arg(long, value_name = "N")]
-    subgroup_size: Option<u32>,
-    #[arg(long)]
-    seed: Option<u32>,
-    /// Vulkan device index (see `strahl info`); default: the first discrete GPU.
-    #[arg(long)]
-    device: Option<usize>,
-    /// Scene camera index (default: the first, or one framing the scene).
-    #[arg(long)]
-    camera: Option<usize>,
-    /// Effects compiled into the render kernel: `auto` only the scene's, `all` the über-kernel.
-    #[arg(long, value_enum, default_value_t = EffectMode::Auto)]
-    effects: EffectMode,
-}
-
-#[derive(Clone, Copy, Debug, clap::ValueEnum)]
-enum Scope {
-    Global,
-    Local,
-    Ballot,
+    render: RenderOptions,
 }
 
 pub fn run(a: ProfileArgs) -> Result<(), strahl::Error> {
     let command = format!("strahl {}", std::env::args().skip(1).collect::<Vec<_>>().join(" "));
     let scene = Scene::load(&a.scene)?;
-    let s = &scene.settings;
-    let settings = RenderSettings {
-        width: a.width.or(s.width).unwrap_or(640),
-        height: a.height.or(s.height).unwrap_or(480),
-        frames: a.frames.or(s.frames).unwrap_or(16),
-        bounces: a.bounces.or(s.bounces).unwrap_or(5),
-        seed: a.seed.or(s.seed).unwrap_or(0),
-        accel: a.accel,
-        nodes: a.nodes,
-        camera: scene.camera(a.camera)?,
-        tile: (8, 8),
-    };
-    let data = SceneData::build(&scene, &a.bih.params())?;
+    let settings = a.render.settings(&scene)?;
+    let data = SceneData::build(&scene, &a.render.bih.params())?;
     std::fs::create_dir_all(&a.out).map_err(|source| strahl::Error::Io { path: a.out.clone(), source })?;
-    let ctx = Context::new(&ContextOptions { device_index: a.device, validation: false })?;
+    let ctx = Context::new(&ContextOptions { device_index: a.render.device, validation: false })?;
     // No disk pipeline cache: the profiled render compiles its pipelines, as a first run does,
     // so every pipeline is reported to the profiler (and its shader statistics captured).
     let mut renderer = Renderer::new(&ctx, data)?;
-    renderer.set_effect_mode(a.effects);
-    let scope = match a.sort_scope {
-        Scope::Global => SortScope::Global,
-        Scope::Local => SortScope::Local,
-        Scope::Ballot => SortScope::Ballot,
-    };
-    renderer.set_assignment(a.assign, scope);
-    renderer.set_subgroup_size(a.subgroup_size)?;
+    a.render.configure(&mut renderer)?;
 
     let profiler = Profiler::attach(&ctx)?;
     let begin = profiler.now_us();
@@ -142,8 +78,8 @@ pub fn run(a: ProfileArgs) -> Result<(), strahl::Error> {
         h = settings.height,
         frames = settings.frames,
         bounces = settings.bounces,
-        accel = a.accel.name(),
-        assign = a.assign.name(),
+        accel = a.render.accel.name(),
+        assign = a.render.assign.name(),
         period = ctx.info.timestamp_period_ns,
         bits = ctx.info.timestamp_valid_bits,
         subs = profile.submissions,
@@ -163,7 +99,7 @@ pub fn run(a: ProfileArgs) -> Result<(), strahl::Error> {
     let mut other = serde_json::json!({
         "device": ctx.info.name, "driver": ctx.info.driver, "command": command, "date_utc": strahl::bench::utc_now(),
         "git_revision": strahl::bench::GIT_REVISION, "width": settings.width, "height": settings.height, "frames": settings.frames,
-        "bounces": settings.bounces, "tile": [settings.tile.0, settings.tile.1], "accel": a.accel.name(), "assign": a.assign.name(),
+        "bounces": settings.bounces, "tile": [settings.tile.0, settings.tile.1], "accel": a.render.accel.name(), "assign": a.render.assign.name(),
         "timestamp_period_ns": ctx.info.timestamp_period_ns, "timestamp_valid_bits": ctx.info.timestamp_valid_bits,
         "pipeline_statistics": profile.pipeline_statistics, "executable_properties": profile.executable_properties,
         "renderer_gpu_seconds": stats.gpu_seconds, "rays": stats.rays.total(),
