@@ -18,7 +18,6 @@ pub mod scene;
 pub mod gpu;
 pub mod reference;
 pub mod render;
-/// The driver's ray tracing pipeline as a same-GPU peer of strahl's traversal (`strahl bench --trace --backend rtpipeline|both`).
 pub mod rtpipeline;
 #[cfg(feature = "viewer")]
 pub mod view;
