@@ -61,10 +61,8 @@ for what in "$@"; do
             $bin bench --out "$out/bench/$s" "${bench_common[@]}" --scenes scenes/$s.toml > /dev/null 2>"$out/bench-$s.err" || tail -2 "$out/bench-$s.err"
         done ;;
     strategies)
-        for s in spheres5 monkey; do
-            left || continue
-            $bin bench --strategies --out "$out/strategies/$s" "${bench_common[@]}" --scenes scenes/$s.toml > /dev/null 2>"$out/strategies-$s.err" || tail -2 "$out/strategies-$s.err"
-        done ;;
+        # Every strategy in both kernels on the seed scenes and a 1M-triangle room (issue 3's table).
+        $bin bench --strategies --generated 1000000 --frames 20 --repeats 3 --warmup 3 --out "$out/strategies" > /dev/null 2>"$out/strategies.err" || tail -3 "$out/strategies.err" ;;
     sweep)
         $bin bench --sweep all --frames 20 --repeats 3 --warmup 3 --out "$out/sweep" > /dev/null 2>"$out/sweep.err" || tail -3 "$out/sweep.err" ;;
     profile)
