@@ -157,7 +157,9 @@ fn errors_are_reported_not_panicked() {
     common::assert_validation_clean(&ctx);
 }
 
+/// A measurement, not a check (`cargo test --release --test sort -- --ignored --nocapture`).
 #[test]
+#[ignore]
 fn throughput_of_one_million_keys() {
     let ctx = common::context();
     {
@@ -325,7 +327,9 @@ fn subgroup_size_is_reported_and_checked() {
 /// The ballot pass against the local and global radix sorts on 640×480 keys (one per pixel of
 /// the default render), median of 5 GPU-timed runs each. On lavapipe the numbers are only good
 /// as ratios within one run.
+/// A measurement, not a check (`cargo test --release --test sort -- --ignored --nocapture`).
 #[test]
+#[ignore]
 fn ballot_binning_against_sorts_at_640x480() {
     let ctx = common::context();
     {
