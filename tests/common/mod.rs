@@ -11,7 +11,7 @@ use strahl::scene::{Camera, Instance, Material, MaterialKind, Mesh, Scene};
 /// Why one at a time: on CI (lavapipe from Mesa 22.3 with the Khronos validation layer, two
 /// cores) a test binary whose tests each drove their own device from parallel test threads once
 /// died of glibc heap corruption (`malloc_consolidate(): unaligned fastbin chunk detected`)
-/// that twenty runs here (fresh caches, MALLOC_CHECK_=3, GPU-assisted validation) and a
+/// that 14 runs here (fresh caches, MALLOC_CHECK_=3, GPU-assisted validation) and a
 /// valgrind memcheck run of its GPU tests (no invalid write) did not reproduce. The CLI drives one device from one thread; the tests now do the same. CPU-only tests still
 /// run in parallel, and lavapipe spreads each dispatch over both cores anyway.
 pub fn context() -> GpuTest {
