@@ -5,18 +5,12 @@
 // index as its custom index; one BLAS per mesh, whose primitives are the mesh's triangles in
 // strahl's (face-BIH) order. So a hit's strahl triangle is
 // first_triangles[gl_InstanceCustomIndexEXT] + gl_PrimitiveID (src/rtpipeline.rs checks the
-// mapping against SceneData; tests/rtpipeline.rs checks these constants against Rust's).
+// mapping against SceneData).
 #ifndef STRAHL_RT_TRACE_GLSL
 #define STRAHL_RT_TRACE_GLSL
 
-#define RT_BINDING_TLAS 0
-#define RT_BINDING_RAYS 1
-#define RT_BINDING_HITS 2
-#define RT_BINDING_FIRST_TRIANGLES 3
-
-// The triangle and instance of an any-hit query's hit: the closest-hit shader is skipped (as
-// for shadow rays), so which triangle was found is not known (rtpipeline::UNKNOWN).
-#define RT_UNKNOWN 0xfffffffeu
+// RT_BINDING_* and RT_UNKNOWN come from layout.glsl (src/layout.rs).
+#include "layout.glsl"
 
 struct RtPayload {
     float t;

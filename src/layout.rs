@@ -401,6 +401,26 @@ gpu_constants! {
         ROW_GROUPS = 65535,
     }
 
+    /// Descriptor bindings of the driver peer's ray tracing pipeline (src/rtpipeline.rs,
+    /// glsl/rt_trace.*), its own set 0.
+    mod rt_binding ("RT_BINDING_") {
+        /// The TLAS.
+        TLAS = 0,
+        /// `GpuRay` per ray.
+        RAYS = 1,
+        /// `GpuHit` per ray.
+        HITS = 2,
+        /// `uint` per instance: the first global triangle of its mesh.
+        FIRST_TRIANGLES = 3,
+    }
+
+    /// Sentinels of the driver peer.
+    mod rt ("RT_") {
+        /// Triangle and instance of an any-hit query's hit: the closest-hit shader is skipped (as
+        /// for shadow rays), so which triangle was found is not known.
+        UNKNOWN = 0xfffffffe,
+    }
+
     /// Light kinds.
     mod light ("LIGHT_") {
         TRIANGLE = 0,

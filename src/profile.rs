@@ -419,30 +419,12 @@ fn capture_statistics(
     ctx: &Context, pe: &ash::khr::pipeline_executable_properties::Device, name: &str, spirv: &[u8], specialization: &[(u32, u32)],
     layout: vk::PipelineLayout, subgroup: Option<SubgroupRequest>,
 ) -> Result<Vec<ExecutableStatistics>> {
-    let code = ash::util::read_spv(&mut std::io::Cursor::new(spirv)).map_err(|e| Error::Invalid(format!("SPIR-V of {name}: {e}")))?;
-    let module = unsafe { ctx.device.create_shader_module(&vk::ShaderModuleCreateInfo::default().code(&code), None) }.vk("vkCreateShaderModule")?;
-    ctx.name(module, &format!("{name} (statistics capture)"));
-    let entries: Vec<vk::SpecializationMapEntry> = specialization
-        .iter()
-        .enumerate()
-        .map(|(i, &(id, _))| vk::SpecializationMapEntry { constant_id: id, offset: 4 * i as u32, size: 4 })
-        .collect();
-    let data: Vec<u8> = specialization.iter().flat_map(|&(_, v)| v.to_ne_bytes()).collect();
-    let spec = vk::SpecializationInfo::default().map_entries(&entries).data(&data);
-    let mut stage = vk::PipelineShaderStageCreateInfo::default().stage(vk::ShaderStageFlags::COMPUTE).module(module).name(c"main").specialization_info(&spec);
-    // The subgroup size the real pipeline required, so the statistics are of the same code.
-    let mut required = vk::PipelineShaderStageRequiredSubgroupSizeCreateInfo::default().required_subgroup_size(subgroup.map_or(0, |r| r.size));
-    if let Some(r) = subgroup {
-        stage = stage.push_next(&mut required);
-        if r.full {
-            stage = stage.flags(vk::PipelineShaderStageCreateFlags::REQUIRE_FULL_SUBGROUPS);
-        }
-    }
-    let info = [vk::ComputePipelineCreateInfo::default().flags(vk::PipelineCreateFlags::CAPTURE_STATISTICS_KHR).stage(stage).layout(layout)];
-    let created = unsafe { ctx.device.create_compute_pipelines(vk::PipelineCache::null(), &info, None) };
-    unsafe { ctx.device.destroy_shader_module(module, None) };
-    let pipeline = created.map_err(|(_, e)| Error::Vulkan { what: "vkCreateComputePipelines (statistics capture)", result: e })?[0];
-    ctx.name(pipeline, &format!("{name} (statistics capture)"));
+    // The same SPIR-V, specialization and required subgroup size as the real pipeline, so the
+    // statistics are of the same code.
+    let pipeline = crate::gpu::pipeline::create_compute_pipeline(
+        ctx, layout, &format!("{name} (statistics capture)"), spirv, specialization, vk::PipelineCache::null(), subgroup,
+        vk::PipelineCreateFlags::CAPTURE_STATISTICS_KHR,
+    )?;
     let result = (|| {
         let executables = unsafe { pe.get_pipeline_executable_properties(&vk::PipelineInfoKHR::default().pipeline(pipeline)) }
             .vk("vkGetPipelineExecutablePropertiesKHR")?;

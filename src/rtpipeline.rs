@@ -44,21 +44,12 @@ use crate::gpu::{Buffer, Context};
 use crate::layout::{limits, GpuHit, GpuRay, TrianglePositions};
 use crate::render::SceneData;
 
-/// Triangle and instance of an any-hit query's hit (`RT_UNKNOWN` in glsl/rt_trace.glsl): the
+/// Triangle and instance of an any-hit query's hit (`RT_UNKNOWN` in layout.glsl): the
 /// closest-hit shader is skipped, so which triangle was found is not known.
-pub const UNKNOWN: u32 = 0xffff_fffe;
+pub const UNKNOWN: u32 = crate::layout::rt::UNKNOWN;
 
-/// Descriptor bindings of the pipeline's set 0 (`RT_BINDING_*` in glsl/rt_trace.glsl).
-pub mod binding {
-    /// The TLAS.
-    pub const TLAS: u32 = 0;
-    /// `GpuRay` per ray.
-    pub const RAYS: u32 = 1;
-    /// `GpuHit` per ray.
-    pub const HITS: u32 = 2;
-    /// `uint` per instance: the first global triangle of its mesh.
-    pub const FIRST_TRIANGLES: u32 = 3;
-}
+/// Descriptor bindings of the pipeline's set 0 (`RT_BINDING_*` in layout.glsl).
+pub use crate::layout::rt_binding as binding;
 
 /// Bytes of one `VkAccelerationStructureInstanceKHR`.
 pub const INSTANCE_BYTES: usize = 64;

@@ -430,10 +430,10 @@ fn cross_check_counts_agreement_and_lists_every_kind_of_mismatch() {
 
 #[test]
 fn shader_constants_match_the_rust_side() {
-    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("glsl/rt_trace.glsl");
-    let source = std::fs::read_to_string(&path).unwrap();
+    // The shaders see the constants through the header build.rs generates from src/layout.rs.
+    let source = strahl::layout::glsl_header();
     let define = |name: &str| -> u32 {
-        let line = source.lines().find(|l| l.split_whitespace().nth(1) == Some(name)).unwrap_or_else(|| panic!("#define {name} in {}", path.display()));
+        let line = source.lines().find(|l| l.split_whitespace().nth(1) == Some(name)).unwrap_or_else(|| panic!("#define {name} in layout.glsl"));
         let value = line.split_whitespace().nth(2).unwrap().trim_end_matches('u');
         if let Some(hex) = value.strip_prefix("0x") { u32::from_str_radix(hex, 16).unwrap() } else { value.parse().unwrap() }
     };

@@ -34,6 +34,20 @@ fn display_or_skip(test: &str) -> bool {
     false
 }
 
+/// `display_or_skip`, and xdotool too (to press keys and resize): without it the test is
+/// skipped, except under ci/view-test.sh, where it fails.
+fn display_and_xdotool_or_skip(test: &str) -> bool {
+    if !display_or_skip(test) {
+        return false;
+    }
+    if !tool("xdotool") {
+        assert!(std::env::var_os("STRAHL_VIEW_TEST").is_none(), "ci/view-test.sh needs xdotool (ci/install-deps.sh installs it)");
+        eprintln!("{test}: skipped, no xdotool");
+        return false;
+    }
+    true
+}
+
 fn tool(name: &str) -> bool {
     Command::new("sh").arg("-c").arg(format!("command -v {name}")).stdout(Stdio::null()).status().is_ok_and(|s| s.success())
 }
@@ -188,12 +202,7 @@ fn viewer_shows_what_strahl_render_renders() {
 
 #[test]
 fn viewer_responds_to_keys_resizes_and_exits() {
-    if !display_or_skip("viewer_responds_to_keys_resizes_and_exits") {
-        return;
-    }
-    if !tool("xdotool") {
-        assert!(std::env::var_os("STRAHL_VIEW_TEST").is_none(), "ci/view-test.sh needs xdotool (ci/install-deps.sh installs it)");
-        eprintln!("viewer_responds_to_keys_resizes_and_exits: skipped, no xdotool");
+    if !display_and_xdotool_or_skip("viewer_responds_to_keys_resizes_and_exits") {
         return;
     }
     let scene = format!("{}/scenes/cube.toml", env!("CARGO_MANIFEST_DIR"));
@@ -237,12 +246,7 @@ fn viewer_responds_to_keys_resizes_and_exits() {
 
 #[test]
 fn viewer_switches_ray_assignment_live_and_still_matches_render() {
-    if !display_or_skip("viewer_switches_ray_assignment_live_and_still_matches_render") {
-        return;
-    }
-    if !tool("xdotool") {
-        assert!(std::env::var_os("STRAHL_VIEW_TEST").is_none(), "ci/view-test.sh needs xdotool (ci/install-deps.sh installs it)");
-        eprintln!("viewer_switches_ray_assignment_live_and_still_matches_render: skipped, no xdotool");
+    if !display_and_xdotool_or_skip("viewer_switches_ray_assignment_live_and_still_matches_render") {
         return;
     }
     let dir = out_dir("view_assignment");

@@ -191,15 +191,7 @@ impl EffectsReport {
 
     /// Writes `effects.json`, `effects.csv` and `effects.md` into `dir`, each atomically.
     pub fn write(&self, dir: &Path, command: &str) -> Result<Vec<PathBuf>> {
-        std::fs::create_dir_all(dir).map_err(|source| Error::Io { path: dir.to_path_buf(), source })?;
         let json = serde_json::to_string_pretty(&serde_json::json!({ "command": command, "report": self })).map_err(|e| Error::Invalid(e.to_string()))?;
-        let files = [("effects.json", json), ("effects.csv", self.csv()), ("effects.md", self.markdown(command))];
-        let mut written = Vec::new();
-        for (name, text) in files {
-            let path = dir.join(name);
-            crate::render::image::write_atomically(&path, text.as_bytes())?;
-            written.push(path);
-        }
-        Ok(written)
+        super::write_text_files(dir, vec![("effects.json", json), ("effects.csv", self.csv()), ("effects.md", self.markdown(command))])
     }
 }

@@ -199,6 +199,18 @@ pub struct BenchReport {
     pub skipped: Vec<(String, u32, String)>,
 }
 
+/// Creates `dir` and writes each `(file name, text)` into it atomically; the paths written.
+pub(crate) fn write_text_files(dir: &Path, files: Vec<(&str, String)>) -> Result<Vec<PathBuf>> {
+    std::fs::create_dir_all(dir).map_err(|source| Error::Io { path: dir.to_path_buf(), source })?;
+    let mut written = Vec::new();
+    for (name, text) in files {
+        let path = dir.join(name);
+        crate::render::image::write_atomically(&path, text.as_bytes())?;
+        written.push(path);
+    }
+    Ok(written)
+}
+
 fn median(v: &[f64]) -> f64 {
     let mut s = v.to_vec();
     s.sort_by(|a, b| a.total_cmp(b));
@@ -418,14 +430,8 @@ impl BenchReport {
 
     /// Writes `bench.json`, `bench.csv`, `bench.md` and `bench.png` into `dir`.
     pub fn write(&self, dir: &Path, command: &str) -> Result<Vec<PathBuf>> {
-        std::fs::create_dir_all(dir).map_err(|source| Error::Io { path: dir.to_path_buf(), source })?;
-        let mut written = Vec::new();
         let json = serde_json::to_string_pretty(self).map_err(|e| Error::Invalid(format!("serialising the report: {e}")))?;
-        for (name, text) in [("bench.json", json), ("bench.csv", self.csv()), ("bench.md", self.markdown(command))] {
-            let path = dir.join(name);
-            crate::render::image::write_atomically(&path, text.as_bytes())?;
-            written.push(path);
-        }
+        let mut written = write_text_files(dir, vec![("bench.json", json), ("bench.csv", self.csv()), ("bench.md", self.markdown(command))])?;
         let scenes: Vec<String> = self.rows.iter().map(|r| r.scene.clone()).fold(Vec::new(), |mut v, n| {
             if !v.contains(&n) {
                 v.push(n);

@@ -860,8 +860,6 @@ impl SweepReport {
     /// Writes `sweep.json`, `sweep.md` and, per sweep run, `sweep-{depth,leaf,size}.csv` and
     /// PNG plots into `dir`. Plots that can't be drawn (no font) are skipped with a warning.
     pub fn write(&self, dir: &Path) -> Result<Vec<PathBuf>> {
-        std::fs::create_dir_all(dir).map_err(|source| Error::Io { path: dir.to_path_buf(), source })?;
-        let mut written = Vec::new();
         let json = serde_json::to_string_pretty(self).map_err(|e| Error::Invalid(format!("serialising the sweep report: {e}")))?;
         let mut files = vec![("sweep.json", json), ("sweep.md", self.markdown())];
         if !self.depth.is_empty() {
@@ -873,11 +871,7 @@ impl SweepReport {
         if !self.size.is_empty() {
             files.push(("sweep-size.csv", self.size_csv()));
         }
-        for (name, text) in files {
-            let path = dir.join(name);
-            crate::render::image::write_atomically(&path, text.as_bytes())?;
-            written.push(path);
-        }
+        let mut written = super::write_text_files(dir, files)?;
         let mut plot = |name: &str, result: Result<()>| match result {
             Ok(()) => written.push(dir.join(name)),
             Err(e) => log::warn!("{name} not written: {e}"),

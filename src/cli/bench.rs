@@ -173,17 +173,8 @@ pub fn run(a: BenchArgs) -> Result<(), strahl::Error> {
     if a.effects {
         let scenes = if a.scenes.is_empty() { bench::effects::default_scenes(&a.scene_dir, &a.models_dir)? } else { bench::effects::scenes_from_files(&a.scenes)? };
         let options = bench::effects::EffectsOptions { width: o.width, height: o.height, frames: o.frames, bounces: o.bounces, repeats: o.repeats, warmup_frames: o.warmup_frames };
-        let report = bench::effects::run(&ctx, &options, &scenes, |done, total, what| {
-            bar.set_length(total as u64);
-            bar.set_position(done as u64);
-            bar.set_message(what.to_string());
-        })?;
-        bar.finish_and_clear();
-        let written = report.write(&a.out, &command)?;
-        print!("{}", report.markdown(&command));
-        for w in written {
-            eprintln!("wrote {}", w.display());
-        }
+        let report = bench::effects::run(&ctx, &options, &scenes, advance(&bar))?;
+        finish(&bar, report.write(&a.out, &command)?, &report.markdown(&command));
         return Ok(());
     }
     let kernels = match a.kernel {
@@ -191,17 +182,8 @@ pub fn run(a: BenchArgs) -> Result<(), strahl::Error> {
         None => strahl::render::ExecutionModel::ALL.to_vec(),
     };
     let setups = if a.strategies { bench::strategy_setups(&kernels) } else { bench::seed_setups() };
-    let report = bench::run(&ctx, &o, &setups, |done, total, what| {
-        bar.set_length(total as u64);
-        bar.set_position(done as u64);
-        bar.set_message(what.to_string());
-    })?;
-    bar.finish_and_clear();
-    let written = report.write(&a.out, &command)?;
-    print!("{}", report.markdown(&command));
-    for w in written {
-        eprintln!("wrote {}", w.display());
-    }
+    let report = bench::run(&ctx, &o, &setups, advance(&bar))?;
+    finish(&bar, report.write(&a.out, &command)?, &report.markdown(&command));
     Ok(())
 }
 
@@ -209,6 +191,24 @@ fn progress_bar() -> indicatif::ProgressBar {
     let bar = indicatif::ProgressBar::new(1);
     bar.set_style(indicatif::ProgressStyle::with_template("{bar:30} {pos}/{len} {msg} ({elapsed})").unwrap());
     bar
+}
+
+/// The `progress(done, total, what)` callback of a benchmark run, moving `bar`.
+fn advance(bar: &indicatif::ProgressBar) -> impl FnMut(usize, usize, &str) + '_ {
+    move |done, total, what| {
+        bar.set_length(total as u64);
+        bar.set_position(done as u64);
+        bar.set_message(what.to_string());
+    }
+}
+
+/// Clears the bar, prints a finished report's Markdown and lists the files it wrote.
+fn finish(bar: &indicatif::ProgressBar, written: Vec<PathBuf>, markdown: &str) {
+    bar.finish_and_clear();
+    print!("{markdown}");
+    for w in written {
+        eprintln!("wrote {}", w.display());
+    }
 }
 
 /// `strahl bench --sweep`: the options above over the sweep's defaults, then the report.
@@ -244,16 +244,7 @@ fn sweep(a: &BenchArgs, kind: SweepKind, command: &str) -> Result<(), strahl::Er
     }
     let ctx = Context::new(&ContextOptions { device_index: a.device, validation: false })?;
     let bar = progress_bar();
-    let report = bench::sweep::run(&ctx, &o, command, |done, total, what| {
-        bar.set_length(total as u64);
-        bar.set_position(done as u64);
-        bar.set_message(what.to_string());
-    })?;
-    bar.finish_and_clear();
-    let written = report.write(&a.out)?;
-    print!("{}", report.markdown());
-    for w in written {
-        eprintln!("wrote {}", w.display());
-    }
+    let report = bench::sweep::run(&ctx, &o, command, advance(&bar))?;
+    finish(&bar, report.write(&a.out)?, &report.markdown());
     Ok(())
 }

@@ -146,6 +146,17 @@ pub fn compute_pipeline_sized(
     ctx: &Context, layouts: &Layouts, name: &str, spirv: &[u8], specialization: &[(u32, u32)], cache: vk::PipelineCache,
     subgroup: Option<SubgroupRequest>,
 ) -> Result<vk::Pipeline> {
+    create_compute_pipeline(ctx, layouts.pipeline, name, spirv, specialization, cache, subgroup, vk::PipelineCreateFlags::empty())
+}
+
+/// A compute pipeline named `name` from `spirv`'s `main`, with `specialization` as
+/// (constant id, u32 value) pairs, a required subgroup size (`None`: the driver's choice) and
+/// creation `flags` (e.g. `CAPTURE_STATISTICS_KHR` for the profiler's shader statistics).
+#[allow(clippy::too_many_arguments)]
+pub fn create_compute_pipeline(
+    ctx: &Context, layout: vk::PipelineLayout, name: &str, spirv: &[u8], specialization: &[(u32, u32)], cache: vk::PipelineCache,
+    subgroup: Option<SubgroupRequest>, flags: vk::PipelineCreateFlags,
+) -> Result<vk::Pipeline> {
     if subgroup.is_some() && !ctx.subgroup_size_control_enabled() {
         return Err(Error::NoDevice(format!("{name}: a required subgroup size needs subgroup size control, which {} lacks", ctx.info.name)));
     }
@@ -171,7 +182,7 @@ pub fn compute_pipeline_sized(
             stage = stage.flags(vk::PipelineShaderStageCreateFlags::REQUIRE_FULL_SUBGROUPS);
         }
     }
-    let info = [vk::ComputePipelineCreateInfo::default().stage(stage).layout(layouts.pipeline)];
+    let info = [vk::ComputePipelineCreateInfo::default().flags(flags).stage(stage).layout(layout)];
     let result = unsafe { ctx.device.create_compute_pipelines(cache, &info, None) };
     unsafe { ctx.device.destroy_shader_module(module, None) };
     let pipeline = result.map_err(|(_, e)| Error::Vulkan { what: "vkCreateComputePipelines", result: e })?[0];
