@@ -3,7 +3,9 @@
 # carried in .gl/, then run the measurements named on the command line with the binary built
 # here, writing under $OUT (one results.tar.gz plus the Markdown tables). Parts that would start
 # after $BUDGET seconds (default 540) are skipped, so a call always returns its results.
-#   ci/device-run.sh verify trace peer seed bench strategies effects sweep profile
+#   ci/device-run.sh verify trace peer seed bench strategies effects sweep profile accuracy
+# The glTF sample models come from ../shared/models, or from an ignored copy in .models/ carried
+# along (the device machine has no ../shared).
 set -uo pipefail
 out=${OUT:-/tmp/strahl-device}
 budget=${BUDGET:-540}
@@ -13,6 +15,7 @@ for f in .gl/*.deb; do dpkg -x "$f" / ; done
 ldconfig
 bin=./target/device/strahl; [[ -x $bin ]] || bin=./target/release/strahl
 export STRAHL_CACHE_DIR=$out/cache
+models=${MODELS:-../shared/models}; [[ -d $models ]] || models=.models
 # Headless, libGLX_nvidia's vk_icdGetInstanceProcAddr can fail to give vkCreateInstance (it
 # wants a display); the same ICD entry points in libEGL_nvidia need none. So try the default
 # manifest, then any other NVIDIA manifest on the machine, then one naming libEGL_nvidia.
@@ -33,6 +36,8 @@ echo "ICD: $found"
 nvidia-smi --query-gpu=name,driver_version,clocks.sm,clocks.max.sm,temperature.gpu --format=csv >> "$out/info.txt" 2>&1
 head -3 "$out/info.txt"
 left() { (( SECONDS - start < budget )); }
+# Seconds a part may still run: a part that overruns is cut, so the archive is always written.
+rem() { echo $(( budget + 30 - (SECONDS - start) )); }
 bench_common=(--repeats 3 --warmup 5 --slow-frames 5)
 for what in "$@"; do
     left || { echo "skipped $what: out of time"; continue; }
@@ -48,29 +53,37 @@ for what in "$@"; do
             cmp -s "$out/verify-tiles.exr" "$out/verify-$a.exr" && echo "verify $a: identical to tiles" || echo "verify $a: DIFFERS from tiles"
         done | tee "$out/verify.txt" ;;
     trace)
-        $bin bench --trace --out "$out/trace" --repeats 10 2>&1 | tail -30 ;;
+        timeout $(rem) $bin bench --trace --out "$out/trace" --repeats 10 2>&1 | tail -30 ;;
     peer)
         # strahl's BIH against the driver's own acceleration structure and ray tracing pipeline
         # (src/rtpipeline.rs): same batches, Mrays/s ratio and hit cross-check in trace.md.
-        $bin bench --trace --backend both --out "$out/peer" --repeats 10 2>&1 | tail -45 ;;
+        timeout $(rem) $bin bench --trace --backend both --out "$out/peer" --repeats 10 2>&1 | tail -45 ;;
     seed)
-        STRAHL=$bin LINEAR_FRAMES=16 ci/seed-times.sh > "$out/seed-times.md" 2>&1; cat "$out/seed-times.md" ;;
+        timeout $(rem) env STRAHL=$bin LINEAR_FRAMES=16 ci/seed-times.sh > "$out/seed-times.md" 2>&1; cat "$out/seed-times.md" ;;
     bench)
         for s in ${BENCH_SCENES:-base cube monkey spheres1 spheres2 spheres3 spheres4 spheres5}; do
             left || { echo "bench: skipped $s"; continue; }
-            $bin bench --out "$out/bench/$s" "${bench_common[@]}" --scenes scenes/$s.toml > /dev/null 2>"$out/bench-$s.err" || tail -2 "$out/bench-$s.err"
+            timeout $(rem) $bin bench --out "$out/bench/$s" "${bench_common[@]}" --scenes scenes/$s.toml > /dev/null 2>"$out/bench-$s.err" || tail -2 "$out/bench-$s.err"
         done ;;
     strategies)
         # Every strategy in both kernels on the seed scenes and a 1M-triangle room (issue 3's table).
-        $bin bench --strategies --generated 1000000 --frames 20 --repeats 3 --warmup 3 --out "$out/strategies" > /dev/null 2>"$out/strategies.err" || tail -3 "$out/strategies.err" ;;
+        timeout $(rem) $bin bench --strategies --generated 1000000 --frames 20 --repeats 3 --warmup 3 --out "$out/strategies" > /dev/null 2>"$out/strategies.err" || tail -3 "$out/strategies.err" ;;
     sweep)
-        $bin bench --sweep all --frames 20 --repeats 3 --warmup 3 --out "$out/sweep" > /dev/null 2>"$out/sweep.err" || tail -3 "$out/sweep.err" ;;
+        timeout $(rem) $bin bench --sweep all --frames 20 --repeats 3 --warmup 3 --out "$out/sweep" > /dev/null 2>"$out/sweep.err" || tail -3 "$out/sweep.err" ;;
     profile)
         for a in tiles morton; do
-            $bin profile scenes/spheres5.toml --width 1920 --height 1080 --frames 4 --assign $a --out "$out/profile-$a" > /dev/null 2>"$out/profile-$a.err" || tail -3 "$out/profile-$a.err"
+            timeout $(rem) $bin profile scenes/spheres5.toml --width 1920 --height 1080 --frames 4 --assign $a --out "$out/profile-$a" > /dev/null 2>"$out/profile-$a.err" || tail -3 "$out/profile-$a.err"
         done ;;
     effects)
-        $bin bench --effects --width 1920 --height 1080 --frames 50 --repeats 5 --warmup 5 --out "$out/effects" > /dev/null 2>"$out/effects.err" || tail -3 "$out/effects.err" ;;
+        timeout $(rem) $bin bench --effects --models-dir "$models" --width 1920 --height 1080 --frames 50 --repeats 5 --warmup 5 --out "$out/effects" > /dev/null 2>"$out/effects.err" || tail -3 "$out/effects.err" ;;
+    accuracy)
+        # Issue 4's results: three seed scenes and two sample models, full size (640x480, 8192-spp
+        # reference), 3 seeds per row.
+        for s in scenes/cube.toml scenes/monkey.toml scenes/spheres1.toml "$models/Duck/glTF-Binary/Duck.glb" "$models/2CylinderEngine/glTF/2CylinderEngine.gltf"; do
+            left || { echo "accuracy: skipped $s"; continue; }
+            n=$(basename "${s%.*}")
+            timeout $(rem) $bin accuracy "$s" --repeats 3 --out "$out/accuracy-$n" > /dev/null 2>"$out/accuracy-$n.err" || tail -2 "$out/accuracy-$n.err"
+        done ;;
     esac
 done
 rm -rf "$out/cache"
