@@ -56,7 +56,10 @@ void main() {
     uint tid = gl_LocalInvocationIndex;
     uint n = gl_WorkGroupSize.x * uint(SORT_ITEMS);
     uint start = gl_WorkGroupID.x * n;
-    uint nvalid = min(n, pc.count - start);  // >= 1: sort.rs dispatches ceil(count / n) blocks
+    uint nvalid = block_valid(start, n);
+    if (nvalid == 0u) {
+        return;  // past the count: the whole workgroup leaves (uniform, before any barrier)
+    }
     uint mask = pc.bits >= 32u ? 0xffffffffu : (1u << pc.bits) - 1u;
     uint nsg = gl_NumSubgroups;
 

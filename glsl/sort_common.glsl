@@ -39,12 +39,29 @@
 layout(local_size_x_id = 0) in;
 
 // Push constants of every sort kernel (16 bytes).
-//   count:  number of pairs to sort
+//   count:  most pairs to sort (what the dispatches are sized for); the pairs sorted are the
+//           first sort_count() of them
 //   shift:  first key bit of this pass's digit (global kernels); unused by the local kernel
 //   bits:   digit bits of this pass (1..8) for the global kernels; the total key bits to sort
 //           (1..32) for the local kernel
 //   blocks: number of blocks (workgroups of the histogram and scatter kernels)
 layout(push_constant) uniform SortPush { uint count; uint shift; uint bits; uint blocks; } pc;
+
+// The number of pairs to sort as the GPU sees it: sort.rs writes it before the first dispatch,
+// from the host (vkCmdFillBuffer) or from a counter a previous pass left in a buffer (a copy), so
+// that a caller whose count only the GPU knows — the wavefront's live paths after compaction —
+// sorts just those, with dispatches sized for the most it can be. Blocks past it do nothing.
+layout(set = 0, binding = 6) readonly buffer SortCount { uint sort_live; };
+
+uint sort_count() {
+    return min(pc.count, sort_live);
+}
+
+// Pairs of the block starting at `start` that lie below the count (0 for a block past it).
+uint block_valid(uint start, uint n) {
+    uint count = sort_count();
+    return start < count ? min(n, count - start) : 0u;
+}
 
 // Workgroup-wide exclusive scan; every invocation of the workgroup must call it (uniform control
 // flow). A subgroup scan, then subgroup 0 scans the per-subgroup sums in chunks of its own size

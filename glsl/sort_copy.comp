@@ -12,9 +12,10 @@ layout(set = 0, binding = 3) writeonly buffer ValuesOut { uint values_out[]; };
 
 void main() {
     uint start = gl_WorkGroupID.x * gl_WorkGroupSize.x * uint(SORT_ITEMS);
+    uint count = sort_count();
     [[unroll]] for (int r = 0; r < SORT_ITEMS; ++r) {
         uint i = start + uint(r) * gl_WorkGroupSize.x + gl_LocalInvocationIndex;
-        if (i < pc.count) {
+        if (i < count) {
             keys_out[i] = keys_in[i];
             values_out[i] = values_in[i];
         }

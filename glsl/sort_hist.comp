@@ -18,10 +18,11 @@ void main() {
     }
     barrier();
     uint start = block * gl_WorkGroupSize.x * uint(SORT_ITEMS);
+    uint count = sort_count();
     [[unroll]] for (int r = 0; r < SORT_ITEMS; ++r) {
         // Strided by the workgroup size: coalesced loads; order does not matter for a count.
         uint i = start + uint(r) * gl_WorkGroupSize.x + tid;
-        if (i < pc.count) {
+        if (i < count) {
             atomicAdd(counts[digit_of(keys_in[i], pc.shift, pc.bits)], 1u);
         }
     }

@@ -14,7 +14,10 @@ layout(set = 0, binding = 1) buffer Values { uint values_io[]; };
 void main() {
     uint n = block_keys();
     uint start = gl_WorkGroupID.x * n;
-    uint nvalid = min(n, pc.count - start);
+    uint nvalid = block_valid(start, n);
+    if (nvalid == 0u) {
+        return;  // past the count: the whole workgroup leaves (uniform, before any barrier)
+    }
 
     uint keys[SORT_ITEMS];
     uint values[SORT_ITEMS];

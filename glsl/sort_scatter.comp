@@ -22,7 +22,10 @@ void main() {
     uint block = gl_WorkGroupID.x;
     uint n = block_keys();
     uint start = block * n;
-    uint nvalid = min(n, pc.count - start);
+    uint nvalid = block_valid(start, n);
+    if (nvalid == 0u) {
+        return;  // past the count: the whole workgroup leaves (uniform, before any barrier)
+    }
     uint digits = 1u << pc.bits;
 
     // Where each digit's run of this block starts in the output.

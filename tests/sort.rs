@@ -437,3 +437,67 @@ fn host_devices_report_subgroup_size_control() {
     }
     unsafe { instance.destroy_instance(None) };
 }
+
+/// The expected result of a `scope` sort of the first `live` pairs, the rest untouched.
+fn expected_prefix(keys: &[u32], values: &[u32], live: usize, block: usize, scope: SortScope) -> (Vec<u32>, Vec<u32>) {
+    let (mut k, mut v) = match scope {
+        SortScope::Global => cpu_sort(&keys[..live], &values[..live], 32),
+        SortScope::Ballot => cpu_ballot_bins(&keys[..live], &values[..live], 32, block),
+        SortScope::Local => {
+            let (mut k, mut v) = (Vec::new(), Vec::new());
+            for start in (0..live).step_by(block) {
+                let end = (start + block).min(live);
+                let (bk, bv) = cpu_sort(&keys[start..end], &values[start..end], 32);
+                k.extend(bk);
+                v.extend(bv);
+            }
+            (k, v)
+        }
+    };
+    k.extend_from_slice(&keys[live..]);
+    v.extend_from_slice(&values[live..]);
+    (k, v)
+}
+
+#[test]
+fn counted_sort_takes_only_the_count_in_a_buffer() {
+    // The wavefront's use: dispatches sized for every path, the count of live ones read from a
+    // GPU counter. Pairs at or past the count must stay where they are, in every scope.
+    use ash::vk;
+    use strahl::gpu::Buffer;
+    let ctx = common::context();
+    {
+        let n = 20_000usize;
+        let sort = RadixSort::new(&ctx, n as u32).unwrap();
+        let block = sort.block_size() as usize;
+        let mut rng = Rng(0xc0ffee);
+        let keys: Vec<u32> = (0..n).map(|_| rng.next()).collect();
+        let values: Vec<u32> = (0..n as u32).collect();
+        for live in [0usize, 1, block - 1, block + 3, 3 * block, 12_345, n, n + 7] {
+            for scope in [SortScope::Global, SortScope::Local, SortScope::Ballot] {
+                // The count sits at byte 4 of its buffer, after a word the sort must not read.
+                let words = [u32::MAX, live as u32];
+                let counter = Buffer::with_data(&ctx, "test sort count", bytemuck::cast_slice(&words), vk::BufferUsageFlags::TRANSFER_SRC).unwrap();
+                sort.keys().upload(&ctx, bytemuck::cast_slice(&keys)).unwrap();
+                sort.values().upload(&ctx, bytemuck::cast_slice(&values)).unwrap();
+                ctx.submit_and_wait("counted sort", |cmd| {
+                    // The uploads' transfer writes before the sort's copy and shader reads.
+                    let b = [vk::MemoryBarrier::default().src_access_mask(vk::AccessFlags::TRANSFER_WRITE).dst_access_mask(vk::AccessFlags::SHADER_READ | vk::AccessFlags::TRANSFER_READ)];
+                    unsafe {
+                        ctx.device.cmd_pipeline_barrier(cmd, vk::PipelineStageFlags::TRANSFER, vk::PipelineStageFlags::COMPUTE_SHADER | vk::PipelineStageFlags::TRANSFER,
+                            vk::DependencyFlags::empty(), &b, &[], &[]);
+                    }
+                    sort.record_counted(cmd, n as u32, counter.raw, 4, 32, scope);
+                })
+                .unwrap();
+                counter.destroy(&ctx);
+                let k: Vec<u32> = bytemuck::pod_collect_to_vec(&sort.keys().download(&ctx, 4 * n as u64).unwrap());
+                let v: Vec<u32> = bytemuck::pod_collect_to_vec(&sort.values().download(&ctx, 4 * n as u64).unwrap());
+                let (ek, ev) = expected_prefix(&keys, &values, live.min(n), block, scope);
+                assert!(k == ek, "{scope:?} sort of a GPU count of {live} of {n}: keys differ");
+                assert!(v == ev, "{scope:?} sort of a GPU count of {live} of {n}: values differ");
+            }
+        }
+    }
+    common::assert_validation_clean(&ctx);
+}

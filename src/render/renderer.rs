@@ -218,8 +218,9 @@ fn usage_for(b: u32) -> vk::BufferUsageFlags {
     if descriptor_type(b) == vk::DescriptorType::UNIFORM_BUFFER {
         vk::BufferUsageFlags::UNIFORM_BUFFER
     } else if b == binding::WF_COUNTS {
-        // The wavefront's queue counts also hold its vkCmdDispatchIndirect arguments.
-        vk::BufferUsageFlags::STORAGE_BUFFER | vk::BufferUsageFlags::INDIRECT_BUFFER
+        // The wavefront's queue counts also hold its vkCmdDispatchIndirect arguments, and the
+        // assignment sort copies its survivor count from them.
+        vk::BufferUsageFlags::STORAGE_BUFFER | vk::BufferUsageFlags::INDIRECT_BUFFER | vk::BufferUsageFlags::TRANSFER_SRC
     } else {
         vk::BufferUsageFlags::STORAGE_BUFFER
     }

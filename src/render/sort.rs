@@ -19,6 +19,11 @@
 //! cover the low `key_bits` bits are sorted, the last one masked to exactly those bits, so the
 //! order is the stable order of `key & (2^key_bits - 1)` and short keys cost fewer passes.
 //!
+//! How many pairs a sort takes is read on the GPU from a one-word count buffer: the host's
+//! number ([`RadixSort::record`]) or a counter an earlier pass left in a buffer
+//! ([`RadixSort::record_counted`], e.g. the wavefront's live paths), with the dispatches sized
+//! for the most it can be and blocks past the count returning at once.
+//!
 //! [`SortScope::Local`] sorts each block of [`RadixSort::block_size`] pairs on its own, all
 //! passes in one dispatch in shared memory (the "local sort" of Harada & Howes), for callers that
 //! only need coherence within a block and to measure what the global sort costs on top of it.
@@ -97,8 +102,9 @@ const MAX_SUBGROUPS: u32 = 16;
 const SHARED_BYTES: u32 = 4 * (4096 + 256 + 256 + 256 + 1);
 /// Bytes of push constants (`SortPush`).
 const PUSH_BYTES: u32 = 16;
-/// Storage-buffer bindings: keys in, values in, keys out, values out, histogram, digit totals.
-const BINDINGS: u32 = 6;
+/// Storage-buffer bindings: keys in, values in, keys out, values out, histogram, digit totals,
+/// the count (`SortCount` in glsl/sort_common.glsl).
+const BINDINGS: u32 = 7;
 /// Workgroups per dispatch dimension every Vulkan device supports.
 const MAX_GROUPS: u32 = 65535;
 
@@ -134,8 +140,8 @@ pub struct RadixSort<'c> {
     ballot: vk::Pipeline,
     copy: vk::Pipeline,
     timestamps: vk::QueryPool,
-    /// keys, values, keys (ping-pong), values (ping-pong), histogram, digit totals (fewer only
-    /// while `new` is building them).
+    /// keys, values, keys (ping-pong), values (ping-pong), histogram, digit totals, count (fewer
+    /// only while `new` is building them).
     buffers: Vec<Buffer>,
 }
 
@@ -262,6 +268,7 @@ impl<'c> RadixSort<'c> {
             ("radix sort values (ping-pong)", pairs),
             ("radix sort histogram", 4 * RADIX as u64 * max_blocks as u64),
             ("radix sort digit totals", 4 * RADIX as u64),
+            ("radix sort count", 4),
         ] {
             let buffer = Buffer::new(ctx, name, size, usage, MemoryLocation::GpuOnly)?;
             sort.buffers.push(buffer);
@@ -277,7 +284,7 @@ impl<'c> RadixSort<'c> {
         sort.sets = [sets[0], sets[1]];
         ctx.name(sort.sets[0], "radix sort set (keys -> ping-pong)");
         ctx.name(sort.sets[1], "radix sort set (ping-pong -> keys)");
-        for (s, order) in [[0usize, 1, 2, 3, 4, 5], [2, 3, 0, 1, 4, 5]].iter().enumerate() {
+        for (s, order) in [[0usize, 1, 2, 3, 4, 5, 6], [2, 3, 0, 1, 4, 5, 6]].iter().enumerate() {
             let infos: Vec<[vk::DescriptorBufferInfo; 1]> = order.iter().map(|&b| [sort.buffers[b].descriptor()]).collect();
             let writes: Vec<vk::WriteDescriptorSet> = infos
                 .iter()
@@ -352,6 +359,20 @@ impl<'c> RadixSort<'c> {
     /// (and logged: use [`RadixSort::sort`] for a checked call); `key_bits` above 32 counts as 32;
     /// `count` 0 or `key_bits` 0 records nothing.
     pub fn record(&self, cmd: vk::CommandBuffer, count: u32, key_bits: u32, scope: SortScope) {
+        self.record_from(cmd, count, None, key_bits, scope);
+    }
+
+    /// [`RadixSort::record`] for a count that only the GPU knows: the sort takes the first
+    /// `min(max_count, n)` pairs, where `n` is the `u32` at byte `offset` of `buffer` when the
+    /// sort runs (e.g. a queue counter an earlier pass appended to). Its dispatches are sized for
+    /// `max_count`; blocks past `n` return at once, so the cost follows `n`. `buffer` needs
+    /// `TRANSFER_SRC` usage, and the caller's barrier before must also make its write of the
+    /// count visible to transfer reads.
+    pub fn record_counted(&self, cmd: vk::CommandBuffer, max_count: u32, buffer: vk::Buffer, offset: u64, key_bits: u32, scope: SortScope) {
+        self.record_from(cmd, max_count, Some((buffer, offset)), key_bits, scope);
+    }
+
+    fn record_from(&self, cmd: vk::CommandBuffer, count: u32, count_source: Option<(vk::Buffer, u64)>, key_bits: u32, scope: SortScope) {
         let count = if count > self.capacity {
             log::error!("radix sort of {count} pairs clamped to its capacity {}", self.capacity);
             self.capacity
@@ -365,6 +386,16 @@ impl<'c> RadixSort<'c> {
         let ctx = self.ctx;
         let d = &ctx.device;
         let blocks = count.div_ceil(self.block_size());
+        // The count the kernels read (glsl/sort_common.glsl's sort_count()).
+        let count_buffer = self.buffers[6].raw;
+        unsafe {
+            match count_source {
+                None => d.cmd_fill_buffer(cmd, count_buffer, 0, 4, count),
+                Some((buffer, offset)) => d.cmd_copy_buffer(cmd, buffer, count_buffer, &[vk::BufferCopy { src_offset: offset, dst_offset: 0, size: 4 }]),
+            }
+            let b = [vk::MemoryBarrier::default().src_access_mask(vk::AccessFlags::TRANSFER_WRITE).dst_access_mask(vk::AccessFlags::SHADER_READ)];
+            d.cmd_pipeline_barrier(cmd, vk::PipelineStageFlags::TRANSFER, vk::PipelineStageFlags::COMPUTE_SHADER, vk::DependencyFlags::empty(), &b, &[], &[]);
+        }
         let barrier = || {
             let b = [vk::MemoryBarrier::default()
                 .src_access_mask(vk::AccessFlags::SHADER_WRITE)

@@ -18,7 +18,8 @@
 //! queue lengths stay on the GPU: a one-invocation **dispatch** pass turns them into
 //! `VkDispatchIndirectCommand`s, and the passes run with `vkCmdDispatchIndirect`. A reassigning
 //! strategy (`--assign`) sorts the next queue by the keys shade wrote (glsl/assign.glsl's keys
-//! of the ray about to be cast) with the renderer's radix sort before the next extend; `tiles`
+//! of the ray about to be cast) with the renderer's radix sort before the next extend, only the
+//! survivors (the sort reads their count on the GPU: `RadixSort::record_counted`); `tiles`
 //! keeps compaction order. The shading steps are glsl/path.glsl's, shared with the megakernel,
 //! and each pixel's random stream is consumed in the megakernel's order, so a pixel's sample is
 //! the same path in both models (tests/wavefront.rs compares images and exact ray counts).
@@ -307,12 +308,6 @@ impl<'c> Renderer<'c> {
             ctx.begin_label(cmd, &format!("bounce {depth}"));
             pass("queue count", p.dispatch, [frame, half, 0], Some((1, 1)), 0);
             pass("extend", p.extend, [frame, half, 0], None, wf::EXTEND_ARGS);
-            if let (Some(sorter), false) = (sorter, last) {
-                // The sort takes its length from the host, so it sorts every slot: unused ones
-                // get the largest key and, the sort being stable, stay behind the survivors.
-                unsafe { d.cmd_fill_buffer(cmd, sorter.keys().raw, 0, 4 * paths as u64, u32::MAX) };
-                pass_barrier(ctx, cmd);
-            }
             pass("shade", p.shade, [frame, half, 0], None, wf::EXTEND_ARGS);
             if !last {
                 pass("shadow queue count", p.dispatch, [frame, half, 1], Some((1, 1)), 0);
@@ -323,7 +318,9 @@ impl<'c> Renderer<'c> {
                         unsafe { d.cmd_write_timestamp(cmd, vk::PipelineStageFlags::BOTTOM_OF_PIPE, sort_pool, q) };
                     }
                     ctx.begin_label(cmd, &format!("assignment sort ({})", self.assignment().name()));
-                    sorter.record(cmd, paths, self.assignment().key_bits(), self.sort_scope());
+                    // Only the survivors: shade appended their keys at slots 0..count[NEXT], and
+                    // the sort reads that count on the GPU (dead paths cost nothing).
+                    sorter.record_counted(cmd, paths, counts, 4 * wf::NEXT as u64, self.assignment().key_bits(), self.sort_scope());
                     pass_barrier(ctx, cmd);
                     // The sorted path indices become the next bounce's queue.
                     let region = [vk::BufferCopy { src_offset: 0, dst_offset: 4 * ((1 - half) * paths) as u64, size: 4 * paths as u64 }];
