@@ -65,22 +65,33 @@ void trace_instance(uint instance, vec3 origin, vec3 direction, float tmin, inou
     GpuInstance inst = instances[instance];
     vec3 o = transform_point(inst.world_to_object_0, inst.world_to_object_1, inst.world_to_object_2, origin);
     vec3 d = transform_vector(inst.world_to_object_0, inst.world_to_object_1, inst.world_to_object_2, direction);
+    float dt = 0.0;
     if (RAY_OFFSET == RAY_OFFSET_ERROR_BOUND) {
         // pbrt-v4 Transform::ApplyInverse(Ray): the transformed origin carries the transform's
-        // rounding error; move it forward along d to the edge of that error box, so a ray leaving
-        // a surface far from the origin can't re-hit it in object space (hard case 11).
+        // rounding error; move it forward along d by dt to the edge of that error box, so a ray
+        // leaving a surface far from the origin can't re-hit it in object space (hard case 11).
         vec3 e = transform_error(inst.world_to_object_0, inst.world_to_object_1, inst.world_to_object_2, origin, vec3(0.0));
         float len2 = dot(d, d);
         if (len2 > 0.0) {
-            o += d * (dot(abs(d), e) / len2);
+            dt = dot(abs(d), e) / len2;
+            o += d * dt;
         }
     }
+    // The moved ray's t is the world t less dt: its tmax (hit.t) is shortened by dt, as pbrt
+    // shortens tMax, and a hit found here lengthened by dt on the way out. Without this a shadow
+    // ray reached dt past its end, and far from the origin (hard case 21) light points were
+    // found occluded by their own triangles. (src/reference/trace.rs does the same.)
+    float world_tmax = hit.t;
+    float object_tmax = world_tmax - dt;
+    hit.t = object_tmax;
     GpuMesh mesh = meshes[inst.mesh];
     if (FACE_BIH) {
         traverse_faces(mesh.root_node, mesh.bounds_min, mesh.bounds_max, o, d, tmin, instance, hit);
     } else {
         visit_faces(0u, mesh.triangle_count, o, d, tmin, instance, hit);
     }
+    // Hits need t < object_tmax, so an unchanged hit.t means none here: restore it exactly.
+    hit.t = hit.t == object_tmax ? world_tmax : hit.t + dt;
 }
 
 void visit_objects(uint first, uint count, vec3 origin, vec3 direction, float tmin, uint unused, inout Hit hit) {

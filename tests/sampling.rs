@@ -194,3 +194,17 @@ fn closed_sphere_emission_gpu() {
     let robust = run_case(21, Backend::Gpu(&ctx), "robust", &Robustness::default(), Size::Ci).unwrap();
     assert!(robust.pass, "{robust}");
 }
+
+/// Far from the origin the robust defaults are unbiased, not merely inside hard case 21's ±0.025:
+/// the mean at x = 4096 within 3e-3 of 1 − 0.5⁶ on both backends (the CI size's standard error is
+/// about 5e-4). Until the instance transform's origin shift (pbrt-v4's dt) also shortened the
+/// ray's tmax, shadow rays reached past their light point and 2.2% of them were blocked by the
+/// light's own triangle: a 0.68% deficit (mean 0.9776), which this bound rejects.
+#[test]
+fn closed_sphere_far_from_origin_is_unbiased() {
+    let ctx = common::context();
+    for backend in [Backend::Cpu, Backend::Gpu(&ctx)] {
+        let o = run_case(21, backend, "robust", &Robustness::default(), Size::Ci).unwrap();
+        assert!(o.measured < 3e-3, "{o}");
+    }
+}

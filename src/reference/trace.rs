@@ -61,9 +61,14 @@ impl Query<'_> {
         let inst = &self.data.instances[instance as usize];
         let w2o = [inst.world_to_object_0, inst.world_to_object_1, inst.world_to_object_2];
         let mut ray = Ray { origin: transform_point(&w2o, world.origin), direction: transform_vector(&w2o, world.direction), tmin: world.tmin, tmax };
+        // pbrt-v4 Transform::ApplyInverse(Ray): move the transformed origin forward by `dt` to
+        // the edge of its rounding-error box (as glsl/scene_trace.glsl does). The object ray's t
+        // is then the world t less dt, so its tmax is shortened by dt (as pbrt shortens tMax) and
+        // a hit's t lengthened by dt on the way out. Keeping the world tmax let a shadow ray reach
+        // dt past its end: far from the origin (hard case 21) light points were found occluded by
+        // their own triangles.
+        let mut dt = 0.0;
         if self.robust.ray_offset == RayOffset::ErrorBound {
-            // pbrt-v4 Transform::ApplyInverse(Ray): move the transformed origin forward to the
-            // edge of its rounding-error box (as glsl/scene_trace.glsl does).
             let mut e = Vec3::ZERO;
             for (i, row) in w2o.iter().enumerate() {
                 let r = Vec4::from(*row);
@@ -71,24 +76,36 @@ impl Query<'_> {
             }
             let len2 = ray.direction.dot(ray.direction);
             if len2 > 0.0 {
-                ray.origin += ray.direction * (ray.direction.abs().dot(e) / len2);
+                dt = ray.direction.abs().dot(e) / len2;
+                ray.origin += ray.direction * dt;
+                ray.tmax = tmax - dt;
             }
         }
+        let before = self.best;
         let mesh = self.data.meshes[inst.mesh as usize];
-        if self.accel.face_bih() {
+        let object_tmax = ray.tmax;
+        let result = if self.accel.face_bih() {
             let bounds = Aabb { min: mesh.bounds_min.into(), max: mesh.bounds_max.into() };
-            let mut result = tmax;
+            let mut result = object_tmax;
             let margin = self.robust.slab_margin;
             let stats = bih::traverse::traverse_with(&self.data.nodes, mesh.root_node, &bounds, &ray, self.data.max_depth, margin, |first, count, t| {
                 result = self.faces(instance, &ray, first, count, t);
                 result
             });
             self.work += stats.nodes_visited;
-            // An any-hit that found something ends with -inf; the caller stops on it.
-            if result == f32::NEG_INFINITY { result } else { self.best.map_or(tmax, |b| b.t.min(tmax)) }
+            result
         } else {
-            self.faces(instance, &ray, 0, mesh.triangle_count, tmax)
+            self.faces(instance, &ray, 0, mesh.triangle_count, object_tmax)
+        };
+        if self.best == before {
+            // Nothing closer in this instance: the caller's tmax stands, exactly.
+            return tmax;
         }
+        if let Some(b) = self.best.as_mut() {
+            b.t += dt;
+        }
+        // An any-hit that found something ends with -inf; the caller stops on it.
+        if result == f32::NEG_INFINITY { result } else { self.best.map_or(tmax, |b| b.t.min(tmax)) }
     }
 
     fn objects(&mut self, ray: &Ray, first: u32, count: u32, mut tmax: f32) -> f32 {
