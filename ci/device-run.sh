@@ -1,8 +1,10 @@
 #!/usr/bin/env bash
 # One call on the NVIDIA GPU machine (see ../shared/device-vulkan.md): unpack the Vulkan loader
 # carried in .gl/, then run the measurements named on the command line with the binary built
-# here, writing under $OUT (one results.tar.gz plus the Markdown tables). Parts that would start
-# after $BUDGET seconds (default 540) are skipped, so a call always returns its results.
+# here, writing under $OUT (one results.tar.gz plus info.txt). Parts that would start after
+# $BUDGET seconds (default 540) are skipped and each part is cut at its own cap (CAP_<part>
+# seconds, defaults in `caps` below), so a call always returns its results. FRAMES sets the seed
+# table's frames per render, ACCURACY_SCENES the accuracy step's scenes.
 #   ci/device-run.sh verify trace peer seed bench strategies effects sweep profile accuracy
 # The glTF sample models come from ../shared/models, or from an ignored copy in .models/ carried
 # along (the device machine has no ../shared).
@@ -36,12 +38,21 @@ echo "ICD: $found"
 nvidia-smi --query-gpu=name,driver_version,clocks.sm,clocks.max.sm,temperature.gpu --format=csv >> "$out/info.txt" 2>&1
 head -3 "$out/info.txt"
 left() { (( SECONDS - start < budget )); }
-# Seconds a part may still run: a part that overruns is cut, so the archive is always written.
+# Seconds a part may still run: its own cap (CAP_<part>, defaults below) or what is left of the
+# budget, whichever is less. A part that overruns is cut, so the archive is always written; the
+# multi-scene parts write one folder per scene, so a cut keeps the scenes done.
+declare -A caps=([verify]=30 [trace]=35 [peer]=50 [bench]=120 [strategies]=90 [effects]=50 [profile]=25 [sweep]=60 [accuracy]=120 [seed]=40)
 rem() { echo $(( budget + 30 - (SECONDS - start) )); }
-bench_common=(--repeats 3 --warmup 5 --slow-frames 5)
+cap() { local c; c=$(printenv "CAP_$1" || echo "${caps[$1]:-600}"); local r; r=$(rem); echo $(( c < r ? c : r )); }
+part_start=$SECONDS
+# The seed table at 1920x1080: FRAMES frames per render (default 50), scaled to 200 in the tables.
+bench_common=(--frames "${FRAMES:-50}" --repeats 3 --warmup 5 --slow-frames 5)
 for what in "$@"; do
     left || { echo "skipped $what: out of time"; continue; }
     echo "== $what at $((SECONDS - start)) s"
+    part_end=$(( SECONDS + $(cap "$what") ))
+    # Seconds this part may still run (for parts of several commands).
+    prem() { local r=$(( part_end - SECONDS )); (( r > 1 )) && echo $r || echo 1; }
     case $what in
     verify)
         # Reassignment must not change the image (each pixel owns its random stream): on this
@@ -53,36 +64,36 @@ for what in "$@"; do
             cmp -s "$out/verify-tiles.exr" "$out/verify-$a.exr" && echo "verify $a: identical to tiles" || echo "verify $a: DIFFERS from tiles"
         done | tee "$out/verify.txt" ;;
     trace)
-        timeout $(rem) $bin bench --trace --out "$out/trace" --repeats 10 2>&1 | tail -30 ;;
+        timeout $(prem) $bin bench --trace --out "$out/trace" --repeats 10 2>&1 | tail -30 ;;
     peer)
         # strahl's BIH against the driver's own acceleration structure and ray tracing pipeline
         # (src/rtpipeline.rs): same batches, Mrays/s ratio and hit cross-check in trace.md.
-        timeout $(rem) $bin bench --trace --backend both --out "$out/peer" --repeats 10 2>&1 | tail -45 ;;
+        timeout $(prem) $bin bench --trace --backend both --out "$out/peer" --repeats 10 2>&1 | tail -45 ;;
     seed)
-        timeout $(rem) env STRAHL=$bin LINEAR_FRAMES=16 ci/seed-times.sh > "$out/seed-times.md" 2>&1; cat "$out/seed-times.md" ;;
+        timeout $(prem) env STRAHL=$bin LINEAR_FRAMES=16 ci/seed-times.sh > "$out/seed-times.md" 2>&1; cat "$out/seed-times.md" ;;
     bench)
         for s in ${BENCH_SCENES:-base cube monkey spheres1 spheres2 spheres3 spheres4 spheres5}; do
-            left || { echo "bench: skipped $s"; continue; }
-            timeout $(rem) $bin bench --out "$out/bench/$s" "${bench_common[@]}" --scenes scenes/$s.toml > /dev/null 2>"$out/bench-$s.err" || tail -2 "$out/bench-$s.err"
+            (( $(prem) > 1 )) || { echo "bench: skipped $s"; continue; }
+            timeout $(prem) $bin bench --out "$out/bench/$s" "${bench_common[@]}" --scenes scenes/$s.toml > /dev/null 2>"$out/bench-$s.err" || tail -2 "$out/bench-$s.err"
         done ;;
     strategies)
         # Every strategy in both kernels on the seed scenes and a 1M-triangle room (issue 3's table).
-        timeout $(rem) $bin bench --strategies --generated 1000000 --frames 20 --repeats 3 --warmup 3 --out "$out/strategies" > /dev/null 2>"$out/strategies.err" || tail -3 "$out/strategies.err" ;;
+        timeout $(prem) $bin bench --strategies --generated 1000000 --width 1280 --height 720 --frames 10 --repeats 3 --warmup 3 --out "$out/strategies" > /dev/null 2>"$out/strategies.err" || tail -3 "$out/strategies.err" ;;
     sweep)
-        timeout $(rem) $bin bench --sweep all --frames 20 --repeats 3 --warmup 3 --out "$out/sweep" > /dev/null 2>"$out/sweep.err" || tail -3 "$out/sweep.err" ;;
+        timeout $(prem) $bin bench --sweep all --width 960 --height 540 --frames 10 --repeats 3 --warmup 3 --out "$out/sweep" > /dev/null 2>"$out/sweep.err" || tail -3 "$out/sweep.err" ;;
     profile)
         for a in tiles morton; do
-            timeout $(rem) $bin profile scenes/spheres5.toml --width 1920 --height 1080 --frames 4 --assign $a --out "$out/profile-$a" > /dev/null 2>"$out/profile-$a.err" || tail -3 "$out/profile-$a.err"
+            timeout $(prem) $bin profile scenes/spheres5.toml --width 1920 --height 1080 --frames 4 --assign $a --out "$out/profile-$a" > /dev/null 2>"$out/profile-$a.err" || tail -3 "$out/profile-$a.err"
         done ;;
     effects)
-        timeout $(rem) $bin bench --effects --models-dir "$models" --width 1920 --height 1080 --frames 50 --repeats 5 --warmup 5 --out "$out/effects" > /dev/null 2>"$out/effects.err" || tail -3 "$out/effects.err" ;;
+        timeout $(prem) $bin bench --effects --models-dir "$models" --width 1920 --height 1080 --frames 50 --repeats 5 --warmup 5 --out "$out/effects" > /dev/null 2>"$out/effects.err" || tail -3 "$out/effects.err" ;;
     accuracy)
         # Issue 4's results: three seed scenes and two sample models, full size (640x480, 8192-spp
         # reference), 3 seeds per row.
-        for s in scenes/cube.toml scenes/monkey.toml scenes/spheres1.toml "$models/Duck/glTF-Binary/Duck.glb" "$models/2CylinderEngine/glTF/2CylinderEngine.gltf"; do
-            left || { echo "accuracy: skipped $s"; continue; }
+        for s in ${ACCURACY_SCENES:-scenes/cube.toml "$models/Duck/glTF-Binary/Duck.glb" scenes/monkey.toml scenes/spheres1.toml "$models/2CylinderEngine/glTF/2CylinderEngine.gltf"}; do
+            (( $(prem) > 1 )) || { echo "accuracy: skipped $s"; continue; }
             n=$(basename "${s%.*}")
-            timeout $(rem) $bin accuracy "$s" --repeats 3 --out "$out/accuracy-$n" > /dev/null 2>"$out/accuracy-$n.err" || tail -2 "$out/accuracy-$n.err"
+            timeout $(prem) $bin accuracy "$s" --repeats 3 --out "$out/accuracy-$n" > /dev/null 2>"$out/accuracy-$n.err" || tail -2 "$out/accuracy-$n.err"
         done ;;
     esac
 done
