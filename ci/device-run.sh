@@ -58,7 +58,7 @@ for what in "$@"; do
         # Reassignment must not change the image (each pixel owns its random stream): on this
         # GPU's subgroup size too. Bit-identical EXRs, or the sort or the permutation is wrong.
         for a in tiles bitpath morton bounce; do
-            $bin render scenes/spheres5.toml -o "$out/verify-$a.exr" --width 320 --height 240 --frames 4 --assign $a 2>&1 | tail -1
+            timeout $(prem) $bin render scenes/spheres5.toml -o "$out/verify-$a.exr" --width 320 --height 240 --frames 4 --assign $a 2>&1 | tail -1
         done
         for a in bitpath morton bounce; do
             cmp -s "$out/verify-tiles.exr" "$out/verify-$a.exr" && echo "verify $a: identical to tiles" || echo "verify $a: DIFFERS from tiles"
