@@ -386,9 +386,12 @@ impl<'c> RadixSort<'c> {
         let ctx = self.ctx;
         let d = &ctx.device;
         let blocks = count.div_ceil(self.block_size());
-        // The count the kernels read (glsl/sort_common.glsl's sort_count()).
+        // The count the kernels read (glsl/sort_common.glsl's sort_count()). Its write waits for
+        // every earlier compute work in the command buffer (an earlier sort still reading the old
+        // count: a write-after-read, which the callers' compute-to-compute barriers don't order).
         let count_buffer = self.buffers[6].raw;
         unsafe {
+            d.cmd_pipeline_barrier(cmd, vk::PipelineStageFlags::COMPUTE_SHADER, vk::PipelineStageFlags::TRANSFER, vk::DependencyFlags::empty(), &[], &[], &[]);
             match count_source {
                 None => d.cmd_fill_buffer(cmd, count_buffer, 0, 4, count),
                 Some((buffer, offset)) => d.cmd_copy_buffer(cmd, buffer, count_buffer, &[vk::BufferCopy { src_offset: offset, dst_offset: 0, size: 4 }]),
