@@ -44,7 +44,6 @@ left() { (( SECONDS - start < budget )); }
 declare -A caps=([verify]=30 [trace]=35 [peer]=50 [bench]=120 [strategies]=90 [effects]=50 [profile]=25 [sweep]=60 [accuracy]=120 [seed]=40)
 rem() { echo $(( budget + 30 - (SECONDS - start) )); }
 cap() { local c; c=$(printenv "CAP_$1" || echo "${caps[$1]:-600}"); local r; r=$(rem); echo $(( c < r ? c : r )); }
-part_start=$SECONDS
 # The seed table at 1920x1080: FRAMES frames per render (default 50), scaled to 200 in the tables.
 bench_common=(--frames "${FRAMES:-50}" --repeats 3 --warmup 5 --slow-frames 5)
 for what in "$@"; do

@@ -30,6 +30,18 @@ fn cpu_sort(keys: &[u32], values: &[u32], key_bits: u32) -> (Vec<u32>, Vec<u32>)
     pairs.into_iter().unzip()
 }
 
+/// The CPU answer of the local scope: each block of `block` pairs stably sorted on its own.
+fn cpu_local_sort(keys: &[u32], values: &[u32], key_bits: u32, block: usize) -> (Vec<u32>, Vec<u32>) {
+    let (mut out_keys, mut out_values) = (Vec::with_capacity(keys.len()), Vec::with_capacity(keys.len()));
+    for start in (0..keys.len()).step_by(block) {
+        let end = (start + block).min(keys.len());
+        let (bk, bv) = cpu_sort(&keys[start..end], &values[start..end], key_bits);
+        out_keys.extend(bk);
+        out_values.extend(bv);
+    }
+    (out_keys, out_values)
+}
+
 fn check_global(sort: &mut RadixSort, keys: &[u32], key_bits: u32, what: &str) {
     // values = original index, so equal keys must come out with increasing values.
     let values: Vec<u32> = (0..keys.len() as u32).collect();
@@ -122,14 +134,7 @@ fn local_sort_sorts_each_block() {
             let values: Vec<u32> = (0..n as u32).collect();
             let (k, v) = sort.sort(&keys, &values, key_bits, SortScope::Local).unwrap();
             // Each block equals the CPU's stable sort of that block: sorted, stable, same set.
-            let mut expected_keys = Vec::with_capacity(n);
-            let mut expected_values = Vec::with_capacity(n);
-            for start in (0..n).step_by(block) {
-                let end = (start + block).min(n);
-                let (bk, bv) = cpu_sort(&keys[start..end], &values[start..end], key_bits);
-                expected_keys.extend(bk);
-                expected_values.extend(bv);
-            }
+            let (expected_keys, expected_values) = cpu_local_sort(&keys, &values, key_bits, block);
             assert!(k == expected_keys, "local sort keys differ (n = {n}, key_bits = {key_bits})");
             assert!(v == expected_values, "local sort values differ (n = {n}, key_bits = {key_bits})");
         }
@@ -443,16 +448,7 @@ fn expected_prefix(keys: &[u32], values: &[u32], live: usize, block: usize, scop
     let (mut k, mut v) = match scope {
         SortScope::Global => cpu_sort(&keys[..live], &values[..live], 32),
         SortScope::Ballot => cpu_ballot_bins(&keys[..live], &values[..live], 32, block),
-        SortScope::Local => {
-            let (mut k, mut v) = (Vec::new(), Vec::new());
-            for start in (0..live).step_by(block) {
-                let end = (start + block).min(live);
-                let (bk, bv) = cpu_sort(&keys[start..end], &values[start..end], 32);
-                k.extend(bk);
-                v.extend(bv);
-            }
-            (k, v)
-        }
+        SortScope::Local => cpu_local_sort(&keys[..live], &values[..live], 32, block),
     };
     k.extend_from_slice(&keys[live..]);
     v.extend_from_slice(&values[live..]);
