@@ -6,6 +6,10 @@
 # seconds, defaults in `caps` below), so a call always returns its results. FRAMES sets the seed
 # table's frames per render, ACCURACY_SCENES the accuracy step's scenes.
 #   ci/device-run.sh verify trace peer seed bench strategies effects sweep profile accuracy
+# Parts run in the order named. With little device time left, name first the parts that each
+# finish an issue on their own (verify effects strategies accuracy: issues 5, 3, 4), then
+# issue 7's six (trace peer seed profile bench sweep), and lower BUDGET to what is left minus
+# the machine's start (a minute or more).
 # The glTF sample models come from ../shared/models, or from an ignored copy in .models/ carried
 # along (the device machine has no ../shared).
 set -uo pipefail

@@ -69,8 +69,9 @@ use crate::error::{Error, Result, VkContext};
 use crate::geometry::Aabb;
 use crate::gpu::pipeline::{compute_pipeline, spirv, Layouts, PUSH_CONSTANT_BYTES};
 use crate::gpu::{Buffer, Context};
-use crate::layout::{binding, instance_flag, light, FrameParams, GpuInstance, RayCounters};
+use crate::layout::{binding, light, FrameParams, GpuInstance, RayCounters};
 use crate::render::renderer::RayTotals;
+use crate::render::scene_data::placed_instance;
 use crate::render::sort::SortScope;
 use crate::render::{Assign, Renderer, SceneData, Variant};
 use crate::scene::Camera;
@@ -619,11 +620,6 @@ fn object_to_world(inst: &GpuInstance) -> Mat4 {
     Mat4::from_cols(Vec4::from(rows[0]), Vec4::from(rows[1]), Vec4::from(rows[2]), Vec4::W).transpose()
 }
 
-fn rows(m: &Mat4) -> [[f32; 4]; 3] {
-    let t = m.transpose();
-    [t.x_axis.to_array(), t.y_axis.to_array(), t.z_axis.to_array()]
-}
-
 impl SceneData {
     /// Moves instances and rebuilds only the object-level BIH, the instance table and the light
     /// table (whose emissive triangles follow their instances). The result equals what
@@ -664,19 +660,7 @@ impl SceneData {
         self.instance_bounds.clear();
         for &k in &objects.order {
             let (index, inst, m) = &placed[k as usize];
-            let [o0, o1, o2] = rows(m);
-            let [w0, w1, w2] = rows(&m.inverse());
-            let flip = m.determinant() < 0.0;
-            self.instances.push(GpuInstance {
-                world_to_object_0: w0,
-                world_to_object_1: w1,
-                world_to_object_2: w2,
-                object_to_world_0: o0,
-                object_to_world_1: o1,
-                object_to_world_2: o2,
-                flags: if flip { inst.flags | instance_flag::FLIP_WINDING } else { inst.flags & !instance_flag::FLIP_WINDING },
-                ..*inst
-            });
+            self.instances.push(placed_instance(m, inst.mesh, inst.flags));
             self.instance_order.push(*index);
             self.instance_bounds.push(boxes[k as usize]);
         }

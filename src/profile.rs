@@ -261,10 +261,7 @@ impl Passes {
             unsafe { ctx.device.get_query_pool_results(r.statistics, 0, &mut counts, vk::QueryResultFlags::TYPE_64 | vk::QueryResultFlags::WAIT) }
                 .vk("vkGetQueryPoolResults (profile pipeline statistics)")?;
         }
-        let bits = ctx.info.timestamp_valid_bits;
-        let mask = if bits >= 64 { u64::MAX } else { (1u64 << bits) - 1 };
-        let period_us = ctx.info.timestamp_period_ns as f64 * 1e-3;
-        let between = |a: u64, b: u64| ((b & mask).wrapping_sub(a & mask) & mask) as f64 * period_us;
+        let between = |a: u64, b: u64| ctx.info.timestamp_seconds(a, b) * 1e6;
         // Inclusive invocation counts: a scope's own stretches plus its children's (children
         // come after their parent, so one backward sweep suffices).
         let mut invocations: Vec<u64> = labels.iter().map(|l| l.stretches.iter().map(|&q| counts[q as usize]).sum()).collect();

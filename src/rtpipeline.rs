@@ -653,10 +653,7 @@ impl<'a> RtPipeline<'a> {
         let mut ticks = [0u64; 2];
         unsafe { self.ctx.device.get_query_pool_results(self.timestamps, 0, &mut ticks, vk::QueryResultFlags::TYPE_64 | vk::QueryResultFlags::WAIT) }
             .vk("vkGetQueryPoolResults")?;
-        let bits = self.ctx.info.timestamp_valid_bits;
-        let mask = if bits >= 64 { u64::MAX } else { (1u64 << bits) - 1 };
-        let delta = (ticks[1] & mask).wrapping_sub(ticks[0] & mask) & mask;
-        Ok(delta as f64 * self.ctx.info.timestamp_period_ns as f64 * 1e-9)
+        Ok(self.ctx.info.timestamp_seconds(ticks[0], ticks[1]))
     }
 
     fn destroy_batch(&mut self) {

@@ -194,6 +194,37 @@ impl SubgroupSizeControl {
     }
 }
 
+impl DeviceInfo {
+    /// Seconds between two timestamps of the compute queue: both masked to
+    /// `timestampValidBits` (the width of the queue's counter, Vulkan spec "Timestamp
+    /// Queries") and subtracted modulo 2^bits, so a counter that wrapped between them still
+    /// gives the interval; scaled by `timestampPeriod`.
+    pub fn timestamp_seconds(&self, start: u64, end: u64) -> f64 {
+        timestamp_ticks(start, end, self.timestamp_valid_bits) as f64 * self.timestamp_period_ns as f64 * 1e-9
+    }
+}
+
+/// Ticks from `start` to `end` of a counter with `bits` valid bits.
+fn timestamp_ticks(start: u64, end: u64, bits: u32) -> u64 {
+    let mask = if bits >= 64 { u64::MAX } else { (1u64 << bits) - 1 };
+    (end & mask).wrapping_sub(start & mask) & mask
+}
+
+#[cfg(test)]
+mod timestamp_tests {
+    use super::timestamp_ticks;
+
+    #[test]
+    fn ticks_ignore_undefined_high_bits_and_survive_a_wrap() {
+        assert_eq!(timestamp_ticks(100, 350, 64), 250);
+        // 36 valid bits: whatever lies above them is masked off.
+        assert_eq!(timestamp_ticks(0xABC0_0000_0010, 0x1230_0000_0020, 36), 0x10);
+        // The counter wrapped between the two reads.
+        assert_eq!(timestamp_ticks((1 << 36) - 5, 7, 36), 12);
+        assert_eq!(timestamp_ticks(u64::MAX - 1, 3, 64), 5);
+    }
+}
+
 impl std::fmt::Display for DeviceInfo {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         let v = self.api_version;

@@ -882,10 +882,7 @@ impl<'c> Renderer<'c> {
         unsafe {
             self.ctx.device.get_query_pool_results(self.timestamps, 0, &mut ticks, vk::QueryResultFlags::TYPE_64 | vk::QueryResultFlags::WAIT).ok()?;
         }
-        let bits = self.ctx.info.timestamp_valid_bits;
-        let mask = if bits >= 64 { u64::MAX } else { (1u64 << bits) - 1 };
-        let scale = self.ctx.info.timestamp_period_ns as f64 * 1e-9;
-        let dt = |a: usize, b: usize| ((ticks[b] & mask).wrapping_sub(ticks[a] & mask) & mask) as f64 * scale;
+        let dt = |a: usize, b: usize| self.ctx.info.timestamp_seconds(ticks[a], ticks[b]);
         let (mut render, mut sort) = (0.0, 0.0);
         for k in 0..frames as usize {
             render += dt(2 * k, 2 * k + 1);
@@ -901,10 +898,7 @@ impl<'c> Renderer<'c> {
         unsafe {
             self.ctx.device.get_query_pool_results(self.timestamps, 0, &mut ticks, vk::QueryResultFlags::TYPE_64 | vk::QueryResultFlags::WAIT).ok()?;
         }
-        let bits = self.ctx.info.timestamp_valid_bits;
-        let mask = if bits >= 64 { u64::MAX } else { (1u64 << bits) - 1 };
-        let delta = (ticks[1] & mask).wrapping_sub(ticks[0] & mask) & mask;
-        Some(delta as f64 * self.ctx.info.timestamp_period_ns as f64 * 1e-9)
+        Some(self.ctx.info.timestamp_seconds(ticks[0], ticks[1]))
     }
 
     /// Closest (or, with `any_hit`, any) hits of a batch of world-space rays.

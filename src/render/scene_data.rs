@@ -98,6 +98,27 @@ fn rows(m: &Mat4) -> [[f32; 4]; 3] {
     [t.x_axis.to_array(), t.y_axis.to_array(), t.z_axis.to_array()]
 }
 
+/// The instance-table entry of `mesh` placed by the affine `object_to_world` (whose inverse the
+/// caller has checked is finite): both matrices as the three rows the shaders read, and
+/// `FLIP_WINDING` set exactly when the transform mirrors (negative determinant), so front faces
+/// stay front faces; the other `flags` are kept.
+pub(crate) fn placed_instance(object_to_world: &Mat4, mesh: u32, flags: u32) -> GpuInstance {
+    let [o0, o1, o2] = rows(object_to_world);
+    let [w0, w1, w2] = rows(&object_to_world.inverse());
+    let flip = if object_to_world.determinant() < 0.0 { instance_flag::FLIP_WINDING } else { 0 };
+    GpuInstance {
+        world_to_object_0: w0,
+        world_to_object_1: w1,
+        world_to_object_2: w2,
+        object_to_world_0: o0,
+        object_to_world_1: o1,
+        object_to_world_2: o2,
+        mesh,
+        flags: (flags & !instance_flag::FLIP_WINDING) | flip,
+        _pad: [0; 2],
+    }
+}
+
 fn luminance(c: Vec3) -> f32 {
     c.dot(Vec3::new(0.2126, 0.7152, 0.0722))
 }
@@ -199,20 +220,7 @@ impl SceneData {
             if !inverse.is_finite() {
                 return Err(Error::Invalid(format!("instance {index} has a singular transform")));
             }
-            let [o0, o1, o2] = rows(&m);
-            let [w0, w1, w2] = rows(&inverse);
-            let flip = m.determinant() < 0.0;
-            data.instances.push(GpuInstance {
-                world_to_object_0: w0,
-                world_to_object_1: w1,
-                world_to_object_2: w2,
-                object_to_world_0: o0,
-                object_to_world_1: o1,
-                object_to_world_2: o2,
-                mesh: inst.mesh,
-                flags: if flip { instance_flag::FLIP_WINDING } else { 0 },
-                _pad: [0; 2],
-            });
+            data.instances.push(placed_instance(&m, inst.mesh, 0));
             data.instance_order.push(index as u32);
             data.instance_bounds.push(bounds);
         }

@@ -574,10 +574,7 @@ impl<'c> RadixSort<'c> {
         unsafe {
             self.ctx.device.get_query_pool_results(self.timestamps, 0, &mut ticks, vk::QueryResultFlags::TYPE_64 | vk::QueryResultFlags::WAIT).ok()?;
         }
-        let bits = self.ctx.info.timestamp_valid_bits;
-        let mask = if bits >= 64 { u64::MAX } else { (1u64 << bits) - 1 };
-        let delta = (ticks[1] & mask).wrapping_sub(ticks[0] & mask) & mask;
-        Some(delta as f64 * self.ctx.info.timestamp_period_ns as f64 * 1e-9)
+        Some(self.ctx.info.timestamp_seconds(ticks[0], ticks[1]))
     }
 }
 

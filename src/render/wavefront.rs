@@ -359,9 +359,6 @@ impl<'c> Renderer<'c> {
         if ok.is_err() {
             return 0.0;
         }
-        let bits = ctx.info.timestamp_valid_bits;
-        let mask = if bits >= 64 { u64::MAX } else { (1u64 << bits) - 1 };
-        let scale = ctx.info.timestamp_period_ns as f64 * 1e-9;
-        ticks.chunks_exact(2).map(|t| ((t[1] & mask).wrapping_sub(t[0] & mask) & mask) as f64 * scale).sum()
+        ticks.chunks_exact(2).map(|t| ctx.info.timestamp_seconds(t[0], t[1])).sum()
     }
 }
