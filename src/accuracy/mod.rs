@@ -120,7 +120,7 @@ pub struct Row {
 #[derive(Clone, Debug)]
 pub struct Report {
     pub scene: String,
-    pub device: String,
+    pub provenance: crate::bench::Provenance,
     pub options: AccuracyOptions,
     pub reference_seconds: f64,
     pub rows: Vec<Row>,
@@ -350,7 +350,7 @@ pub fn run(ctx: &Context, scene: &Scene, name: &str, camera: Camera, o: &Accurac
     progress(total, total, "trace-only costs");
     let trace = trace_costs(ctx, scene, if o.width >= 640 { 1 << 20 } else { 1 << 16 }, 3)?;
     progress(total, total, "done");
-    Ok(Report { scene: name.into(), device: ctx.info.name.clone(), options: o.clone(), reference_seconds, rows, trace })
+    Ok(Report { scene: name.into(), provenance: crate::bench::Provenance::of(ctx), options: o.clone(), reference_seconds, rows, trace })
 }
 
 impl Report {
@@ -360,20 +360,21 @@ impl Report {
             let (l, h, o) = r.probes.map(|p| (p.0.to_string(), p.1.to_string(), p.2.to_string())).unwrap_or_default();
             s += &format!(
                 "{},{},{},{},{},{},{:.6},{:.6e},{:.6e},{:.3},{:.6e},{},{l},{h},{o},{},{},{},{},{:.6e}\n",
-                self.scene, self.device.replace(',', " "), r.knob, r.setting, r.spp, r.bounces, r.seconds, r.rmse, r.rel_mse, r.psnr, r.efficiency, r.non_finite,
+                self.scene, self.provenance.device.replace(',', " "), r.knob, r.setting, r.spp, r.bounces, r.seconds, r.rmse, r.rel_mse, r.psnr, r.efficiency, r.non_finite,
                 r.rays.camera, r.rays.bounce, r.rays.shadow, self.options.repeats.max(1), r.rel_mse_se
             );
         }
         s
     }
 
-    pub fn markdown(&self) -> String {
+    /// The Markdown report; `command` is the one that reproduces it.
+    pub fn markdown(&self, command: &str) -> String {
         let o = &self.options;
         let mut s = format!(
-            "# Accuracy versus time: {}\n\nDevice: {}. Image {}×{}; reference {} spp, {} bounces, robust defaults ({:.2} s). \
+            "# Accuracy versus time: {}\n\n{} Image {}×{}; reference {} spp, {} bounces, robust defaults ({:.2} s). \
              Knob rows: {} spp, {} bounces, every other knob at its default. Time is GPU time (timestamps) of the timed render; \
-             Δtime is relative to the default row of the same sweep.{}\n",
-            self.scene, self.device, o.width, o.height, o.reference_spp, o.reference_bounces, self.reference_seconds, o.knob_spp, o.bounces,
+             Δtime is relative to the default row of the same sweep.{}\n\nReproduce: `{command}`\n",
+            self.scene, self.provenance.line(), o.width, o.height, o.reference_spp, o.reference_bounces, self.reference_seconds, o.knob_spp, o.bounces,
             if o.repeats > 1 {
                 format!(" Every row is the mean of {} independent renders (seeds {}…{}): time, rays and errors are means, relMSE ± the standard error of its mean.", o.repeats, o.seed, o.seed + o.repeats - 1)
             } else {
@@ -420,7 +421,7 @@ impl Report {
 
     /// Writes `accuracy.csv`, `accuracy.md` and `accuracy.png` (log–log relMSE against time, one
     /// curve per knob) into `dir`. The plot is skipped, with a warning, where no font is found.
-    pub fn write(&self, dir: &Path) -> Result<()> {
+    pub fn write(&self, dir: &Path, command: &str) -> Result<()> {
         std::fs::create_dir_all(dir).map_err(|e| crate::Error::Invalid(format!("{}: {e}", dir.display())))?;
         let write = |name: &str, text: &str| {
             let p = dir.join(name);
@@ -428,7 +429,7 @@ impl Report {
             std::fs::write(&tmp, text).and_then(|_| std::fs::rename(&tmp, &p)).map_err(|e| crate::Error::Invalid(format!("{}: {e}", p.display())))
         };
         write("accuracy.csv", &self.csv())?;
-        write("accuracy.md", &self.markdown())?;
+        write("accuracy.md", &self.markdown(command))?;
         let mut series: Vec<(String, Vec<(f64, f64)>)> = Vec::new();
         for r in &self.rows {
             let label = r.knob.to_string();
@@ -441,7 +442,7 @@ impl Report {
         for s in &mut series {
             s.1.sort_by(|a, b| a.0.total_cmp(&b.0));
         }
-        let title = format!("{}: relMSE against GPU time ({})", self.scene, self.device);
+        let title = format!("{}: relMSE against GPU time ({})", self.scene, self.provenance.device);
         if let Err(e) = crate::plot::lines(&dir.join("accuracy.png"), &title, "GPU seconds", "relMSE", &series, true, true) {
             log::warn!("accuracy plot skipped: {e}");
         }

@@ -12,7 +12,7 @@ use std::path::{Path, PathBuf};
 use glam::Vec3;
 use serde::Serialize;
 
-use super::{median, utc_now, GIT_REVISION};
+use super::{median, Provenance};
 use crate::bih::BihParams;
 use crate::error::{Error, Result};
 use crate::gpu::Context;
@@ -88,10 +88,8 @@ pub struct EffectsRow {
 
 #[derive(Clone, Debug, Serialize)]
 pub struct EffectsReport {
-    pub git_revision: String,
-    pub date_utc: String,
-    pub device: String,
-    pub driver: String,
+    #[serde(flatten)]
+    pub provenance: Provenance,
     pub options: EffectsOptions,
     pub rows: Vec<EffectsRow>,
 }
@@ -156,20 +154,20 @@ pub fn run(ctx: &Context, options: &EffectsOptions, scenes: &[EffectsScene], mut
         });
     }
     progress(scenes.len(), scenes.len(), "done");
-    Ok(EffectsReport { git_revision: GIT_REVISION.into(), date_utc: utc_now(), device: ctx.info.name.clone(), driver: ctx.info.driver.clone(), options: options.clone(), rows })
+    Ok(EffectsReport { provenance: Provenance::of(ctx), options: options.clone(), rows })
 }
 
 impl EffectsReport {
     pub fn markdown(&self, command: &str) -> String {
         let o = &self.options;
         let mut s = format!(
-            "# strahl bench --effects: specialised vs über-kernel\n\n{} (driver {}), {}, git {}.\n\n\
+            "# strahl bench --effects: specialised vs über-kernel\n\n{}\n\n\
              {}×{}, {} frames per render, {} bounces, accel bih; median GPU ms/frame of {} repeats per kernel, \
              alternating which runs first, after {} warm-up frames of each. Gain = (über − specialised) / über.\n\n\
              Reproduce: `{command}`\n\n\
              | scene | triangles | effects | über ms/frame | specialised ms/frame | gain | über rays | specialised rays | compile über / specialised (s) |\n\
              |---|---|---|---|---|---|---|---|---|\n",
-            self.device, self.driver, self.date_utc, self.git_revision, o.width, o.height, o.frames, o.bounces, o.repeats, o.warmup_frames
+            self.provenance.line(), o.width, o.height, o.frames, o.bounces, o.repeats, o.warmup_frames
         );
         for r in &self.rows {
             s += &format!(

@@ -184,14 +184,42 @@ impl BenchRow {
     }
 }
 
+/// Where and when a report was measured: the fields every report's JSON starts with and its
+/// Markdown header names, so results from different runs can be told apart.
 #[derive(Clone, Debug, Serialize)]
-pub struct BenchReport {
+pub struct Provenance {
     pub tool: String,
     pub git_revision: String,
     pub date_utc: String,
     pub device: String,
     pub driver: String,
     pub vulkan_api: String,
+}
+
+impl Provenance {
+    /// This build, now, on `ctx`'s device.
+    pub fn of(ctx: &Context) -> Provenance {
+        let v = ctx.info.api_version;
+        Provenance {
+            tool: format!("strahl {}", env!("CARGO_PKG_VERSION")),
+            git_revision: GIT_REVISION.into(),
+            date_utc: utc_now(),
+            device: ctx.info.name.clone(),
+            driver: ctx.info.driver.clone(),
+            vulkan_api: format!("{}.{}.{}", ash::vk::api_version_major(v), ash::vk::api_version_minor(v), ash::vk::api_version_patch(v)),
+        }
+    }
+
+    /// The Markdown headers' line: tool — device (driver, Vulkan), date, git revision.
+    pub fn line(&self) -> String {
+        format!("{} — {} (driver {}, Vulkan {}), {}, git {}.", self.tool, self.device, self.driver, self.vulkan_api, self.date_utc, self.git_revision)
+    }
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct BenchReport {
+    #[serde(flatten)]
+    pub provenance: Provenance,
     pub options: BenchOptions,
     pub setups: Vec<Setup>,
     pub rows: Vec<BenchRow>,
@@ -336,14 +364,8 @@ pub fn run(ctx: &Context, options: &BenchOptions, setups: &[Setup], mut progress
         }
     }
     progress(total, total, "done");
-    let v = ctx.info.api_version;
     Ok(BenchReport {
-        tool: format!("strahl {}", env!("CARGO_PKG_VERSION")),
-        git_revision: GIT_REVISION.into(),
-        date_utc: utc_now(),
-        device: ctx.info.name.clone(),
-        driver: ctx.info.driver.clone(),
-        vulkan_api: format!("{}.{}.{}", ash::vk::api_version_major(v), ash::vk::api_version_minor(v), ash::vk::api_version_patch(v)),
+        provenance: Provenance::of(ctx),
         options: options.clone(),
         setups: setups.to_vec(),
         rows,
@@ -355,12 +377,12 @@ impl BenchReport {
     pub fn markdown(&self, command: &str) -> String {
         let o = &self.options;
         let mut s = format!(
-            "# strahl bench: the seed's table\n\n{} — {} (driver {}, Vulkan {}), {}, git {}.\n\n\
+            "# strahl bench: the seed's table\n\n{}\n\n\
              {}×{}, {} bounces, {} frames per render ({} for the face-scanning setups `linear` and `objects`, scaled to 200), \
              median of {} GPU-timed repeats after {} warm-up frames; BIH depth {}, leaf size {}. \
              Times are GPU timestamps around the frame loop; rays are the kernel's exact counts.\n\n\
              Reproduce: `{command}`\n\n",
-            self.tool, self.device, self.driver, self.vulkan_api, self.date_utc, self.git_revision,
+            self.provenance.line(),
             o.width, o.height, o.bounces, o.frames, o.slow_frames, o.repeats, o.warmup_frames, o.bih.max_depth, o.bih.leaf_size
         );
         s += "## Seconds for 200 frames\n\n| scene | triangles |";
@@ -452,7 +474,7 @@ impl BenchReport {
             })
             .collect();
         let png = dir.join("bench.png");
-        let title = format!("seconds for 200 frames, {}x{}, {} bounces — {}", self.options.width, self.options.height, self.options.bounces, self.device);
+        let title = format!("seconds for 200 frames, {}x{}, {} bounces — {}", self.options.width, self.options.height, self.options.bounces, self.provenance.device);
         match crate::plot::grouped_bars(&png, &title, "seconds", &scenes, &series, true) {
             Ok(()) => written.push(png),
             Err(e) => log::warn!("bench.png not written: {e}"),

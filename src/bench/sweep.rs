@@ -26,7 +26,7 @@ use std::time::Instant;
 use glam::{Mat4, Vec3};
 use serde::Serialize;
 
-use super::{median, trace, utc_now, GIT_REVISION, SEED_SCENES};
+use super::{median, trace, Provenance, SEED_SCENES};
 use crate::bih::BihParams;
 use crate::error::{Error, Result};
 use crate::gpu::Context;
@@ -266,12 +266,8 @@ pub fn fit_line(points: &[(f64, f64)], x: &str, y: &str) -> Option<LineFit> {
 
 #[derive(Clone, Debug, Serialize)]
 pub struct SweepReport {
-    pub tool: String,
-    pub git_revision: String,
-    pub date_utc: String,
-    pub device: String,
-    pub driver: String,
-    pub vulkan_api: String,
+    #[serde(flatten)]
+    pub provenance: Provenance,
     pub command: String,
     /// The device's shader-loop iteration limit, if it has one (lavapipe: 65535).
     pub loop_iteration_limit: Option<u64>,
@@ -432,14 +428,8 @@ pub fn run(ctx: &Context, options: &SweepOptions, command: &str, mut progress: i
             size_fits.push((accel.name().to_string(), f));
         }
     }
-    let v = ctx.info.api_version;
     Ok(SweepReport {
-        tool: format!("strahl {}", env!("CARGO_PKG_VERSION")),
-        git_revision: GIT_REVISION.into(),
-        date_utc: utc_now(),
-        device: ctx.info.name.clone(),
-        driver: ctx.info.driver.clone(),
-        vulkan_api: format!("{}.{}.{}", ash::vk::api_version_major(v), ash::vk::api_version_minor(v), ash::vk::api_version_patch(v)),
+        provenance: Provenance::of(ctx),
         command: command.into(),
         loop_iteration_limit: ctx.info.loop_iteration_limit,
         options: o.clone(),
@@ -691,9 +681,10 @@ impl SweepReport {
     fn header(&self) -> String {
         let o = &self.options;
         let mut s = format!(
-            "# strahl bench --sweep {}\n\n{} — {} (driver {}, Vulkan {}), {}, git {}.\n\nReproduce: `{}`\n\n",
+            "# strahl bench --sweep {}\n\n{}\n\nReproduce: `{}`\n\n",
             serde_json::to_value(o.kind).ok().and_then(|v| v.as_str().map(String::from)).unwrap_or_default(),
-            self.tool, self.device, self.driver, self.vulkan_api, self.date_utc, self.git_revision, self.command
+            self.provenance.line(),
+            self.command
         );
         if let Some(limit) = self.loop_iteration_limit {
             s += &format!("This device ends shader loops after {limit} iterations per invocation: linear scans that could exceed it are refused, and renders whose measured work per ray could reach it on a path are flagged †.\n\n");
@@ -890,12 +881,12 @@ impl SweepReport {
         };
         let o = &self.options;
         if !self.depth.is_empty() {
-            let title = format!("ms/frame vs BIH max depth, {}x{}, {} bounces — {}", o.width, o.height, o.bounces, self.device);
+            let title = format!("ms/frame vs BIH max depth, {}x{}, {} bounces — {}", o.width, o.height, o.bounces, self.provenance.device);
             plot("sweep-depth.png", crate::plot::lines(&dir.join("sweep-depth.png"), &title, "BIH max depth", "ms per frame", &per_scene(&self.depth, |r| r.max_depth, |r| r.ms_per_frame), false, true));
             plot("sweep-depth-work.png", crate::plot::lines(&dir.join("sweep-depth-work.png"), "traversal work per ray vs BIH max depth (nodes + triangles)", "BIH max depth", "work per ray", &per_scene(&self.depth, |r| r.max_depth, |r| Some(r.mean_work)), false, true));
         }
         if !self.leaf.is_empty() {
-            let title = format!("ms/frame vs BIH leaf size, depth {}, {}x{}, {} bounces — {}", o.leaf_max_depth, o.width, o.height, o.bounces, self.device);
+            let title = format!("ms/frame vs BIH leaf size, depth {}, {}x{}, {} bounces — {}", o.leaf_max_depth, o.width, o.height, o.bounces, self.provenance.device);
             plot("sweep-leaf.png", crate::plot::lines(&dir.join("sweep-leaf.png"), &title, "leaf size", "ms per frame", &per_scene(&self.leaf, |r| r.leaf_size, |r| r.ms_per_frame), true, true));
         }
         if !self.size.is_empty() {
@@ -905,7 +896,7 @@ impl SweepReport {
                     .map(|a| (a.to_string(), self.size.iter().filter(|r| r.accel == *a).filter_map(|r| value(r).map(|v| (r.triangles as f64, v))).collect()))
                     .collect()
             };
-            let title = format!("trace time per ray vs triangles, BIH and linear scan — {}", self.device);
+            let title = format!("trace time per ray vs triangles, BIH and linear scan — {}", self.provenance.device);
             plot("sweep-size.png", crate::plot::lines(&dir.join("sweep-size.png"), &title, "triangles", "ns per ray", &curves(|r| r.ns_per_ray), true, true));
             plot("sweep-size-work.png", crate::plot::lines(&dir.join("sweep-size-work.png"), "traversal work per ray vs triangles (nodes + triangles)", "triangles", "work per ray", &curves(|r| r.mean_work), true, true));
         }

@@ -68,7 +68,8 @@ pub fn run(a: AccuracyArgs) -> Result<(), Error> {
         bar.set_message(what.to_string());
     })?;
     bar.finish_and_clear();
-    report.write(&a.out)?;
-    eprintln!("{}: {} renders on {}; wrote {}/accuracy.{{csv,md,png}}", name, report.rows.len() + 1, report.device, a.out.display());
+    let command = format!("strahl {}", std::env::args().skip(1).collect::<Vec<_>>().join(" "));
+    report.write(&a.out, &command)?;
+    eprintln!("{}: {} renders on {}; wrote {}/accuracy.{{csv,md,png}}", name, report.rows.len() + 1, report.provenance.device, a.out.display());
     Ok(())
 }
