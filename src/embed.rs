@@ -71,7 +71,7 @@ use crate::gpu::pipeline::{compute_pipeline, spirv, Layouts, PUSH_CONSTANT_BYTES
 use crate::gpu::{Buffer, Context};
 use crate::layout::{binding, light, FrameParams, GpuInstance, RayCounters};
 use crate::render::renderer::RayTotals;
-use crate::render::scene_data::placed_instance;
+use crate::render::scene_data::{check_transform, placed_instance};
 use crate::render::sort::SortScope;
 use crate::render::{Assign, Renderer, SceneData, Variant};
 use crate::scene::Camera;
@@ -634,9 +634,7 @@ impl SceneData {
             let slot = placed.binary_search_by_key(&(index as u32), |p| p.0).map_err(|_| {
                 Error::Invalid(format!("instance {index} is not a placed instance (out of range, or its mesh is empty)"))
             })?;
-            if !m.is_finite() || !m.inverse().is_finite() {
-                return Err(Error::Invalid(format!("instance {index} has a singular transform")));
-            }
+            check_transform(index, &m)?;
             placed[slot].2 = m;
         }
         let boxes: Vec<Aabb> = placed

@@ -422,14 +422,7 @@ impl Report {
     /// Writes `accuracy.csv`, `accuracy.md` and `accuracy.png` (log–log relMSE against time, one
     /// curve per knob) into `dir`. The plot is skipped, with a warning, where no font is found.
     pub fn write(&self, dir: &Path, command: &str) -> Result<()> {
-        std::fs::create_dir_all(dir).map_err(|e| crate::Error::Invalid(format!("{}: {e}", dir.display())))?;
-        let write = |name: &str, text: &str| {
-            let p = dir.join(name);
-            let tmp = dir.join(format!(".{name}.tmp"));
-            std::fs::write(&tmp, text).and_then(|_| std::fs::rename(&tmp, &p)).map_err(|e| crate::Error::Invalid(format!("{}: {e}", p.display())))
-        };
-        write("accuracy.csv", &self.csv())?;
-        write("accuracy.md", &self.markdown(command))?;
+        crate::bench::write_text_files(dir, vec![("accuracy.csv", self.csv()), ("accuracy.md", self.markdown(command))])?;
         let mut series: Vec<(String, Vec<(f64, f64)>)> = Vec::new();
         for r in &self.rows {
             let label = r.knob.to_string();

@@ -98,8 +98,17 @@ fn rows(m: &Mat4) -> [[f32; 4]; 3] {
     [t.x_axis.to_array(), t.y_axis.to_array(), t.z_axis.to_array()]
 }
 
-/// The instance-table entry of `mesh` placed by the affine `object_to_world` (whose inverse the
-/// caller has checked is finite): both matrices as the three rows the shaders read, and
+/// Refuses a transform the instance table can't hold: non-finite, or singular (no finite
+/// inverse for the world-to-object rows).
+pub(crate) fn check_transform(index: usize, object_to_world: &Mat4) -> Result<()> {
+    if !object_to_world.is_finite() || !object_to_world.inverse().is_finite() {
+        return Err(Error::Invalid(format!("instance {index} has a singular transform")));
+    }
+    Ok(())
+}
+
+/// The instance-table entry of `mesh` placed by the affine `object_to_world` (which
+/// [`check_transform`] has accepted): both matrices as the three rows the shaders read, and
 /// `FLIP_WINDING` set exactly when the transform mirrors (negative determinant), so front faces
 /// stay front faces; the other `flags` are kept.
 pub(crate) fn placed_instance(object_to_world: &Mat4, mesh: u32, flags: u32) -> GpuInstance {
@@ -215,12 +224,8 @@ impl SceneData {
         for &k in &objects.order {
             let (index, bounds) = placed[k as usize];
             let inst = &scene.instances[index];
-            let m = inst.object_to_world;
-            let inverse = m.inverse();
-            if !inverse.is_finite() {
-                return Err(Error::Invalid(format!("instance {index} has a singular transform")));
-            }
-            data.instances.push(placed_instance(&m, inst.mesh, 0));
+            check_transform(index, &inst.object_to_world)?;
+            data.instances.push(placed_instance(&inst.object_to_world, inst.mesh, 0));
             data.instance_order.push(index as u32);
             data.instance_bounds.push(bounds);
         }
