@@ -15,6 +15,7 @@
 use glam::{Vec3, Vec4};
 use serde::Serialize;
 
+use super::Provenance;
 use crate::bih::BihParams;
 use crate::error::Result;
 use crate::gpu::Context;
@@ -43,6 +44,15 @@ impl Backend {
 
     pub fn driver(self) -> bool {
         matches!(self, Backend::Rtpipeline | Backend::Both)
+    }
+
+    /// The name `--backend` takes.
+    pub fn name(self) -> &'static str {
+        match self {
+            Backend::Bih => "bih",
+            Backend::Rtpipeline => "rtpipeline",
+            Backend::Both => "both",
+        }
     }
 }
 
@@ -264,6 +274,41 @@ pub fn markdown(rows: &[TraceRow]) -> String {
 
 /// Mismatches listed per batch in the Markdown (trace.json lists up to `CrossCheck::MAX_LISTED`).
 const MARKDOWN_MISMATCHES: usize = 10;
+
+/// The batch settings a trace report states: W×H rays per batch, timed dispatches per median.
+#[derive(Clone, Copy, Debug)]
+pub struct TraceSettings {
+    pub width: u32,
+    pub height: u32,
+    pub repeats: u32,
+    pub backend: Backend,
+}
+
+impl TraceReport {
+    /// trace.md (provenance, settings, the reproducing command, the tables) and trace.json
+    /// (the same, machine-readable) in `dir`; the paths written.
+    pub fn write(&self, dir: &std::path::Path, provenance: &Provenance, settings: TraceSettings, command: &str) -> Result<Vec<std::path::PathBuf>> {
+        let backend = settings.backend.name();
+        let md = format!(
+            "# strahl bench --trace\n\n{}\n\n{}×{} rays per batch, median of {} timed dispatches after one warm-up; backend {backend}.\n\nReproduce: `{command}`\n\n{}",
+            provenance.line(), settings.width, settings.height, settings.repeats, report_markdown(self)
+        );
+        #[derive(Serialize)]
+        struct File<'a> {
+            #[serde(flatten)]
+            provenance: &'a Provenance,
+            command: &'a str,
+            backend: &'a str,
+            width: u32,
+            height: u32,
+            repeats: u32,
+            #[serde(flatten)]
+            report: &'a TraceReport,
+        }
+        let json = File { provenance, command, backend, width: settings.width, height: settings.height, repeats: settings.repeats, report: self };
+        super::write_text_files(dir, vec![("trace.md", md), ("trace.json", serde_json::to_string_pretty(&json).unwrap())])
+    }
+}
 
 /// The report's tables: every measurement, then (when the driver ran or was skipped) its
 /// structures, the strahl ÷ driver ratios with the cross-check, and the mismatches.

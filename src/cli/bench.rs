@@ -153,21 +153,9 @@ pub fn run(a: BenchArgs) -> Result<(), strahl::Error> {
             bar.set_message(name.to_string());
             bar.inc(1);
         })?;
-        bar.finish_and_clear();
-        std::fs::create_dir_all(&a.out).map_err(|source| strahl::Error::Io { path: a.out.clone(), source })?;
-        let tables = bench::trace::report_markdown(&report);
-        let md = format!(
-            "# strahl bench --trace\n\n{} (driver {}), {}, git {}.\n\n{}×{} rays per batch, median of {} timed dispatches after one warm-up; backend {}.\n\nReproduce: `{command}`\n\n{tables}",
-            ctx.info.name, ctx.info.driver, bench::utc_now(), bench::GIT_REVISION, o.width, o.height, o.repeats, format!("{:?}", a.backend).to_lowercase()
-        );
-        let json = serde_json::json!({
-            "device": ctx.info.name, "driver": ctx.info.driver, "git_revision": bench::GIT_REVISION, "date_utc": bench::utc_now(), "command": command,
-            "backend": format!("{:?}", a.backend).to_lowercase(), "rows": report.rows, "peer": report.peer, "builds": report.builds, "peer_skipped": report.peer_skipped,
-        });
-        strahl::render::image::write_atomically(&a.out.join("trace.md"), md.as_bytes())?;
-        strahl::render::image::write_atomically(&a.out.join("trace.json"), serde_json::to_string_pretty(&json).unwrap().as_bytes())?;
-        print!("{tables}");
-        eprintln!("wrote {}/trace.md and trace.json", a.out.display());
+        let settings = bench::trace::TraceSettings { width: o.width, height: o.height, repeats: o.repeats, backend: a.backend };
+        let written = report.write(&a.out, &bench::Provenance::of(&ctx), settings, &command)?;
+        finish(&bar, written, &bench::trace::report_markdown(&report));
         return Ok(());
     }
     if a.effects {
