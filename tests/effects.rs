@@ -450,13 +450,14 @@ fn pipeline_cache_persists_and_ignores_corrupt_or_foreign_files() {
 
 #[test]
 fn bench_effects_measures_both_kernels_of_every_scene() {
-    use strahl::bench::effects::{self, EffectsOptions, EffectsScene};
+    use strahl::bench::effects::{self, EffectsScene};
+    use strahl::bench::Measurement;
     let ctx = common::context();
     let scenes = vec![
         EffectsScene { name: "cube".into(), scene: seed_scene("cube") },
         EffectsScene { name: "point-lit box".into(), scene: lit_box(Some(PunctualLight::Point { position: Vec3::ZERO, intensity: Vec3::ONE })) },
     ];
-    let options = EffectsOptions { width: 16, height: 12, frames: 2, bounces: 3, repeats: 2, warmup_frames: 1 };
+    let options = Measurement { width: 16, height: 12, frames: 2, bounces: 3, repeats: 2, warmup_frames: 1 };
     let mut calls = Vec::new();
     let report = effects::run(&ctx, &options, &scenes, |done, total, name| calls.push((done, total, name.to_string()))).unwrap();
     assert_eq!(calls.first(), Some(&(0, 2, "cube".to_string())));

@@ -9,6 +9,7 @@ use std::process::Command;
 
 use serde_json::Value;
 use strahl::bench::sweep::{self, SweepKind, SweepOptions};
+use strahl::bench::Measurement;
 use strahl::bih::BihParams;
 use strahl::geometry::Ray;
 use strahl::layout::limits;
@@ -87,12 +88,7 @@ fn sweep_report_has_one_row_per_point_with_the_expected_values() {
     let (depths, leaves, sizes) = (vec![1u32, 2, 3, 4], vec![1u32, 4, 16], vec![16u32, 256, 16_384]);
     let options = SweepOptions {
         kind: SweepKind::All,
-        width: 16,
-        height: 16,
-        frames: 1,
-        bounces: 2,
-        repeats: 2,
-        warmup_frames: 1,
+        measure: Measurement { width: 16, height: 16, frames: 1, bounces: 2, repeats: 2, warmup_frames: 1 },
         scenes: vec![scene("cube"), scene("monkey")],
         depths: depths.clone(),
         leaf_sizes: leaves.clone(),

@@ -12,11 +12,11 @@ use std::path::{Path, PathBuf};
 use glam::Vec3;
 use serde::Serialize;
 
-use super::{median, Provenance};
+use super::{median, Measurement, Provenance};
 use crate::bih::BihParams;
 use crate::error::{Error, Result};
 use crate::gpu::Context;
-use crate::render::{Accel, NodeMemory, RenderSettings, Renderer, SceneData};
+use crate::render::{Accel, RenderSettings, Renderer, SceneData};
 use crate::scene::effects::EffectMode;
 use crate::scene::{PunctualLight, Scene};
 
@@ -56,16 +56,6 @@ pub fn scenes_from_files(paths: &[PathBuf]) -> Result<Vec<EffectsScene>> {
 }
 
 #[derive(Clone, Debug, Serialize)]
-pub struct EffectsOptions {
-    pub width: u32,
-    pub height: u32,
-    pub frames: u32,
-    pub bounces: u32,
-    pub repeats: u32,
-    pub warmup_frames: u32,
-}
-
-#[derive(Clone, Debug, Serialize)]
 pub struct EffectsRow {
     pub scene: String,
     pub triangles: u64,
@@ -90,15 +80,13 @@ pub struct EffectsRow {
 pub struct EffectsReport {
     #[serde(flatten)]
     pub provenance: Provenance,
-    pub options: EffectsOptions,
+    pub options: Measurement,
     pub rows: Vec<EffectsRow>,
 }
 
 /// Measures every scene; `progress(done, total, name)` before each.
-pub fn run(ctx: &Context, options: &EffectsOptions, scenes: &[EffectsScene], mut progress: impl FnMut(usize, usize, &str)) -> Result<EffectsReport> {
-    if options.frames == 0 || options.repeats == 0 {
-        return Err(Error::Invalid("frames and repeats must be at least 1".into()));
-    }
+pub fn run(ctx: &Context, options: &Measurement, scenes: &[EffectsScene], mut progress: impl FnMut(usize, usize, &str)) -> Result<EffectsReport> {
+    options.check()?;
     let mut rows = Vec::new();
     for (i, s) in scenes.iter().enumerate() {
         progress(i, scenes.len(), &s.name);
@@ -106,17 +94,7 @@ pub fn run(ctx: &Context, options: &EffectsOptions, scenes: &[EffectsScene], mut
         let data = SceneData::build(&s.scene, &BihParams::default())?;
         let mut r = Renderer::new(ctx, data)?;
         let effects = r.scene_effects().names().iter().map(|n| n.to_string()).collect();
-        let settings = RenderSettings {
-            width: options.width,
-            height: options.height,
-            frames: options.frames,
-            bounces: options.bounces,
-            seed: 0,
-            accel: Accel::Bih,
-            nodes: NodeMemory::Storage,
-            camera,
-            tile: (8, 8),
-        };
+        let settings = options.render_settings(camera, Accel::Bih);
         // Warm-up (and pipeline creation) of both kernels, timed apart from the frames.
         let mut pipeline_seconds = [0.0; 2];
         for (k, mode) in [EffectMode::All, EffectMode::Auto].into_iter().enumerate() {

@@ -20,7 +20,7 @@ use crate::error::{Error, Result};
 use crate::gpu::Context;
 use crate::render::sort::SortScope;
 use crate::render::{Accel, Assign, Divergence, ExecutionModel, NodeMemory, RenderSettings, Renderer, SceneData};
-use crate::scene::Scene;
+use crate::scene::{Camera, Scene};
 
 /// The git revision the binary was built from (`build.rs`), `-dirty` when the tree had changes.
 pub const GIT_REVISION: &str = env!("STRAHL_GIT_REVISION");
@@ -78,18 +78,41 @@ pub fn strategy_setups(kernels: &[ExecutionModel]) -> Vec<Setup> {
 
 pub const SEED_SCENES: [&str; 8] = ["base", "cube", "monkey", "spheres1", "spheres2", "spheres3", "spheres4", "spheres5"];
 
-/// What a benchmark run does.
-#[derive(Clone, Debug, Serialize)]
-pub struct BenchOptions {
+/// What every timed measurement renders and how often; the seed table, the sweeps and the
+/// effects bench share it (flattened into their JSON).
+#[derive(Clone, Copy, Debug, Serialize)]
+pub struct Measurement {
     pub width: u32,
     pub height: u32,
     /// Frames per timed render (the seed's metric is seconds for 200 frames).
     pub frames: u32,
     pub bounces: u32,
-    /// Timed renders per (scene, setup); the median is reported.
+    /// Timed renders per point; the median is reported.
     pub repeats: u32,
     /// Untimed frames rendered first (pipeline creation, caches, clocks).
     pub warmup_frames: u32,
+}
+
+impl Measurement {
+    /// Frames and repeats of at least one: a median needs a timed render.
+    pub fn check(&self) -> Result<()> {
+        if self.frames == 0 || self.repeats == 0 {
+            return Err(Error::Invalid("frames and repeats must be at least 1".into()));
+        }
+        Ok(())
+    }
+
+    /// The timed render: seed 0, nodes in storage memory, 8×8 tiles.
+    pub fn render_settings(&self, camera: Camera, accel: Accel) -> RenderSettings {
+        RenderSettings { width: self.width, height: self.height, frames: self.frames, bounces: self.bounces, seed: 0, accel, nodes: NodeMemory::Storage, camera, tile: (8, 8) }
+    }
+}
+
+/// What a benchmark run does.
+#[derive(Clone, Debug, Serialize)]
+pub struct BenchOptions {
+    #[serde(flatten)]
+    pub measure: Measurement,
     pub bih: BihDesc,
     /// Skip `linear` renders of scenes with more triangles than this (they take hours on a CPU
     /// driver); 0 = never skip.
@@ -119,12 +142,7 @@ impl BenchOptions {
     pub fn gpu(scene_dir: &Path) -> BenchOptions {
         let p = BihParams::default();
         BenchOptions {
-            width: 1920,
-            height: 1080,
-            frames: 200,
-            bounces: 5,
-            repeats: 5,
-            warmup_frames: 20,
+            measure: Measurement { width: 1920, height: 1080, frames: 200, bounces: 5, repeats: 5, warmup_frames: 20 },
             bih: BihDesc { max_depth: p.max_depth, leaf_size: p.leaf_size },
             linear_triangle_limit: 0,
             slow_frames: 20,
@@ -137,7 +155,8 @@ impl BenchOptions {
 
     /// `--quick`: small enough for lavapipe in a minute or two.
     pub fn quick(scene_dir: &Path) -> BenchOptions {
-        BenchOptions { width: 64, height: 48, frames: 4, repeats: 3, warmup_frames: 1, linear_triangle_limit: 5000, slow_frames: 2, ..BenchOptions::gpu(scene_dir) }
+        let gpu = BenchOptions::gpu(scene_dir);
+        BenchOptions { measure: Measurement { width: 64, height: 48, frames: 4, repeats: 3, warmup_frames: 1, ..gpu.measure }, linear_triangle_limit: 5000, slow_frames: 2, ..gpu }
     }
 }
 
@@ -265,9 +284,8 @@ pub fn utc_now() -> String {
 
 /// Runs the benchmark. `progress(done, total, what)` is called before each measurement.
 pub fn run(ctx: &Context, options: &BenchOptions, setups: &[Setup], mut progress: impl FnMut(usize, usize, &str)) -> Result<BenchReport> {
-    if options.frames == 0 || options.repeats == 0 {
-        return Err(Error::Invalid("frames and repeats must be at least 1".into()));
-    }
+    let m = &options.measure;
+    m.check()?;
     let sources: Vec<(String, Option<&PathBuf>, u32)> = options
         .scenes
         .iter()
@@ -295,22 +313,12 @@ pub fn run(ctx: &Context, options: &BenchOptions, setups: &[Setup], mut progress
                 skipped.push((name.clone(), setup.number, format!("linear scan of {} triangles skipped (limit {})", stats.triangles, options.linear_triangle_limit)));
                 continue;
             }
-            let frames = if matches!(setup.accel, Accel::Linear | Accel::Objects) { options.slow_frames.min(options.frames).max(1) } else { options.frames };
-            let settings = RenderSettings {
-                width: options.width,
-                height: options.height,
-                frames,
-                bounces: options.bounces,
-                seed: 0,
-                accel: setup.accel,
-                nodes: NodeMemory::Storage,
-                camera,
-                tile: (8, 8),
-            };
+            let frames = if matches!(setup.accel, Accel::Linear | Accel::Objects) { options.slow_frames.min(m.frames).max(1) } else { m.frames };
+            let settings = RenderSettings { frames, ..m.render_settings(camera, setup.accel) };
             renderer.set_assignment(setup.assign, SortScope::Global);
             renderer.set_execution(setup.kernel);
-            if options.warmup_frames > 0 {
-                renderer.render(&RenderSettings { frames: options.warmup_frames, ..settings.clone() }, |_| {})?;
+            if m.warmup_frames > 0 {
+                renderer.render(&RenderSettings { frames: m.warmup_frames, ..settings.clone() }, |_| {})?;
             }
             // A render the driver can't do right (lavapipe's loop limit) is skipped, with the reason.
             if let Err(Error::TooBig(why)) = renderer.render(&RenderSettings { frames: 1, ..settings.clone() }, |_| {}) {
@@ -320,7 +328,7 @@ pub fn run(ctx: &Context, options: &BenchOptions, setups: &[Setup], mut progress
             let mut times = Vec::new();
             let (mut render_times, mut sort_times) = (Vec::new(), Vec::new());
             let mut rays = None;
-            for _ in 0..options.repeats {
+            for _ in 0..m.repeats {
                 let (_, s) = renderer.render(&settings, |_| {})?;
                 times.push(s.gpu_seconds.unwrap_or(s.seconds));
                 render_times.push(s.render_gpu_seconds.unwrap_or(f64::NAN));
@@ -383,7 +391,7 @@ impl BenchReport {
              Times are GPU timestamps around the frame loop; rays are the kernel's exact counts.\n\n\
              Reproduce: `{command}`\n\n",
             self.provenance.line(),
-            o.width, o.height, o.bounces, o.frames, o.slow_frames, o.repeats, o.warmup_frames, o.bih.max_depth, o.bih.leaf_size
+            o.measure.width, o.measure.height, o.measure.bounces, o.measure.frames, o.slow_frames, o.measure.repeats, o.measure.warmup_frames, o.bih.max_depth, o.bih.leaf_size
         );
         s += "## Seconds for 200 frames\n\n| scene | triangles |";
         for st in &self.setups {
@@ -474,7 +482,7 @@ impl BenchReport {
             })
             .collect();
         let png = dir.join("bench.png");
-        let title = format!("seconds for 200 frames, {}x{}, {} bounces — {}", self.options.width, self.options.height, self.options.bounces, self.provenance.device);
+        let title = format!("seconds for 200 frames, {}x{}, {} bounces — {}", self.options.measure.width, self.options.measure.height, self.options.measure.bounces, self.provenance.device);
         match crate::plot::grouped_bars(&png, &title, "seconds", &scenes, &series, true) {
             Ok(()) => written.push(png),
             Err(e) => log::warn!("bench.png not written: {e}"),

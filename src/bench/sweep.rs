@@ -26,7 +26,7 @@ use std::time::Instant;
 use glam::{Mat4, Vec3};
 use serde::Serialize;
 
-use super::{median, trace, Provenance, SEED_SCENES};
+use super::{median, trace, Measurement, Provenance, SEED_SCENES};
 use crate::bih::BihParams;
 use crate::error::{Error, Result};
 use crate::gpu::Context;
@@ -65,16 +65,10 @@ impl SweepKind {
 #[derive(Clone, Debug, Serialize)]
 pub struct SweepOptions {
     pub kind: SweepKind,
-    /// Render size of the depth and leaf sweeps.
-    pub width: u32,
-    pub height: u32,
-    /// Frames per timed render.
-    pub frames: u32,
-    pub bounces: u32,
-    /// Timed renders (or dispatches) per point; the median is reported.
-    pub repeats: u32,
-    /// Untimed frames rendered before each point's timed renders.
-    pub warmup_frames: u32,
+    /// The depth and leaf sweeps' renders (repeats: timed renders, or dispatches of the size
+    /// sweep, per point).
+    #[serde(flatten)]
+    pub measure: Measurement,
     /// Scenes of the depth and leaf sweeps.
     pub scenes: Vec<PathBuf>,
     /// Max depths of the depth sweep.
@@ -105,12 +99,7 @@ impl SweepOptions {
         let p = BihParams::default();
         SweepOptions {
             kind,
-            width: 1920,
-            height: 1080,
-            frames: 50,
-            bounces: 5,
-            repeats: 5,
-            warmup_frames: 10,
+            measure: Measurement { width: 1920, height: 1080, frames: 50, bounces: 5, repeats: 5, warmup_frames: 10 },
             scenes: SEED_SCENES.iter().map(|s| scene_dir.join(format!("{s}.toml"))).collect(),
             depths: (1..=24).collect(),
             depth_leaf_size: p.leaf_size,
@@ -130,7 +119,9 @@ impl SweepOptions {
     pub fn quick(scene_dir: &Path, kind: SweepKind) -> SweepOptions {
         let mut sizes = DEFAULT_SIZES.to_vec();
         sizes.insert(8, 60_000);
-        SweepOptions { width: 48, height: 32, frames: 2, repeats: 5, warmup_frames: 1, depths: (1..=16).collect(), sizes, size_rays: 4096, linear_cap_ms: 4_000.0, ..SweepOptions::gpu(scene_dir, kind) }
+        let gpu = SweepOptions::gpu(scene_dir, kind);
+        let measure = Measurement { width: 48, height: 32, frames: 2, repeats: 5, warmup_frames: 1, ..gpu.measure };
+        SweepOptions { measure, depths: (1..=16).collect(), sizes, size_rays: 4096, linear_cap_ms: 4_000.0, ..gpu }
     }
 
     /// Side of the square grid of camera rays per size-sweep batch.
@@ -348,9 +339,7 @@ fn median_of_timed(mut times: Vec<f64>) -> (f64, Vec<f64>) {
 /// Runs the sweeps `options.kind` asks for. `progress(done, total, what)` comes before each point.
 pub fn run(ctx: &Context, options: &SweepOptions, command: &str, mut progress: impl FnMut(usize, usize, &str)) -> Result<SweepReport> {
     let o = options;
-    if o.frames == 0 || o.repeats == 0 {
-        return Err(Error::Invalid("frames and repeats must be at least 1".into()));
-    }
+    o.measure.check()?;
     if let Some(d) = o.depths.iter().chain([&o.leaf_max_depth]).find(|&&d| d == 0 || d > 64) {
         return Err(Error::Invalid(format!("BIH max depth {d} is outside 1..=64")));
     }
@@ -391,7 +380,7 @@ pub fn run(ctx: &Context, options: &SweepOptions, command: &str, mut progress: i
         } else if r.loop_limit_risk {
             notes.push(format!(
                 "{} sweep, {} at depth {} / leaf {}: up to {} work per ray × {} rays per path may reach the device's loop limit; time flagged (†), not used for the best value",
-                r.sweep, r.scene, r.max_depth, r.leaf_size, r.max_work, 2 * o.bounces + 1
+                r.sweep, r.scene, r.max_depth, r.leaf_size, r.max_work, 2 * o.measure.bounces + 1
             ));
         }
     }
@@ -462,7 +451,7 @@ fn measure_hierarchy(ctx: &Context, o: &SweepOptions, scene: &Scene, name: &str,
         largest_leaf: data.report.faces.largest_leaf,
         bih_nodes: data.report.faces.nodes + data.report.objects.nodes,
         bih_build_ms: data.report.total_seconds * 1e3,
-        frames: o.frames,
+        frames: o.measure.frames,
         ms_per_frame: None,
         repeat_ms_per_frame: Vec::new(),
         rays_per_second: None,
@@ -481,27 +470,17 @@ fn measure_hierarchy(ctx: &Context, o: &SweepOptions, scene: &Scene, name: &str,
     // Work per ray on a camera batch at the render size and one diffuse bounce from each hit:
     // the kernel counts it exactly, so it estimates how close a path gets to a loop limit and
     // gives a noise-free companion to the times.
-    let cam = trace::camera_rays(renderer.data(), &camera, o.width, o.height);
+    let cam = trace::camera_rays(renderer.data(), &camera, o.measure.width, o.measure.height);
     let cam_hits = renderer.trace(&cam, Accel::Bih, NodeMemory::Storage, false)?;
     let diffuse = trace::secondary_rays(renderer.data(), &cam, &cam_hits, f32::INFINITY);
     let diffuse_hits = renderer.trace(&diffuse, Accel::Bih, NodeMemory::Storage, false)?;
     (row.mean_work, row.max_work) = work_stats(cam_hits.iter().chain(&diffuse_hits));
-    let rays_per_path = 2 * o.bounces as u64 + 1;
+    let rays_per_path = 2 * o.measure.bounces as u64 + 1;
     row.loop_limit_risk = ctx.info.loop_iteration_limit.is_some_and(|limit| row.max_work as u64 * rays_per_path > limit);
 
-    let settings = RenderSettings {
-        width: o.width,
-        height: o.height,
-        frames: o.frames,
-        bounces: o.bounces,
-        seed: 0,
-        accel: Accel::Bih,
-        nodes: NodeMemory::Storage,
-        camera,
-        tile: (8, 8),
-    };
+    let settings = o.measure.render_settings(camera, Accel::Bih);
     renderer.set_assignment(Assign::Tiles, SortScope::Global);
-    let warm = RenderSettings { frames: o.warmup_frames.max(1), ..settings.clone() };
+    let warm = RenderSettings { frames: o.measure.warmup_frames.max(1), ..settings.clone() };
     // The warm-up also creates the pipeline; a render the device refuses is recorded.
     match renderer.render(&warm, |_| {}) {
         Err(Error::TooBig(why)) => {
@@ -512,14 +491,14 @@ fn measure_hierarchy(ctx: &Context, o: &SweepOptions, scene: &Scene, name: &str,
     };
     let mut times = Vec::new();
     let mut rays = 0;
-    for _ in 0..o.repeats {
+    for _ in 0..o.measure.repeats {
         let (_, s) = renderer.render(&settings, |_| {})?;
         times.push(s.gpu_seconds.unwrap_or(s.seconds));
         rays = s.rays.total();
     }
     let seconds = median(&times);
-    row.ms_per_frame = Some(seconds * 1e3 / o.frames as f64);
-    row.repeat_ms_per_frame = times.iter().map(|t| t * 1e3 / o.frames as f64).collect();
+    row.ms_per_frame = Some(seconds * 1e3 / o.measure.frames as f64);
+    row.repeat_ms_per_frame = times.iter().map(|t| t * 1e3 / o.measure.frames as f64).collect();
     row.rays_per_second = Some(rays as f64 / seconds);
     Ok(row)
 }
@@ -558,7 +537,7 @@ fn size_sweep(ctx: &Context, o: &SweepOptions, notes: &mut Vec<String>, mut prog
     let mut rows = Vec::new();
     let mut linear_capped: Option<String> = None;
     let grid = o.ray_grid();
-    let timed = o.repeats + 1;
+    let timed = o.measure.repeats + 1;
     for &n in &o.sizes {
         progress(&format!("size sweep: {n} triangles"));
         let start = Instant::now();
@@ -700,7 +679,7 @@ impl SweepReport {
         let scenes: Vec<&Best> = best.iter().collect();
         let mut s = format!(
             "{}×{}, {} bounces, {} frames per render, median of {} GPU-timed repeats after {} warm-up frames; ms per frame (GPU timestamps). Bold: the scene's best.\n\n| scene | triangles |",
-            o.width, o.height, o.bounces, o.frames, o.repeats, o.warmup_frames
+            o.measure.width, o.measure.height, o.measure.bounces, o.measure.frames, o.measure.repeats, o.measure.warmup_frames
         );
         for p in &params {
             s += &format!(" {param_name} {p} |");
@@ -778,7 +757,7 @@ impl SweepReport {
             s += &format!(
                 "## Scene size: BIH against linear scan (trace-only)\n\nGenerated scenes of random small triangles in a unit box (seed {}; total area about constant, see `size_scene`), default BIH (depth {}, leaf {}). Each point traces a {g}×{g} camera batch and one diffuse ray from each camera hit (the same rays for both accels), closest hit; time is the sum of the two batches' median GPU dispatch times ({} repeats after one warm-up dispatch), per ray. Work = nodes visited + triangles tested per ray (exact).\n\n\
                  | triangles | BIH ns/ray | linear ns/ray | linear / BIH | BIH work/ray | linear work/ray | rays | hits | linear hit mismatches | BIH build ms | BIH nodes | BIH depth |\n|---|---|---|---|---|---|---|---|---|---|---|---|\n",
-                self.options.size_seed, BihParams::default().max_depth, BihParams::default().leaf_size, self.options.repeats
+                self.options.size_seed, BihParams::default().max_depth, BihParams::default().leaf_size, self.options.measure.repeats
             );
             let mut counts: Vec<u64> = self.size.iter().map(|r| r.triangles).collect();
             counts.dedup();
@@ -881,12 +860,12 @@ impl SweepReport {
         };
         let o = &self.options;
         if !self.depth.is_empty() {
-            let title = format!("ms/frame vs BIH max depth, {}x{}, {} bounces — {}", o.width, o.height, o.bounces, self.provenance.device);
+            let title = format!("ms/frame vs BIH max depth, {}x{}, {} bounces — {}", o.measure.width, o.measure.height, o.measure.bounces, self.provenance.device);
             plot("sweep-depth.png", crate::plot::lines(&dir.join("sweep-depth.png"), &title, "BIH max depth", "ms per frame", &per_scene(&self.depth, |r| r.max_depth, |r| r.ms_per_frame), false, true));
             plot("sweep-depth-work.png", crate::plot::lines(&dir.join("sweep-depth-work.png"), "traversal work per ray vs BIH max depth (nodes + triangles)", "BIH max depth", "work per ray", &per_scene(&self.depth, |r| r.max_depth, |r| Some(r.mean_work)), false, true));
         }
         if !self.leaf.is_empty() {
-            let title = format!("ms/frame vs BIH leaf size, depth {}, {}x{}, {} bounces — {}", o.leaf_max_depth, o.width, o.height, o.bounces, self.provenance.device);
+            let title = format!("ms/frame vs BIH leaf size, depth {}, {}x{}, {} bounces — {}", o.leaf_max_depth, o.measure.width, o.measure.height, o.measure.bounces, self.provenance.device);
             plot("sweep-leaf.png", crate::plot::lines(&dir.join("sweep-leaf.png"), &title, "leaf size", "ms per frame", &per_scene(&self.leaf, |r| r.leaf_size, |r| r.ms_per_frame), true, true));
         }
         if !self.size.is_empty() {

@@ -104,14 +104,21 @@ pub struct BenchArgs {
     size_seed: Option<u64>,
 }
 
+impl BenchArgs {
+    /// The size, frames, bounces, repeats and warm-up given on the command line, over a preset's.
+    fn override_measurement(&self, m: &mut bench::Measurement) {
+        m.width = self.width.unwrap_or(m.width);
+        m.height = self.height.unwrap_or(m.height);
+        m.frames = self.frames.unwrap_or(m.frames);
+        m.bounces = self.bounces.unwrap_or(m.bounces);
+        m.repeats = self.repeats.unwrap_or(m.repeats);
+        m.warmup_frames = self.warmup.unwrap_or(m.warmup_frames);
+    }
+}
+
 pub fn run(a: BenchArgs) -> Result<(), strahl::Error> {
     let mut o = if a.quick { BenchOptions::quick(&a.scene_dir) } else { BenchOptions::gpu(&a.scene_dir) };
-    o.width = a.width.unwrap_or(o.width);
-    o.height = a.height.unwrap_or(o.height);
-    o.frames = a.frames.unwrap_or(o.frames);
-    o.bounces = a.bounces.unwrap_or(o.bounces);
-    o.repeats = a.repeats.unwrap_or(o.repeats);
-    o.warmup_frames = a.warmup.unwrap_or(o.warmup_frames);
+    a.override_measurement(&mut o.measure);
     o.linear_triangle_limit = a.linear_limit.unwrap_or(o.linear_triangle_limit);
     o.slow_frames = a.slow_frames.unwrap_or(o.slow_frames);
     o.divergence = a.divergence || a.strategies;
@@ -149,19 +156,18 @@ pub fn run(a: BenchArgs) -> Result<(), strahl::Error> {
     let bar = progress_bar();
     if a.trace {
         bar.set_length(o.scenes.len() as u64);
-        let report = bench::trace::run(&ctx, &o.scenes, o.width, o.height, o.repeats, a.accel, a.backend, |name| {
+        let report = bench::trace::run(&ctx, &o.scenes, o.measure.width, o.measure.height, o.measure.repeats, a.accel, a.backend, |name| {
             bar.set_message(name.to_string());
             bar.inc(1);
         })?;
-        let settings = bench::trace::TraceSettings { width: o.width, height: o.height, repeats: o.repeats, backend: a.backend };
+        let settings = bench::trace::TraceSettings { width: o.measure.width, height: o.measure.height, repeats: o.measure.repeats, backend: a.backend };
         let written = report.write(&a.out, &bench::Provenance::of(&ctx), settings, &command)?;
         finish(&bar, written, &bench::trace::report_markdown(&report));
         return Ok(());
     }
     if a.effects {
         let scenes = if a.scenes.is_empty() { bench::effects::default_scenes(&a.scene_dir, &a.models_dir)? } else { bench::effects::scenes_from_files(&a.scenes)? };
-        let options = bench::effects::EffectsOptions { width: o.width, height: o.height, frames: o.frames, bounces: o.bounces, repeats: o.repeats, warmup_frames: o.warmup_frames };
-        let report = bench::effects::run(&ctx, &options, &scenes, advance(&bar))?;
+        let report = bench::effects::run(&ctx, &o.measure, &scenes, advance(&bar))?;
         finish(&bar, report.write(&a.out, &command)?, &report.markdown(&command));
         return Ok(());
     }
@@ -202,12 +208,7 @@ fn finish(bar: &indicatif::ProgressBar, written: Vec<PathBuf>, markdown: &str) {
 /// `strahl bench --sweep`: the options above over the sweep's defaults, then the report.
 fn sweep(a: &BenchArgs, kind: SweepKind, command: &str) -> Result<(), strahl::Error> {
     let mut o = if a.quick { SweepOptions::quick(&a.scene_dir, kind) } else { SweepOptions::gpu(&a.scene_dir, kind) };
-    o.width = a.width.unwrap_or(o.width);
-    o.height = a.height.unwrap_or(o.height);
-    o.frames = a.frames.unwrap_or(o.frames);
-    o.bounces = a.bounces.unwrap_or(o.bounces);
-    o.repeats = a.repeats.unwrap_or(o.repeats);
-    o.warmup_frames = a.warmup.unwrap_or(o.warmup_frames);
+    a.override_measurement(&mut o.measure);
     if let Some(n) = a.max_depth {
         o.depths = (1..=n).collect();
     }
