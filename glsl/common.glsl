@@ -58,6 +58,32 @@ BihNode load_node(uint index) {
     return nodes[index];
 }
 
+layout(set = 0, binding = BINDING_COUNTERS, scalar) buffer Counters { RayCounters counters; };
+
+// Mesa's llvmpipe (lavapipe) ends the loops of a shader invocation by force once they have run
+// 65535 iterations together (gallivm's loop limiter, LP_MAX_TGSI_LOOP_ITERATIONS, one count per
+// SIMD vector of lanes); after that each loop runs at most once, so traversal stops early and
+// the image is silently wrong. A host-side estimate cannot bound this well: diverging lanes make
+// the vector iterate for all of them. So, where the renderer compiles the probe in (LOOP_PROBE,
+// devices with `DeviceInfo::loop_iteration_limit`), each kernel ends with a loop that must run
+// twice (its bound comes from a buffer, so the compiler cannot unroll it): running once means
+// the limiter was spent, and the host turns a non-zero count into an error.
+layout(constant_id = SPEC_LOOP_PROBE) const bool LOOP_PROBE = false;
+
+void count_loops_cut() {
+    if (!LOOP_PROBE) {
+        return;
+    }
+    uint bound = min(params.width + 1u, 2u);  // 2 for any image, but not a constant
+    uint runs = 0u;
+    for (uint i = 0u; i < bound; ++i) {
+        runs++;
+    }
+    if (runs != bound) {
+        atomicAdd(counters.loops_cut, 1u);
+    }
+}
+
 #define INFINITY uintBitsToFloat(0x7f800000u)
 const float PI = 3.14159265358979323846;
 

@@ -6,6 +6,8 @@
 #ifndef STRAHL_PATH_GLSL
 #define STRAHL_PATH_GLSL
 
+#extension GL_KHR_shader_subgroup_basic : require
+#extension GL_KHR_shader_subgroup_arithmetic : require
 #include "scene_trace.glsl"
 #include "sampling.glsl"
 #include "assign.glsl"
@@ -127,10 +129,25 @@ vec3 offset_origin(Surface s, float side) {
     return s.position + side * params.ray_epsilon * s.geometric_normal;
 }
 
-// Rays this invocation cast, by kind; render.comp adds them to the RayCounters buffer.
+// Rays this invocation cast, by kind; count_rays adds them to the RayCounters buffer.
 uint rays_camera = 0u;
 uint rays_bounce = 0u;
 uint rays_shadow = 0u;
+
+// The rays this invocation cast, one atomic per subgroup and kind (counting every ray costs next
+// to nothing), then the loop-limiter probe: the last thing a render or wavefront trace kernel
+// does. Every invocation of the dispatch must call it (subgroup sums, with zeros where idle).
+void count_rays() {
+    uint camera = subgroupAdd(rays_camera);
+    uint bounce = subgroupAdd(rays_bounce);
+    uint shadow = subgroupAdd(rays_shadow);
+    if (subgroupElect()) {
+        atomicAdd(counters.camera, camera);
+        atomicAdd(counters.bounce, bounce);
+        atomicAdd(counters.shadow, shadow);
+    }
+    count_loops_cut();
+}
 
 bool occluded(vec3 origin, vec3 direction, float tmax) {
     rays_shadow++;

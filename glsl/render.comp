@@ -9,24 +9,10 @@ layout(local_size_x_id = SPEC_TILE_X, local_size_y_id = SPEC_TILE_Y) in;
 
 layout(set = 0, binding = BINDING_ACCUMULATION, scalar) buffer Accumulation { vec4 accumulation[]; };
 
-layout(set = 0, binding = BINDING_COUNTERS, scalar) buffer Counters { RayCounters counters; };
-
 layout(set = 0, binding = BINDING_ASSIGN_KEYS, scalar) writeonly buffer AssignKeys { uint assign_keys[]; };
 layout(set = 0, binding = BINDING_ASSIGN_PERMUTATION, scalar) buffer AssignPermutation { uint assign_permutation[]; };
 
 layout(push_constant) uniform Push { uint frame; } push;
-
-// One atomic per subgroup and kind: counting every ray costs next to nothing.
-void count_rays() {
-    uint camera = subgroupAdd(rays_camera);
-    uint bounce = subgroupAdd(rays_bounce);
-    uint shadow = subgroupAdd(rays_shadow);
-    if (subgroupElect()) {
-        atomicAdd(counters.camera, camera);
-        atomicAdd(counters.bounce, bounce);
-        atomicAdd(counters.shadow, shadow);
-    }
-}
 
 void main() {
     // Tiles: workgroups take 2D pixel tiles. Any other assignment: invocation `slot` (workgroups

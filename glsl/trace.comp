@@ -20,4 +20,5 @@ void main() {
     Hit hit = hit_init(ray.tmax, push.any_hit != 0u);
     trace_scene(ray.origin, ray.direction, ray.tmin, hit);
     hits[index] = GpuHit(hit.t, hit.triangle, hit.instance, hit.work);
+    count_loops_cut();
 }

@@ -38,7 +38,6 @@ layout(set = 0, binding = BINDING_WF_SHADOW_RAYS, scalar) buffer WfShadowRays { 
 layout(set = 0, binding = BINDING_WF_SHADOW_CONTRIBUTION, scalar) buffer WfShadowContribution { vec3 wf_shadow_contribution[]; };
 layout(set = 0, binding = BINDING_WF_SHADOW_QUEUE, scalar) buffer WfShadowQueue { uint wf_shadow_queue[]; };
 layout(set = 0, binding = BINDING_WF_COUNTS, scalar) coherent buffer WfCounts { uint wf_counts[]; };
-layout(set = 0, binding = BINDING_COUNTERS, scalar) buffer Counters { RayCounters counters; };
 
 // frame: the random stream's frame index; in_half: which half of BINDING_WF_QUEUES this bounce
 // reads (shade appends to the other); mode: the dispatch pass's job.
@@ -84,19 +83,6 @@ uint wf_append(uint counter, bool take) {
         base = atomicAdd(wf_counts[counter], n);
     }
     return subgroupBroadcastFirst(base) + subgroupBallotExclusiveBitCount(ballot);
-}
-
-// The rays this invocation cast (path.glsl's tallies), one atomic per subgroup and kind, as
-// render.comp counts them. Every invocation of the dispatch must call it.
-void count_rays() {
-    uint camera = subgroupAdd(rays_camera);
-    uint bounce = subgroupAdd(rays_bounce);
-    uint shadow = subgroupAdd(rays_shadow);
-    if (subgroupElect()) {
-        atomicAdd(counters.camera, camera);
-        atomicAdd(counters.bounce, bounce);
-        atomicAdd(counters.shadow, shadow);
-    }
 }
 
 #endif

@@ -193,7 +193,10 @@ gpu_structs! {
         bounce: u32 => "uint",
         /// Next-event-estimation shadow rays.
         shadow: u32 => "uint",
-        _pad: u32 => "uint",
+        /// Invocations that found the driver's loop limiter spent (`count_loops_cut` in
+        /// glsl/common.glsl, compiled in by `LOOP_PROBE`): non-zero means loops were ended by
+        /// force, so the image or hits are wrong.
+        loops_cut: u32 => "uint",
     }
 
     /// A ray for the batch trace kernel (`trace.comp`).
@@ -306,6 +309,9 @@ gpu_constants! {
         /// 1: count SIMD utilisation, node visits and triangle tests (`glsl/divergence.glsl`);
         /// 0: the counting code is compiled out, so it costs nothing.
         DIVERGENCE = 7,
+        /// 1: every kernel checks at its end whether the driver's loop limiter ended its loops
+        /// (`DeviceInfo::loop_iteration_limit`; glsl/common.glsl), counting `loops_cut`.
+        LOOP_PROBE = 8,
         // Robustness knobs (ids 32..47; see src/robust/mod.rs).
         /// 1: watertight ray/triangle test (Woop et al. 2013); 0: Möller–Trumbore.
         WATERTIGHT = 32,

@@ -118,18 +118,21 @@ pub struct Variant {
     /// Build from the f64-free SPIR-V module (`*_NO_FLOAT64`, build.rs); the renderer sets it
     /// where the device lacks shaderFloat64 or `force_float64_free` asked for it.
     pub float64_free: bool,
+    /// The loop-limiter probe compiled in (glsl/common.glsl); the renderer sets it where the
+    /// device has `DeviceInfo::loop_iteration_limit`.
+    pub loop_probe: bool,
 }
 
 impl Default for Variant {
     fn default() -> Self {
-        Variant { accel: Accel::Bih, nodes: NodeMemory::Storage, tile: (8, 8), effects: Effects::all(), robustness: Default::default(), assign: Assign::Tiles, divergence: false, roulette: None, float64_free: false }
+        Variant { accel: Accel::Bih, nodes: NodeMemory::Storage, tile: (8, 8), effects: Effects::all(), robustness: Default::default(), assign: Assign::Tiles, divergence: false, roulette: None, float64_free: false, loop_probe: false }
     }
 }
 
 impl Variant {
     /// The variant a render with `settings` uses.
     pub fn of(settings: &RenderSettings) -> Variant {
-        Variant { accel: settings.accel, nodes: settings.nodes, tile: settings.tile, effects: Effects::all(), robustness: Default::default(), assign: Assign::Tiles, divergence: false, roulette: None, float64_free: false }
+        Variant { accel: settings.accel, nodes: settings.nodes, tile: settings.tile, ..Variant::default() }
     }
 
     /// `(constant id, value)` pairs for a scene whose BIH has `max_depth`.
@@ -144,6 +147,7 @@ impl Variant {
             (spec::ASSIGN, self.assign.spec_value()),
             (spec::DIVERGENCE, self.divergence as u32),
             (spec::RR_START, self.roulette.unwrap_or(limits::NONE)),
+            (spec::LOOP_PROBE, self.loop_probe as u32),
         ]
         .into_iter()
         .chain(self.effects.specialization())
@@ -563,6 +567,7 @@ impl<'c> Renderer<'c> {
         key.variant.float64_free = self.float64_free;
         key.variant.assign = if key.kernel.shades() { self.assign } else { Assign::Tiles };
         key.variant.divergence = self.divergence && key.kernel != Kernel::LayoutProbe;
+        key.variant.loop_probe = self.ctx.info.loop_iteration_limit.is_some() && key.kernel != Kernel::LayoutProbe;
         // The render and trace kernels run with the renderer's subgroup size (their subgroup
         // sums, and the divergence counters' ballots, then see the size reported); the layout
         // probe uses no subgroup operation.
@@ -740,7 +745,10 @@ impl<'c> Renderer<'c> {
                     None => have_gpu_time = false,
                 }
             }
-            let c: RayCounters = bytemuck::pod_read_unaligned(&self.scene.buffers[binding::COUNTERS as usize].download(self.ctx, 16)?);
+            let c = self.read_counters()?;
+            if c.loops_cut > 0 {
+                return Err(self.loops_cut_error(c.loops_cut, settings.accel, Some(settings.bounces)));
+            }
             rays.camera += c.camera as u64;
             rays.bounce += c.bounce as u64;
             rays.shadow += c.shadow as u64;
@@ -772,6 +780,22 @@ impl<'c> Renderer<'c> {
             sort_gpu_seconds: have_gpu_time.then_some(sort_seconds),
             divergence,
         }))
+    }
+
+    fn read_counters(&self) -> Result<RayCounters> {
+        let size = std::mem::size_of::<RayCounters>() as u64;
+        Ok(bytemuck::pod_read_unaligned(&self.scene.buffers[binding::COUNTERS as usize].download(self.ctx, size)?))
+    }
+
+    /// The error for work whose loops the driver ended by force (the `LOOP_PROBE` count):
+    /// the exact check behind `check_loop_limit`'s estimate.
+    fn loops_cut_error(&self, invocations: u32, accel: Accel, bounces: Option<u32>) -> Error {
+        let limit = self.ctx.info.loop_iteration_limit.unwrap_or_default();
+        let bounces = bounces.map_or(String::new(), |b| format!(" with {b} bounces"));
+        Error::TooBig(format!(
+            "{} ended the shader loops of {invocations} invocations by force after {limit} iterations (its loop limiter), so --accel {}{bounces} over {} triangles would give a wrong result: use --accel bih or faces, fewer bounces, or another device",
+            self.ctx.info.name, accel.name(), self.data.instances.iter().map(|i| self.data.meshes[i.mesh as usize].triangle_count as u64).sum::<u64>()
+        ))
     }
 
     /// Refuses a render the driver would silently cut short: a linear face scan tests every
@@ -922,19 +946,26 @@ impl<'c> Renderer<'c> {
         self.replace_buffer(binding::HITS, "hits", hit_bytes, None)?;
         let groups = (rays.len() as u32).div_ceil(limits::GROUP_1D);
         let counting = self.divergence;
+        let counters = self.scene.buffers[binding::COUNTERS as usize].raw;
         self.ctx.submit_and_wait("trace rays", |cmd| unsafe {
+            // The loop-limiter probe counts into the ray counters' last word.
+            self.ctx.device.cmd_fill_buffer(cmd, counters, 0, vk::WHOLE_SIZE, 0);
             if counting {
                 self.reset_divergence(cmd);
-                let barrier = [vk::MemoryBarrier::default()
-                    .src_access_mask(vk::AccessFlags::TRANSFER_WRITE)
-                    .dst_access_mask(vk::AccessFlags::SHADER_READ | vk::AccessFlags::SHADER_WRITE)];
-                self.ctx.device.cmd_pipeline_barrier(cmd, vk::PipelineStageFlags::TRANSFER, vk::PipelineStageFlags::COMPUTE_SHADER,
-                    vk::DependencyFlags::empty(), &barrier, &[], &[]);
             }
+            let barrier = [vk::MemoryBarrier::default()
+                .src_access_mask(vk::AccessFlags::TRANSFER_WRITE)
+                .dst_access_mask(vk::AccessFlags::SHADER_READ | vk::AccessFlags::SHADER_WRITE)];
+            self.ctx.device.cmd_pipeline_barrier(cmd, vk::PipelineStageFlags::TRANSFER, vk::PipelineStageFlags::COMPUTE_SHADER,
+                vk::DependencyFlags::empty(), &barrier, &[], &[]);
             self.bind(cmd, pipeline);
             self.push(cmd, &[rays.len() as u32, any_hit as u32]);
             self.ctx.device.cmd_dispatch(cmd, groups, 1, 1);
         })?;
+        let cut = self.read_counters()?.loops_cut;
+        if cut > 0 {
+            return Err(self.loops_cut_error(cut, accel, None));
+        }
         let bytes = self.scene.buffers[binding::HITS as usize].download(self.ctx, hit_bytes)?;
         self.trace_divergence = if counting { Some(self.read_divergence()?) } else { None };
         Ok(bytemuck::cast_slice(&bytes).to_vec())
