@@ -19,7 +19,7 @@ use crate::bih::BihParams;
 use crate::error::{Error, Result};
 use crate::gpu::Context;
 use crate::render::sort::SortScope;
-use crate::render::{Accel, Assign, Divergence, ExecutionModel, NodeMemory, RenderSettings, Renderer, SceneData};
+use crate::render::{Accel, Assign, Divergence, ExecutionModel, NodeMemory, RayTotals, RenderSettings, Renderer, SceneData};
 use crate::scene::{Camera, Scene};
 
 /// The git revision the binary was built from (`build.rs`), `-dirty` when the tree had changes.
@@ -317,34 +317,16 @@ pub fn run(ctx: &Context, options: &BenchOptions, setups: &[Setup], mut progress
             let settings = RenderSettings { frames, ..m.render_settings(camera, setup.accel) };
             renderer.set_assignment(setup.assign, SortScope::Global);
             renderer.set_execution(setup.kernel);
-            if m.warmup_frames > 0 {
-                renderer.render(&RenderSettings { frames: m.warmup_frames, ..settings.clone() }, |_| {})?;
-            }
-            // A render the driver can't do right (lavapipe's loop limit) is skipped, with the reason.
-            if let Err(Error::TooBig(why)) = renderer.render(&RenderSettings { frames: 1, ..settings.clone() }, |_| {}) {
-                skipped.push((name.clone(), setup.number, why));
-                continue;
-            }
-            let mut times = Vec::new();
-            let (mut render_times, mut sort_times) = (Vec::new(), Vec::new());
-            let mut rays = None;
-            for _ in 0..m.repeats {
-                let (_, s) = renderer.render(&settings, |_| {})?;
-                times.push(s.gpu_seconds.unwrap_or(s.seconds));
-                render_times.push(s.render_gpu_seconds.unwrap_or(f64::NAN));
-                sort_times.push(s.sort_gpu_seconds.unwrap_or(f64::NAN));
-                rays = Some(s.rays);
-            }
-            let rays = rays.unwrap_or_default();
-            let seconds = median(&times);
-            let divergence = if options.divergence {
-                renderer.set_divergence_counters(true)?;
-                let counted = renderer.render(&settings, |_| {});
-                renderer.set_divergence_counters(false)?;
-                counted?.1.divergence
-            } else {
-                None
+            // A render the driver can't do right (lavapipe's loop limiter, any frame of it) skips
+            // the setup, with the reason.
+            let Timed { times, render_times, sort_times, rays, divergence } = match time_setup(&mut renderer, &settings, m.warmup_frames, m.repeats, options.divergence) {
+                Err(Error::TooBig(why)) => {
+                    skipped.push((name.clone(), setup.number, why));
+                    continue;
+                }
+                r => r?,
             };
+            let seconds = median(&times);
             rows.push(BenchRow {
                 scene: name.clone(),
                 setup: setup.number,
@@ -379,6 +361,40 @@ pub fn run(ctx: &Context, options: &BenchOptions, setups: &[Setup], mut progress
         rows,
         skipped,
     })
+}
+
+/// One setup's renders: GPU seconds of each timed repeat (whole frame loop, render pass, sort),
+/// the last repeat's rays and, when asked, one more render's divergence counters.
+struct Timed {
+    times: Vec<f64>,
+    render_times: Vec<f64>,
+    sort_times: Vec<f64>,
+    rays: RayTotals,
+    divergence: Option<Divergence>,
+}
+
+/// Warms up (pipeline creation, caches, clocks), times `repeats` renders of `settings`, then
+/// renders once more with the divergence counters compiled in (untimed: counting perturbs the
+/// time it measures) if `divergence`.
+fn time_setup(renderer: &mut Renderer, settings: &RenderSettings, warmup_frames: u32, repeats: u32, divergence: bool) -> Result<Timed> {
+    if warmup_frames > 0 {
+        renderer.render(&RenderSettings { frames: warmup_frames, ..settings.clone() }, |_| {})?;
+    }
+    let mut t = Timed { times: Vec::new(), render_times: Vec::new(), sort_times: Vec::new(), rays: RayTotals::default(), divergence: None };
+    for _ in 0..repeats {
+        let (_, s) = renderer.render(settings, |_| {})?;
+        t.times.push(s.gpu_seconds.unwrap_or(s.seconds));
+        t.render_times.push(s.render_gpu_seconds.unwrap_or(f64::NAN));
+        t.sort_times.push(s.sort_gpu_seconds.unwrap_or(f64::NAN));
+        t.rays = s.rays;
+    }
+    if divergence {
+        renderer.set_divergence_counters(true)?;
+        let counted = renderer.render(settings, |_| {});
+        renderer.set_divergence_counters(false)?;
+        t.divergence = counted?.1.divergence;
+    }
+    Ok(t)
 }
 
 impl BenchReport {

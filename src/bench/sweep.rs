@@ -492,7 +492,14 @@ fn measure_hierarchy(ctx: &Context, o: &SweepOptions, scene: &Scene, name: &str,
     let mut times = Vec::new();
     let mut rays = 0;
     for _ in 0..o.measure.repeats {
-        let (_, s) = renderer.render(&settings, |_| {})?;
+        // Other frames take other paths: the loop limiter may end one of them.
+        let (_, s) = match renderer.render(&settings, |_| {}) {
+            Err(Error::TooBig(why)) => {
+                row.refused = Some(why);
+                return Ok(row);
+            }
+            r => r?,
+        };
         times.push(s.gpu_seconds.unwrap_or(s.seconds));
         rays = s.rays.total();
     }
