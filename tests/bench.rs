@@ -4,8 +4,7 @@
 
 mod common;
 
-use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::path::Path;
 
 use strahl::bih::BihParams;
 use strahl::render::{Accel, Assign, NodeMemory, RenderSettings, Renderer, SceneData};
@@ -14,20 +13,6 @@ use strahl::scene::Scene;
 const W: u32 = 16;
 const H: u32 = 12;
 
-fn strahl(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_strahl")).args(args).env("STRAHL_CACHE_DIR", "").output().expect("run strahl")
-}
-
-fn scene_file(name: &str) -> String {
-    format!("{}/scenes/{name}.toml", env!("CARGO_MANIFEST_DIR"))
-}
-
-fn temp_dir(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("strahl-bench-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    dir
-}
-
 /// Runs `strahl bench --quick` at W×H on `scene` with `extra` arguments into `dir`; the JSON.
 fn bench(dir: &Path, scene: &str, extra: &[&str]) -> serde_json::Value {
     let (w, h) = (W.to_string(), H.to_string());
@@ -35,7 +20,7 @@ fn bench(dir: &Path, scene: &str, extra: &[&str]) -> serde_json::Value {
     args.extend_from_slice(extra);
     let out = {
         let _gpu = common::gpu_lock();
-        strahl(&args)
+        common::strahl(&args)
     };
     assert!(out.status.success(), "strahl {args:?}: {}", String::from_utf8_lossy(&out.stderr));
     serde_json::from_slice(&std::fs::read(dir.join("bench.json")).expect("bench.json")).expect("bench.json parses")
@@ -90,8 +75,8 @@ fn check_row_arithmetic(row: &serde_json::Value, repeats: usize) {
 
 #[test]
 fn seed_table_has_every_setup_with_exact_ray_counts_and_well_formed_files() {
-    let dir = temp_dir("seed");
-    let cube = scene_file("cube");
+    let dir = common::temp_dir("seed");
+    let cube = common::scene_file("cube");
     let json = bench(&dir, &cube, &[]);
     let setups = strahl::bench::seed_setups();
     let rows = json["rows"].as_array().unwrap();
@@ -150,8 +135,8 @@ fn seed_table_has_every_setup_with_exact_ray_counts_and_well_formed_files() {
 
 #[test]
 fn strategies_table_counts_divergence_for_every_strategy() {
-    let dir = temp_dir("strategies");
-    let json = bench(&dir, &scene_file("cube"), &["--strategies", "--kernel", "mega"]);
+    let dir = common::temp_dir("strategies");
+    let json = bench(&dir, &common::scene_file("cube"), &["--strategies", "--kernel", "mega"]);
     let rows = json["rows"].as_array().unwrap();
     assert_eq!(rows.len(), Assign::ALL.len(), "{rows:?}");
     let mut nodes_per_ray = Vec::new();
@@ -175,17 +160,17 @@ fn strategies_table_counts_divergence_for_every_strategy() {
 
 #[test]
 fn bad_bench_input_is_one_error_line_and_no_output() {
-    let cube = scene_file("cube");
+    let cube = common::scene_file("cube");
     for (what, args) in [
         ("zero frames", vec!["bench", "--quick", "--frames", "0", "--scenes", cube.as_str()]),
         ("a missing scene", vec!["bench", "--quick", "--scenes", "no-such-scene.toml"]),
     ] {
-        let dir = temp_dir("bad");
+        let dir = common::temp_dir("bad");
         let mut args = args.clone();
         args.extend(["--out", dir.to_str().unwrap()]);
         let out = {
             let _gpu = common::gpu_lock();
-            strahl(&args)
+            common::strahl(&args)
         };
         let stderr = String::from_utf8_lossy(&out.stderr);
         assert!(!out.status.success(), "{what}: expected failure");

@@ -1,21 +1,14 @@
 //! The `strahl` binary: renders, `info`, and one clear error line (never a panic, never a
 //! partial output file) for every kind of bad input.
 
+mod common;
+
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
-fn strahl(args: &[&str]) -> Output {
-    // An empty STRAHL_CACHE_DIR keeps the pipeline cache off disk (no writes to ~/.cache).
-    Command::new(env!("CARGO_BIN_EXE_strahl")).args(args).env("STRAHL_CACHE_DIR", "").output().expect("run strahl")
-}
-
-fn scene(name: &str) -> String {
-    format!("{}/scenes/{name}.toml", env!("CARGO_MANIFEST_DIR"))
-}
-
-fn temp_dir(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("strahl-cli-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
+/// A fresh, created temporary folder.
+fn created_dir(name: &str) -> PathBuf {
+    let dir = common::temp_dir(name);
     std::fs::create_dir_all(&dir).unwrap();
     dir
 }
@@ -38,9 +31,9 @@ fn no_files_in(dir: &Path) {
 
 #[test]
 fn renders_spheres5_to_a_recognisable_png_and_exr() {
-    let dir = temp_dir("render");
+    let dir = created_dir("render");
     let png = dir.join("spheres5.png");
-    let out = strahl(&["render", &scene("spheres5"), "-o", png.to_str().unwrap(), "--width", "64", "--height", "48", "--frames", "4"]);
+    let out = common::strahl(&["render", &common::scene_file("spheres5"), "-o", png.to_str().unwrap(), "--width", "64", "--height", "48", "--frames", "4"]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let img = image::open(&png).unwrap().to_rgb8();
     assert_eq!(img.dimensions(), (64, 48));
@@ -65,7 +58,7 @@ fn renders_spheres5_to_a_recognisable_png_and_exr() {
     assert!(right[1] > 1.3 * right[0], "right wall green: {right:?}");
 
     let exr = dir.join("spheres5.exr");
-    let out = strahl(&["render", &scene("spheres5"), "-o", exr.to_str().unwrap(), "--width", "16", "--height", "12", "--frames", "1", "--accel", "linear", "--bounces", "1"]);
+    let out = common::strahl(&["render", &common::scene_file("spheres5"), "-o", exr.to_str().unwrap(), "--width", "16", "--height", "12", "--frames", "1", "--accel", "linear", "--bounces", "1"]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let img = image::open(&exr).unwrap().to_rgb32f();
     assert_eq!(img.dimensions(), (16, 12));
@@ -74,7 +67,7 @@ fn renders_spheres5_to_a_recognisable_png_and_exr() {
 
 #[test]
 fn info_lists_devices_and_scene_statistics() {
-    let out = strahl(&["info", &scene("spheres5")]);
+    let out = common::strahl(&["info", &common::scene_file("spheres5")]);
     assert!(out.status.success());
     let text = String::from_utf8_lossy(&out.stdout);
     assert!(text.contains("device 0:"), "{text}");
@@ -84,33 +77,33 @@ fn info_lists_devices_and_scene_statistics() {
 
 #[test]
 fn bad_input_gives_one_error_line_and_no_output_file() {
-    let dir = temp_dir("errors");
+    let dir = created_dir("errors");
     let out_png = dir.join("out.png");
     let o = out_png.to_str().unwrap();
 
-    assert_clean_failure(&strahl(&["render", "/nonexistent/scene.glb", "-o", o]), "nonexistent");
+    assert_clean_failure(&common::strahl(&["render", "/nonexistent/scene.glb", "-o", o]), "nonexistent");
 
     let bad = dir.join("bad.gltf");
     std::fs::write(&bad, "{ this is not json").unwrap();
-    assert_clean_failure(&strahl(&["render", bad.to_str().unwrap(), "-o", o]), "bad.gltf");
+    assert_clean_failure(&common::strahl(&["render", bad.to_str().unwrap(), "-o", o]), "bad.gltf");
 
     let draco = dir.join("draco.gltf");
     std::fs::write(&draco, r#"{"asset":{"version":"2.0"},"extensionsUsed":["KHR_draco_mesh_compression"],"extensionsRequired":["KHR_draco_mesh_compression"]}"#).unwrap();
-    assert_clean_failure(&strahl(&["render", draco.to_str().unwrap(), "-o", o]), "KHR_draco_mesh_compression");
+    assert_clean_failure(&common::strahl(&["render", draco.to_str().unwrap(), "-o", o]), "KHR_draco_mesh_compression");
 
     let nan = dir.join("nan.toml");
     std::fs::write(&nan, "[[objects]]\nshape = \"box\"\nhalf_extents = [1.0, nan, 1.0]\n").unwrap();
-    assert_clean_failure(&strahl(&["render", nan.to_str().unwrap(), "-o", o]), "nan");
+    assert_clean_failure(&common::strahl(&["render", nan.to_str().unwrap(), "-o", o]), "nan");
 
-    assert_clean_failure(&strahl(&["render", &scene("cube"), "-o", dir.join("out.jpg").to_str().unwrap()]), ".png or .exr");
-    assert_clean_failure(&strahl(&["render", &scene("cube"), "-o", "/nonexistent-dir/x.png"]), "does not exist");
-    assert_clean_failure(&strahl(&["render", &scene("cube"), "-o", o, "--device", "99"]), "--device 99");
-    assert_clean_failure(&strahl(&["render", &scene("cube"), "-o", o, "--camera", "5"]), "camera");
-    assert_clean_failure(&strahl(&["render", &scene("spheres5"), "-o", o, "--nodes", "uniform", "--width", "8", "--height", "8", "--frames", "1"]), "uniform");
+    assert_clean_failure(&common::strahl(&["render", &common::scene_file("cube"), "-o", dir.join("out.jpg").to_str().unwrap()]), ".png or .exr");
+    assert_clean_failure(&common::strahl(&["render", &common::scene_file("cube"), "-o", "/nonexistent-dir/x.png"]), "does not exist");
+    assert_clean_failure(&common::strahl(&["render", &common::scene_file("cube"), "-o", o, "--device", "99"]), "--device 99");
+    assert_clean_failure(&common::strahl(&["render", &common::scene_file("cube"), "-o", o, "--camera", "5"]), "camera");
+    assert_clean_failure(&common::strahl(&["render", &common::scene_file("spheres5"), "-o", o, "--nodes", "uniform", "--width", "8", "--height", "8", "--frames", "1"]), "uniform");
     // On lavapipe, a linear scan that would run past the driver's loop limit is refused, not truncated.
-    let lavapipe = String::from_utf8_lossy(&strahl(&["info"]).stdout).contains("llvmpipe");
+    let lavapipe = String::from_utf8_lossy(&common::strahl(&["info"]).stdout).contains("llvmpipe");
     if lavapipe {
-        assert_clean_failure(&strahl(&["render", &scene("spheres5"), "-o", o, "--accel", "linear", "--width", "8", "--height", "8", "--frames", "1"]), "65535");
+        assert_clean_failure(&common::strahl(&["render", &common::scene_file("spheres5"), "-o", o, "--accel", "linear", "--width", "8", "--height", "8", "--frames", "1"]), "65535");
     }
     // Drop the files the inputs above were written to; nothing else may remain.
     for f in ["bad.gltf", "draco.gltf", "nan.toml"] {
@@ -122,9 +115,9 @@ fn bad_input_gives_one_error_line_and_no_output_file() {
 #[test]
 fn missing_vulkan_loader_is_a_clear_error() {
     // An empty ICD list: the loader finds no driver at all.
-    let dir = temp_dir("noicd");
+    let dir = created_dir("noicd");
     let out = Command::new(env!("CARGO_BIN_EXE_strahl"))
-        .args(["render", &scene("cube"), "-o", dir.join("x.png").to_str().unwrap()])
+        .args(["render", &common::scene_file("cube"), "-o", dir.join("x.png").to_str().unwrap()])
         .env("STRAHL_CACHE_DIR", "")
         .env("VK_DRIVER_FILES", dir.join("none.json"))
         .env("VK_ICD_FILENAMES", dir.join("none.json"))

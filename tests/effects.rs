@@ -394,16 +394,10 @@ fn bounce_rules_cut_only_rays_that_cannot_add_radiance() {
     common::assert_validation_clean(&ctx);
 }
 
-fn temp_dir(tag: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("strahl-effects-{tag}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    dir
-}
-
 #[test]
 fn pipeline_cache_persists_and_ignores_corrupt_or_foreign_files() {
     let ctx = common::context();
-    let dir = temp_dir("cache");
+    let dir = common::temp_dir("cache");
     let scene = seed_scene("cube");
     let camera = scene.camera(None).unwrap();
     let data = SceneData::build(&scene, &BihParams::default()).unwrap();

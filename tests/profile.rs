@@ -6,8 +6,6 @@
 
 mod common;
 
-use std::path::PathBuf;
-use std::process::Command;
 
 use serde_json::Value;
 use strahl::bih::BihParams;
@@ -15,16 +13,6 @@ use strahl::profile::Profiler;
 use strahl::render::sort::SortScope;
 use strahl::render::{Accel, Assign, NodeMemory, RenderSettings, Renderer, SceneData};
 use strahl::scene::Scene;
-
-fn scene_path(name: &str) -> String {
-    format!("{}/scenes/{name}.toml", env!("CARGO_MANIFEST_DIR"))
-}
-
-fn temp_dir(tag: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("strahl-profile-{tag}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    dir
-}
 
 /// Invocations the render kernel launches per frame: whole workgroups of `tile` invocations,
 /// in a 2-D grid of tiles for `Tiles`, else one row of tile-sized groups over the pixels (the
@@ -77,7 +65,7 @@ fn complete_events(text: &str, pid: u64) -> Vec<Event> {
 
 fn profile_render(assign: Assign) {
     let ctx = common::context();
-    let scene = Scene::load(scene_path("spheres5").as_ref()).unwrap();
+    let scene = Scene::load(common::scene_file("spheres5").as_ref()).unwrap();
     let data = SceneData::build(&scene, &BihParams::default()).unwrap();
     // Not a multiple of the 8 × 8 tile either way, so whole-workgroup rounding shows.
     let settings = RenderSettings {
@@ -191,7 +179,7 @@ fn every_pass_of_every_frame_is_timed_and_counted_with_a_sorting_assignment() {
 #[test]
 fn a_render_after_the_profiler_detaches_is_not_profiled_and_stays_validation_clean() {
     let ctx = common::context();
-    let scene = Scene::load(scene_path("cube").as_ref()).unwrap();
+    let scene = Scene::load(common::scene_file("cube").as_ref()).unwrap();
     let settings = RenderSettings {
         width: 8, height: 8, frames: 1, bounces: 1, seed: 0, accel: Accel::Bih, nodes: NodeMemory::Storage,
         camera: scene.camera(None).unwrap(), tile: (8, 8),
@@ -210,15 +198,10 @@ fn a_render_after_the_profiler_detaches_is_not_profiled_and_stays_validation_cle
     common::assert_validation_clean(&ctx);
 }
 
-fn strahl(args: &[&str]) -> std::process::Output {
-    // An empty STRAHL_CACHE_DIR keeps pipeline caches off disk.
-    Command::new(env!("CARGO_BIN_EXE_strahl")).args(args).env("STRAHL_CACHE_DIR", "").output().expect("run strahl")
-}
-
 #[test]
 fn the_command_writes_a_trace_and_a_summary() {
-    let dir = temp_dir("cli");
-    let out = strahl(&["profile", &scene_path("spheres5"), "--out", dir.to_str().unwrap(), "--width", "16", "--height", "12", "--frames", "2", "--bounces", "1"]);
+    let dir = common::temp_dir("cli");
+    let out = common::strahl(&["profile", &common::scene_file("spheres5"), "--out", dir.to_str().unwrap(), "--width", "16", "--height", "12", "--frames", "2", "--bounces", "1"]);
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "{stderr}");
     let trace = std::fs::read_to_string(dir.join("trace.json")).expect("trace.json");
@@ -234,8 +217,8 @@ fn the_command_writes_a_trace_and_a_summary() {
 
 #[test]
 fn a_missing_scene_is_one_error_line_and_no_output() {
-    let dir = temp_dir("missing");
-    let out = strahl(&["profile", "/nonexistent/scene.toml", "--out", dir.to_str().unwrap()]);
+    let dir = common::temp_dir("missing");
+    let out = common::strahl(&["profile", "/nonexistent/scene.toml", "--out", dir.to_str().unwrap()]);
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success(), "{stderr}");
     let lines: Vec<&str> = stderr.lines().filter(|l| !l.trim().is_empty()).collect();

@@ -9,8 +9,7 @@
 
 mod common;
 
-use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::path::Path;
 
 use glam::{Mat4, Quat, Vec3};
 use strahl::bench::trace::{camera_rays, secondary_rays};
@@ -21,20 +20,6 @@ use strahl::layout::{limits, GpuHit, GpuRay, TrianglePositions};
 use strahl::render::{Accel, NodeMemory, Renderer, SceneData};
 use strahl::rtpipeline::{self, CrossCheck, RtPipeline, SbtLayout};
 use strahl::scene::{Camera, Instance, Material, MaterialKind, Scene};
-
-fn strahl(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_strahl")).args(args).env("STRAHL_CACHE_DIR", "").output().expect("run strahl")
-}
-
-fn scene_file(name: &str) -> String {
-    format!("{}/scenes/{name}.toml", env!("CARGO_MANIFEST_DIR"))
-}
-
-fn temp_dir(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("strahl-rtpipeline-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    dir
-}
 
 fn rt_context(validation: bool) -> Context {
     let options = ContextOptions { device_index: None, validation };
@@ -54,8 +39,8 @@ fn device_has_ray_tracing() -> bool {
 fn rtpipeline_backend_without_the_extensions_is_one_error_line_and_no_output() {
     let has = device_has_ray_tracing();
     let _gpu = common::gpu_lock();
-    let dir = temp_dir("error");
-    let out = strahl(&["bench", "--trace", "--backend", "rtpipeline", "--quick", "--scenes", &scene_file("cube"), "--out", dir.to_str().unwrap()]);
+    let dir = common::temp_dir("error");
+    let out = common::strahl(&["bench", "--trace", "--backend", "rtpipeline", "--quick", "--scenes", &common::scene_file("cube"), "--out", dir.to_str().unwrap()]);
     let stderr = String::from_utf8_lossy(&out.stderr);
     if has {
         assert!(out.status.success(), "the device has ray tracing, so the peer runs: {stderr}");
@@ -80,8 +65,8 @@ fn rtpipeline_backend_without_the_extensions_is_one_error_line_and_no_output() {
 fn both_backends_write_the_bih_rows_and_say_the_peer_was_skipped() {
     let has = device_has_ray_tracing();
     let _gpu = common::gpu_lock();
-    let dir = temp_dir("both");
-    let out = strahl(&["bench", "--trace", "--backend", "both", "--quick", "--scenes", &scene_file("cube"), "--out", dir.to_str().unwrap()]);
+    let dir = common::temp_dir("both");
+    let out = common::strahl(&["bench", "--trace", "--backend", "both", "--quick", "--scenes", &common::scene_file("cube"), "--out", dir.to_str().unwrap()]);
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "{stderr}");
     let json: serde_json::Value = serde_json::from_slice(&std::fs::read(dir.join("trace.json")).unwrap()).unwrap();
@@ -111,8 +96,8 @@ fn both_backends_write_the_bih_rows_and_say_the_peer_was_skipped() {
 
 #[test]
 fn backend_without_trace_is_refused() {
-    let dir = temp_dir("no-trace");
-    let out = strahl(&["bench", "--backend", "both", "--quick", "--out", dir.to_str().unwrap()]);
+    let dir = common::temp_dir("no-trace");
+    let out = common::strahl(&["bench", "--backend", "both", "--quick", "--out", dir.to_str().unwrap()]);
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success());
     let lines: Vec<&str> = stderr.lines().filter(|l| !l.trim().is_empty()).collect();
@@ -462,7 +447,7 @@ fn driver_and_strahl_agree_on_every_batch_where_the_device_has_ray_tracing() {
         eprintln!("skipping the driver cross-check: {why}");
         return;
     }
-    let mut scenes: Vec<(String, Scene)> = ["cube", "monkey", "spheres1"].iter().map(|n| (n.to_string(), Scene::load(Path::new(&scene_file(n))).unwrap())).collect();
+    let mut scenes: Vec<(String, Scene)> = ["cube", "monkey", "spheres1"].iter().map(|n| (n.to_string(), Scene::load(Path::new(&common::scene_file(n))).unwrap())).collect();
     scenes.push(("instanced (in code)".into(), in_code_scene()));
     for (name, scene) in &scenes {
         let data = SceneData::build(scene, &Default::default()).unwrap();

@@ -20,12 +20,6 @@ fn scene(name: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes").join(format!("{name}.toml"))
 }
 
-fn temp_dir(tag: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("strahl-sweep-{tag}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    dir
-}
-
 fn positive_finite(v: &Value) -> bool {
     v.as_f64().is_some_and(|x| x.is_finite() && x > 0.0)
 }
@@ -84,7 +78,7 @@ fn bih_and_linear_trace_the_same_triangles_in_a_generated_scene() {
 #[test]
 fn sweep_report_has_one_row_per_point_with_the_expected_values() {
     let ctx = common::context();
-    let dir = temp_dir("all");
+    let dir = common::temp_dir("all");
     let (depths, leaves, sizes) = (vec![1u32, 2, 3, 4], vec![1u32, 4, 16], vec![16u32, 256, 16_384]);
     let options = SweepOptions {
         kind: SweepKind::All,
@@ -205,7 +199,7 @@ fn sweep_report_has_one_row_per_point_with_the_expected_values() {
 
 #[test]
 fn the_command_line_sweep_caps_the_linear_series_and_records_refusals() {
-    let dir = temp_dir("cli");
+    let dir = common::temp_dir("cli");
     // A cap of 0 ms stops the linear series after its first point; a linear scan of 70000
     // triangles is beyond lavapipe's loop limit, so there it is refused rather than capped.
     let out = Command::new(env!("CARGO_BIN_EXE_strahl"))

@@ -123,3 +123,21 @@ pub fn mean_and_var(samples: &[Vec<glam::Vec3>]) -> (Vec<glam::Vec3>, Vec<glam::
     let var = (0..blocks).map(|b| samples.iter().map(|s| (s[b] - mean[b]).powf(2.0)).sum::<glam::Vec3>() / (n - 1.0)).collect();
     (mean, var)
 }
+
+/// Runs the `strahl` binary; an empty STRAHL_CACHE_DIR keeps pipeline caches off disk (no
+/// writes to ~/.cache).
+pub fn strahl(args: &[&str]) -> std::process::Output {
+    std::process::Command::new(env!("CARGO_BIN_EXE_strahl")).args(args).env("STRAHL_CACHE_DIR", "").output().expect("run strahl")
+}
+
+/// The path of seed scene `name` (scenes/NAME.toml).
+pub fn scene_file(name: &str) -> String {
+    format!("{}/scenes/{name}.toml", env!("CARGO_MANIFEST_DIR"))
+}
+
+/// An empty (not yet created) temporary folder for this test binary, process and `tag`.
+pub fn temp_dir(tag: &str) -> std::path::PathBuf {
+    let dir = std::env::temp_dir().join(format!("strahl-{}-{tag}-{}", env!("CARGO_CRATE_NAME"), std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    dir
+}
