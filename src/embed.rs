@@ -517,7 +517,8 @@ impl Renderer<'_> {
 
     /// Rays the render kernel cast (camera, bounce and shadow rays) since the last call or the
     /// last `render`, and zeroes the counters; the viewer's Mrays/s. The GPU counters are 32-bit,
-    /// so call it at least every 2^32 rays.
+    /// so call it at least every 2^32 rays. On a device with a loop limiter (lavapipe), frames
+    /// whose loops it ended by force since the last call are an error (`Error::TooBig`).
     ///
     /// Must be called while no command buffer recorded by [`Renderer::record`] is pending.
     pub fn take_ray_counts(&mut self) -> Result<RayTotals> {
@@ -525,6 +526,10 @@ impl Renderer<'_> {
         let counters = self.buffer(binding::COUNTERS);
         let c: RayCounters = bytemuck::pod_read_unaligned(&counters.download(ctx, std::mem::size_of::<RayCounters>() as u64)?);
         counters.upload(ctx, bytemuck::bytes_of(&RayCounters::default()))?;
+        if c.loops_cut > 0 {
+            let accel = self.live.as_ref().and_then(|l| l.last.as_ref()).map_or(crate::render::Accel::Bih, |l| l.1.accel);
+            return Err(self.loops_cut_error(c.loops_cut, accel, None));
+        }
         Ok(RayTotals { camera: c.camera as u64, bounce: c.bounce as u64, shadow: c.shadow as u64 })
     }
 

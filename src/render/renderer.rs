@@ -789,7 +789,7 @@ impl<'c> Renderer<'c> {
 
     /// The error for work whose loops the driver ended by force (the `LOOP_PROBE` count):
     /// the exact check behind `check_loop_limit`'s estimate.
-    fn loops_cut_error(&self, invocations: u32, accel: Accel, bounces: Option<u32>) -> Error {
+    pub(crate) fn loops_cut_error(&self, invocations: u32, accel: Accel, bounces: Option<u32>) -> Error {
         let limit = self.ctx.info.loop_iteration_limit.unwrap_or_default();
         let bounces = bounces.map_or(String::new(), |b| format!(" with {b} bounces"));
         Error::TooBig(format!(
