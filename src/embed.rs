@@ -522,10 +522,8 @@ impl Renderer<'_> {
     ///
     /// Must be called while no command buffer recorded by [`Renderer::record`] is pending.
     pub fn take_ray_counts(&mut self) -> Result<RayTotals> {
-        let ctx = self.context();
-        let counters = self.buffer(binding::COUNTERS);
-        let c: RayCounters = bytemuck::pod_read_unaligned(&counters.download(ctx, std::mem::size_of::<RayCounters>() as u64)?);
-        counters.upload(ctx, bytemuck::bytes_of(&RayCounters::default()))?;
+        let c = self.read_counters()?;
+        self.buffer(binding::COUNTERS).upload(self.context(), bytemuck::bytes_of(&RayCounters::default()))?;
         if c.loops_cut > 0 {
             let accel = self.live.as_ref().and_then(|l| l.last.as_ref()).map_or(crate::render::Accel::Bih, |l| l.1.accel);
             return Err(self.loops_cut_error(c.loops_cut, accel, None));

@@ -38,7 +38,7 @@ fn incoherent_rays(data: &SceneData, n: usize) -> Vec<GpuRay> {
 fn trace_counters_account_for_every_ray_node_and_triangle() {
     let ctx = common::context();
     let (_, data) = seed_data("spheres2");
-    let triangles: u64 = data.instances.iter().map(|i| data.meshes[i.mesh as usize].triangle_count as u64).sum();
+    let triangles = data.instanced_triangles();
     let mut r = Renderer::new(&ctx, data).unwrap();
     let rays = incoherent_rays(r.data(), 1000);
 

@@ -260,7 +260,7 @@ fn loops_the_driver_ends_by_force_are_an_error_not_a_wrong_image() {
     // 2B + 1 rays per path each testing every triangle once stays under the limit, so the
     // host's estimate lets the render start: only the probe can see that diverging lanes make
     // each SIMD vector scan the sphere once per lane.
-    let triangles: u64 = data.instances.iter().map(|i| data.meshes[i.mesh as usize].triangle_count as u64).sum();
+    let triangles = data.instanced_triangles();
     assert!(11 * (triangles + data.instances.len() as u64) < limit, "spheres1 must pass the estimate for this test to test the probe");
     let mut r = Renderer::new(&ctx, data).unwrap();
     let objects = RenderSettings { width: 16, height: 12, frames: 1, bounces: 5, seed: 7, accel: Accel::Objects, nodes: NodeMemory::Storage, camera: scene.camera(None).unwrap(), tile: (8, 8) };

@@ -32,7 +32,7 @@ use crate::error::{Error, Result};
 use crate::gpu::Context;
 use crate::layout::{limits, GpuHit, GpuRay};
 use crate::render::sort::SortScope;
-use crate::render::{Accel, Assign, NodeMemory, RenderSettings, Renderer, SceneData};
+use crate::render::{Accel, Assign, NodeMemory, Renderer, SceneData};
 use crate::scene::{shapes, Camera, Instance, Material, Scene, DEFAULT_ENVIRONMENT};
 
 /// Which sweep `strahl bench --sweep` runs.
@@ -460,13 +460,17 @@ fn measure_hierarchy(ctx: &Context, o: &SweepOptions, scene: &Scene, name: &str,
         loop_limit_risk: false,
         refused: None,
     };
-    let mut renderer = match Renderer::new(ctx, data) {
-        Err(Error::TooBig(why)) => {
-            row.refused = Some(why);
-            return Ok(row);
-        }
+    // A point the device cannot do right (too big, or the loop limiter ending a trace or any
+    // frame) is recorded as refused, not fatal.
+    match Renderer::new(ctx, data).and_then(|mut renderer| time_point(ctx, o, &mut renderer, camera, &mut row)) {
+        Err(Error::TooBig(why)) => row.refused = Some(why),
         r => r?,
-    };
+    }
+    Ok(row)
+}
+
+/// One point's work per ray and timed renders, into `row`.
+fn time_point(ctx: &Context, o: &SweepOptions, renderer: &mut Renderer, camera: Camera, row: &mut HierarchyRow) -> Result<()> {
     // Work per ray on a camera batch at the render size and one diffuse bounce from each hit:
     // the kernel counts it exactly, so it estimates how close a path gets to a loop limit and
     // gives a noise-free companion to the times.
@@ -480,34 +484,13 @@ fn measure_hierarchy(ctx: &Context, o: &SweepOptions, scene: &Scene, name: &str,
 
     let settings = o.measure.render_settings(camera, Accel::Bih);
     renderer.set_assignment(Assign::Tiles, SortScope::Global);
-    let warm = RenderSettings { frames: o.measure.warmup_frames.max(1), ..settings.clone() };
-    // The warm-up also creates the pipeline; a render the device refuses is recorded.
-    match renderer.render(&warm, |_| {}) {
-        Err(Error::TooBig(why)) => {
-            row.refused = Some(why);
-            return Ok(row);
-        }
-        r => r?,
-    };
-    let mut times = Vec::new();
-    let mut rays = 0;
-    for _ in 0..o.measure.repeats {
-        // Other frames take other paths: the loop limiter may end one of them.
-        let (_, s) = match renderer.render(&settings, |_| {}) {
-            Err(Error::TooBig(why)) => {
-                row.refused = Some(why);
-                return Ok(row);
-            }
-            r => r?,
-        };
-        times.push(s.gpu_seconds.unwrap_or(s.seconds));
-        rays = s.rays.total();
-    }
-    let seconds = median(&times);
+    // The warm-up (at least a frame) also creates the pipeline.
+    let timed = super::time_setup(renderer, &settings, o.measure.warmup_frames.max(1), o.measure.repeats, false)?;
+    let seconds = median(&timed.times);
     row.ms_per_frame = Some(seconds * 1e3 / o.measure.frames as f64);
-    row.repeat_ms_per_frame = times.iter().map(|t| t * 1e3 / o.measure.frames as f64).collect();
-    row.rays_per_second = Some(rays as f64 / seconds);
-    Ok(row)
+    row.repeat_ms_per_frame = timed.times.iter().map(|t| t * 1e3 / o.measure.frames as f64).collect();
+    row.rays_per_second = Some(timed.rays.total() as f64 / seconds);
+    Ok(())
 }
 
 /// Per scene, the parameter with the lowest time among measured points without loop-limit risk.

@@ -68,7 +68,7 @@ pub fn run(a: AccuracyArgs) -> Result<(), Error> {
         bar.set_message(what.to_string());
     })?;
     bar.finish_and_clear();
-    let command = format!("strahl {}", std::env::args().skip(1).collect::<Vec<_>>().join(" "));
+    let command = super::command_line();
     report.write(&a.out, &command)?;
     eprintln!("{}: {} renders on {}; wrote {}/accuracy.{{csv,md,png}}", name, report.rows.len() + 1, report.provenance.device, a.out.display());
     Ok(())

@@ -131,7 +131,7 @@ pub fn run(a: BenchArgs) -> Result<(), strahl::Error> {
             return Err(strahl::Error::Invalid(format!("{}: no such scene (use --scene-dir or --scenes)", s.display())));
         }
     }
-    let command = format!("strahl {}", std::env::args().skip(1).collect::<Vec<_>>().join(" "));
+    let command = super::command_line();
     if let Some(kind) = a.sweep {
         return sweep(&a, kind, &command);
     }

@@ -71,3 +71,8 @@ pub fn run(cli: Cli) -> Result<(), strahl::Error> {
         Command::Profile(args) => profile::run(args),
     }
 }
+
+/// This invocation as a command line (`strahl ARGS…`): the "Reproduce:" line of every report.
+fn command_line() -> String {
+    format!("strahl {}", std::env::args().skip(1).collect::<Vec<_>>().join(" "))
+}

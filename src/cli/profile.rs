@@ -22,7 +22,7 @@ pub struct ProfileArgs {
 }
 
 pub fn run(a: ProfileArgs) -> Result<(), strahl::Error> {
-    let command = format!("strahl {}", std::env::args().skip(1).collect::<Vec<_>>().join(" "));
+    let command = super::command_line();
     let scene = Scene::load(&a.scene)?;
     let settings = a.render.settings(&scene)?;
     let data = SceneData::build(&scene, &a.render.bih.params())?;

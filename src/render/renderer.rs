@@ -782,7 +782,8 @@ impl<'c> Renderer<'c> {
         }))
     }
 
-    fn read_counters(&self) -> Result<RayCounters> {
+    /// The ray counters as the last submitted work left them.
+    pub(crate) fn read_counters(&self) -> Result<RayCounters> {
         let size = std::mem::size_of::<RayCounters>() as u64;
         Ok(bytemuck::pod_read_unaligned(&self.scene.buffers[binding::COUNTERS as usize].download(self.ctx, size)?))
     }
@@ -794,7 +795,7 @@ impl<'c> Renderer<'c> {
         let bounces = bounces.map_or(String::new(), |b| format!(" with {b} bounces"));
         Error::TooBig(format!(
             "{} ended the shader loops of {invocations} invocations by force after {limit} iterations (its loop limiter), so --accel {}{bounces} over {} triangles would give a wrong result: use --accel bih or faces, fewer bounces, or another device",
-            self.ctx.info.name, accel.name(), self.data.instances.iter().map(|i| self.data.meshes[i.mesh as usize].triangle_count as u64).sum::<u64>()
+            self.ctx.info.name, accel.name(), self.data.instanced_triangles()
         ))
     }
 
@@ -806,7 +807,7 @@ impl<'c> Renderer<'c> {
         if settings.accel.face_bih() {
             return Ok(());
         }
-        let triangles: u64 = self.data.instances.iter().map(|i| self.data.meshes[i.mesh as usize].triangle_count as u64).sum();
+        let triangles = self.data.instanced_triangles();
         // A wavefront invocation traces one ray; a megakernel one a whole path's.
         let rays = if self.execution == ExecutionModel::Wavefront { 1 } else { 2 * settings.bounces as u64 + 1 };
         let worst = rays * (triangles + self.data.instances.len() as u64);
@@ -931,7 +932,7 @@ impl<'c> Renderer<'c> {
             return Ok(Vec::new());
         }
         if let (Some(limit), false) = (self.ctx.info.loop_iteration_limit, accel.face_bih()) {
-            let worst: u64 = self.data.instances.iter().map(|i| self.data.meshes[i.mesh as usize].triangle_count as u64 + 1).sum();
+            let worst = self.data.instanced_triangles() + self.data.instances.len() as u64;
             if worst > limit {
                 return Err(Error::TooBig(format!("{} ends shader loops after {limit} iterations; a linear scan of {worst} triangles exceeds it", self.ctx.info.name)));
             }

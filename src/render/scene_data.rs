@@ -357,6 +357,12 @@ impl SceneData {
         }
     }
 
+    /// Triangles of every instance (a mesh placed twice counts twice): what a linear scan tests
+    /// per ray.
+    pub fn instanced_triangles(&self) -> u64 {
+        self.instances.iter().map(|i| self.meshes[i.mesh as usize].triangle_count as u64).sum()
+    }
+
     /// Bytes of device memory the arrays need.
     pub fn device_bytes(&self) -> u64 {
         use std::mem::size_of_val;
