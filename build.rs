@@ -9,6 +9,11 @@
 //! without it. Both are embedded, as `NAME` and `NAME_NO_FLOAT64`; the build fails if the second
 //! compile still declares `Float64`. Kernels without f64 get `NAME_NO_FLOAT64 = NAME`.
 //!
+//! Likewise `NAME_CLOCK`, compiled with `STRAHL_SHADER_CLOCK` defined: the divergence counters
+//! then also read the subgroup clock (GL_ARB_shader_clock, `glsl/divergence.glsl`), whose
+//! `ShaderClockKHR` capability needs VK_KHR_shader_clock's `shaderSubgroupClock` enabled. Only
+//! kernels that trace rays declare it; the others get `NAME_CLOCK = NAME`.
+//!
 //! `src/layout.rs` is `include!`d here so the GLSL header `layout.glsl` is generated from the very
 //! declarations the Rust side uses (one source of truth). The layout probe kernel, which fills every
 //! field of every shared struct, is generated from the same table. A shader error fails the build
@@ -65,7 +70,7 @@ fn main() {
     let mut failed = false;
     for (name, source) in &sources {
         let file = format!("{name}.comp");
-        let Some(spirv) = compile(&compiler, &header, glsl_dir, &file, shaderc::ShaderKind::Compute, source, false) else {
+        let Some(spirv) = compile(&compiler, &header, glsl_dir, &file, shaderc::ShaderKind::Compute, source, &[]) else {
             failed = true;
             continue;
         };
@@ -73,15 +78,30 @@ fn main() {
         std::fs::write(&spv, &spirv).unwrap();
         let upper = name.to_uppercase();
         let _ = writeln!(embedded, "pub const {upper}: &[u8] = include_bytes!(\"{}\");", spv.display().to_string().replace('\\', "/"));
-        if !declares_float64(&spirv) {
-            let _ = writeln!(embedded, "/// `{upper}` declares no `Float64` capability: it is its own f64-free module.\npub const {upper}_NO_FLOAT64: &[u8] = {upper};");
-            continue;
-        }
-        let Some(no_f64) = compile(&compiler, &header, glsl_dir, &file, shaderc::ShaderKind::Compute, source, true) else {
+        let Some(clock) = compile(&compiler, &header, glsl_dir, &file, shaderc::ShaderKind::Compute, source, &["STRAHL_SHADER_CLOCK"]) else {
             failed = true;
             continue;
         };
-        if declares_float64(&no_f64) {
+        if declares_capability(&clock, CAPABILITY_SHADER_CLOCK) {
+            let spv = out.join(format!("{name}_clock.spv"));
+            std::fs::write(&spv, &clock).unwrap();
+            let _ = writeln!(
+                embedded,
+                "/// `{upper}` compiled with `STRAHL_SHADER_CLOCK`: divergence counters with the subgroup clock.\npub const {upper}_CLOCK: &[u8] = include_bytes!(\"{}\");",
+                spv.display().to_string().replace('\\', "/")
+            );
+        } else {
+            let _ = writeln!(embedded, "/// `{upper}` reads no clock: it is its own clock variant.\npub const {upper}_CLOCK: &[u8] = {upper};");
+        }
+        if !declares_capability(&spirv, CAPABILITY_FLOAT64) {
+            let _ = writeln!(embedded, "/// `{upper}` declares no `Float64` capability: it is its own f64-free module.\npub const {upper}_NO_FLOAT64: &[u8] = {upper};");
+            continue;
+        }
+        let Some(no_f64) = compile(&compiler, &header, glsl_dir, &file, shaderc::ShaderKind::Compute, source, &["STRAHL_NO_FLOAT64"]) else {
+            failed = true;
+            continue;
+        };
+        if declares_capability(&no_f64, CAPABILITY_FLOAT64) {
             eprintln!("glsl/{name}.comp: still declares the Float64 capability with STRAHL_NO_FLOAT64 defined; guard every double with #ifndef STRAHL_NO_FLOAT64");
             failed = true;
             continue;
@@ -98,7 +118,7 @@ fn main() {
     // the peer `strahl bench --trace --backend rtpipeline` measures (src/rtpipeline.rs): embedded
     // as `STEM_EXT`, e.g. `RT_TRACE_RGEN`. GL_EXT_ray_tracing needs SPIR-V 1.4 or newer.
     for (file, kind, source) in &stages {
-        let Some(spirv) = compile(&compiler, &header, glsl_dir, file, *kind, source, false) else {
+        let Some(spirv) = compile(&compiler, &header, glsl_dir, file, *kind, source, &[]) else {
             failed = true;
             continue;
         };
@@ -126,14 +146,18 @@ fn ray_tracing_stage(ext: &str) -> Option<shaderc::ShaderKind> {
     })
 }
 
-/// Whether SPIR-V `module` declares `OpCapability Float64` (opcode 17, capability 10). After the
-/// 5-word header, each instruction's first word holds its word count (high 16 bits) and opcode.
-fn declares_float64(module: &[u8]) -> bool {
+/// SPIR-V capability numbers (SPIR-V specification, "Capability").
+const CAPABILITY_FLOAT64: u32 = 10;
+const CAPABILITY_SHADER_CLOCK: u32 = 5055;
+
+/// Whether SPIR-V `module` declares `OpCapability capability` (opcode 17). After the 5-word
+/// header, each instruction's first word holds its word count (high 16 bits) and opcode.
+fn declares_capability(module: &[u8], capability: u32) -> bool {
     let words: Vec<u32> = module.chunks_exact(4).map(|w| u32::from_le_bytes([w[0], w[1], w[2], w[3]])).collect();
     let mut i = 5;
     while i < words.len() {
         let (count, opcode) = ((words[i] >> 16) as usize, words[i] & 0xffff);
-        if opcode == 17 && words.get(i + 1) == Some(&10) {
+        if opcode == 17 && words.get(i + 1) == Some(&capability) {
             return true;
         }
         i += count.max(1);
@@ -142,12 +166,12 @@ fn declares_float64(module: &[u8]) -> bool {
 }
 
 /// Compiles `glsl/{file}` as a `kind` stage for Vulkan 1.2 / SPIR-V 1.5 (the ray tracing stages
-/// need 1.4 or newer), with `STRAHL_NO_FLOAT64` defined when `no_float64`; None after printing
-/// shaderc's errors.
-fn compile(compiler: &shaderc::Compiler, header: &str, glsl_dir: &'static Path, file: &str, kind: shaderc::ShaderKind, source: &str, no_float64: bool) -> Option<Vec<u8>> {
+/// need 1.4 or newer), with the macros `defines` defined (to 1); None after printing shaderc's
+/// errors.
+fn compile(compiler: &shaderc::Compiler, header: &str, glsl_dir: &'static Path, file: &str, kind: shaderc::ShaderKind, source: &str, defines: &[&str]) -> Option<Vec<u8>> {
     let mut options = shaderc::CompileOptions::new().unwrap();
-    if no_float64 {
-        options.add_macro_definition("STRAHL_NO_FLOAT64", Some("1"));
+    for d in defines {
+        options.add_macro_definition(d, Some("1"));
     }
     options.set_target_env(shaderc::TargetEnv::Vulkan, shaderc::EnvVersion::Vulkan1_2 as u32);
     options.set_target_spirv(shaderc::SpirvVersion::V1_5);
@@ -171,7 +195,8 @@ fn compile(compiler: &shaderc::Compiler, header: &str, glsl_dir: &'static Path, 
             Some(artifact.as_binary_u8().to_vec())
         }
         Err(e) => {
-            eprintln!("shader compilation failed{}:\n{e}", if no_float64 { " (with STRAHL_NO_FLOAT64)" } else { "" });
+            let with = if defines.is_empty() { String::new() } else { format!(" (with {})", defines.join(", ")) };
+            eprintln!("shader compilation failed{with}:\n{e}");
             None
         }
     }

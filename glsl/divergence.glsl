@@ -8,6 +8,12 @@
 // ACTIVE_LANES / (ITERATIONS x subgroup size) is the fraction of SIMD lanes doing traversal work
 // while the subgroup traverses. (Lanes of one subgroup in the same loop may be at different
 // bounces; an iteration is booked to the slot of the lane that counts it.)
+//
+// Compiled with STRAHL_SHADER_CLOCK (the `*_CLOCK` modules, build.rs), the counters also add each
+// query's subgroup-clock ticks (GL_ARB_shader_clock's clock2x32ARB, VK_KHR_shader_clock's
+// shaderSubgroupClock) from div_begin_query to div_end_query: the latency of a query in the
+// device's own clock, stalls and the other subgroups sharing the core included, which is what
+// a reordering strategy has to shorten.
 #ifndef STRAHL_DIVERGENCE_GLSL
 #define STRAHL_DIVERGENCE_GLSL
 
@@ -15,6 +21,9 @@
 #extension GL_KHR_shader_subgroup_ballot : require
 #extension GL_KHR_shader_subgroup_arithmetic : require
 #extension GL_KHR_shader_subgroup_vote : require
+#ifdef STRAHL_SHADER_CLOCK
+#extension GL_ARB_shader_clock : require
+#endif
 
 #include "common.glsl"
 
@@ -30,6 +39,17 @@ uint div_nodes = 0u;
 uint div_triangles = 0u;
 uint div_iterations = 0u;
 uint div_active_lanes = 0u;
+uint div_clock_start = 0u;
+
+// The low word of the subgroup clock: a query's ticks are the difference of two reads modulo
+// 2^32, exact for any query shorter than 2^32 ticks (over a second at GPU clocks).
+uint div_clock() {
+#ifdef STRAHL_SHADER_CLOCK
+    return clock2x32ARB().x;
+#else
+    return 0u;
+#endif
+}
 
 void div_begin_query(bool any_hit) {
     if (DIVERGENCE) {
@@ -43,6 +63,7 @@ void div_begin_query(bool any_hit) {
         div_triangles = 0u;
         div_iterations = 0u;
         div_active_lanes = 0u;
+        div_clock_start = div_clock();
     }
 }
 
@@ -87,6 +108,8 @@ void div_add_all(uint slot, uint rays) {
 // first, so a subgroup costs one atomic per field instead of one per lane.
 void div_end_query() {
     if (DIVERGENCE) {
+        // Each lane books its own ticks: a subgroup's sum could pass 2^32.
+        div_add(div_slot, DIV_CYCLES, div_clock() - div_clock_start);
         if (subgroupAllEqual(div_slot)) {
             uint rays = subgroupAdd(1u);
             div_nodes = subgroupAdd(div_nodes);

@@ -108,6 +108,10 @@ pub struct DeviceFeatures {
     pub pipeline_statistics_query: bool,
     /// `subgroupSizeControl` and `computeFullSubgroups` (VK_EXT_subgroup_size_control or Vulkan 1.3), both enabled: optional (required subgroup sizes). Not set by `supported`, `core` or `vulkan12`: a host that enabled them sets it.
     pub subgroup_size_control: bool,
+    /// VK_KHR_shader_clock's `shaderSubgroupClock`, enabled: optional (the divergence counters'
+    /// clock ticks per ray). Not set by `supported`, `core` or `vulkan12`: a host that enabled
+    /// the extension and feature sets it.
+    pub shader_subgroup_clock: bool,
 }
 
 impl DeviceFeatures {
@@ -134,6 +138,7 @@ impl DeviceFeatures {
             shader_float64: f.shader_float64 == vk::TRUE,
             pipeline_statistics_query: f.pipeline_statistics_query == vk::TRUE,
             subgroup_size_control: false,
+            shader_subgroup_clock: false,
         }
     }
 
@@ -158,6 +163,7 @@ impl DeviceFeatures {
             (self.shader_float64, other.shader_float64),
             (self.pipeline_statistics_query, other.pipeline_statistics_query),
             (self.subgroup_size_control, other.subgroup_size_control),
+            (self.shader_subgroup_clock, other.shader_subgroup_clock),
         ];
         pairs.iter().all(|&(a, b)| !a || b)
     }

@@ -373,7 +373,7 @@ gpu_constants! {
         SUBGROUP_SIZE = 0,
         SLOTS = 10,
         SHADOW_SLOT = 9,
-        FIELDS = 5,
+        FIELDS = 6,
         /// Queries (rays) traced.
         RAYS = 0,
         /// BIH nodes entered, both levels.
@@ -384,8 +384,11 @@ gpu_constants! {
         /// Active lanes summed over those iterations: ACTIVE_LANES / (ITERATIONS x subgroup
         /// size) is the SIMD utilisation.
         ACTIVE_LANES = 4,
+        /// Subgroup-clock ticks from each query's start to its end, summed over its rays
+        /// (VK_KHR_shader_clock, only in the `*_CLOCK` kernels; zero in the others).
+        CYCLES = 5,
         /// 1 + SLOTS * FIELDS * 2.
-        WORDS = 101,
+        WORDS = 121,
     }
 
     /// Words of the wavefront's count buffer (`BINDING_WF_COUNTS`) and its path flags.

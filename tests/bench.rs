@@ -147,10 +147,17 @@ fn strategies_table_counts_divergence_for_every_strategy() {
         assert!(!d.is_null(), "--strategies counts divergence: {row}");
         let csv = std::fs::read_to_string(dir.join("bench.csv")).unwrap();
         let line = csv.lines().find(|l| l.contains(&format!("\"BIH, {}\"", a.name()))).unwrap();
-        let fields: Vec<&str> = line.rsplit(',').take(2).collect();
-        let (utilisation, visits): (f64, f64) = (fields[1].parse().unwrap(), fields[0].parse().unwrap());
+        let header: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
+        // The setup name is quoted and may hold a comma: count fields from the end.
+        let fields: Vec<&str> = line.rsplit(',').collect();
+        let field = |name: &str| fields[header.len() - 1 - header.iter().position(|h| *h == name).unwrap()];
+        let (utilisation, visits): (f64, f64) = (field("simd_utilisation").parse().unwrap(), field("nodes_per_ray").parse().unwrap());
         assert!(utilisation > 0.0 && utilisation <= 1.0, "SIMD utilisation in (0, 1]: {line}");
         assert!(visits >= 1.0, "every ray enters the root at least: {line}");
+        // Clock ticks per ray where the device has the subgroup clock, else an empty cell.
+        let ticks = field("clock_ticks_per_ray");
+        assert_eq!(ticks.is_empty(), !d["clock"].as_bool().unwrap(), "{line}");
+        assert!(ticks.is_empty() || ticks.parse::<f64>().unwrap() > 0.0, "{line}");
         nodes_per_ray.push(visits);
     }
     // Assignment permutes which invocation traces which path, not the paths: the same traversal.

@@ -127,3 +127,36 @@ fn render_counters_match_the_ray_counts_and_leave_the_image_alone() {
     drop(r);
     common::assert_validation_clean(&ctx);
 }
+
+#[test]
+fn clock_ticks_per_ray_follow_the_work_and_vanish_without_the_clock() {
+    let ctx = common::context();
+    let (_, data) = seed_data("spheres2");
+    let mut r = Renderer::new(&ctx, data).unwrap();
+    let rays = incoherent_rays(r.data(), 512);
+    r.set_divergence_counters(true).unwrap();
+    r.trace(&rays, Accel::Bih, NodeMemory::Storage, false).unwrap();
+    let bih = r.last_trace_divergence().unwrap();
+    r.trace(&rays, Accel::Linear, NodeMemory::Storage, false).unwrap();
+    let linear = r.last_trace_divergence().unwrap();
+    assert_eq!(bih.clock, ctx.info.shader_subgroup_clock, "the clock is read wherever the device has it");
+    if bih.clock {
+        let (b, l) = (bih.slots[0], linear.slots[0]);
+        eprintln!("clock ticks per ray: BIH {:.0} ({:.1} nodes + triangles), linear {:.0} ({:.1})",
+            b.cycles_per_ray(), (b.nodes + b.triangles) as f64 / b.rays as f64, l.cycles_per_ray(), l.triangles_per_ray());
+        assert!(b.cycles > 0, "every query takes some ticks");
+        // The linear scan tests all 8022 triangles per ray, the BIH a few dozen nodes and
+        // triangles: two orders of magnitude more work must take many times the ticks.
+        assert!((l.triangles as f64) > 20.0 * (b.nodes + b.triangles) as f64);
+        assert!(l.cycles_per_ray() > 5.0 * b.cycles_per_ray(), "linear {} vs BIH {} ticks per ray", l.cycles_per_ray(), b.cycles_per_ray());
+    }
+    // The f64-free modules have no clock build: then nothing reads it and no tick is booked.
+    r.force_float64_free(true);
+    r.trace(&rays, Accel::Bih, NodeMemory::Storage, false).unwrap();
+    let d = r.last_trace_divergence().unwrap();
+    assert!(!d.clock);
+    assert_eq!(d.total().cycles, 0);
+    assert_eq!(d.total().nodes, bih.total().nodes, "the same traversal, clock or not");
+    drop(r);
+    common::assert_validation_clean(&ctx);
+}

@@ -201,6 +201,12 @@ impl BenchRow {
     pub fn nodes_per_ray(&self) -> Option<f64> {
         self.divergence.as_ref().map(|d| d.total().nodes_per_ray())
     }
+
+    /// Mean subgroup-clock ticks per query in the counted render, where the device has
+    /// VK_KHR_shader_clock.
+    pub fn clock_ticks_per_ray(&self) -> Option<f64> {
+        self.divergence.as_ref().filter(|d| d.clock).map(|d| d.total().cycles_per_ray())
+    }
 }
 
 /// Where and when a report was measured: the fields every report's JSON starts with and its
@@ -434,7 +440,7 @@ impl BenchReport {
             }
             s += "\n";
         }
-        s += "\n## Every measurement\n\n| scene | setup | frames | ms/frame | speedup vs tiles | render ms/frame | sort ms/frame | Mrays/s | SIMD utilisation | nodes/ray | camera rays | bounce rays | shadow rays | repeats (s) | BIH build ms | BIH nodes |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n";
+        s += "\n## Every measurement\n\n| scene | setup | frames | ms/frame | speedup vs tiles | render ms/frame | sort ms/frame | Mrays/s | SIMD utilisation | nodes/ray | clock ticks/ray | camera rays | bounce rays | shadow rays | repeats (s) | BIH build ms | BIH nodes |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n";
         for r in &self.rows {
             let reps: Vec<String> = r.repeat_seconds.iter().map(|t| format!("{t:.4}")).collect();
             // Net speedup, sort included, over the same scene, hierarchy and execution model
@@ -444,13 +450,14 @@ impl BenchReport {
             let speedup = tiles.map_or("-".into(), |t| format!("{:.3}", t.ms_per_frame / r.ms_per_frame));
             let simd = r.simd_utilisation().map_or("-".into(), |u| format!("{:.1}%", 100.0 * u));
             let visits = r.nodes_per_ray().map_or("-".into(), |v| format!("{v:.2}"));
+            let ticks = r.clock_ticks_per_ray().map_or("-".into(), |v| format!("{v:.0}"));
             s += &format!(
-                "| {} | ({}) {} | {} | {:.3} | {speedup} | {:.3} | {:.3} | {:.1} | {simd} | {visits} | {} | {} | {} | {} | {:.3} | {} |\n",
+                "| {} | ({}) {} | {} | {:.3} | {speedup} | {:.3} | {:.3} | {:.1} | {simd} | {visits} | {ticks} | {} | {} | {} | {} | {:.3} | {} |\n",
                 r.scene, r.setup, r.setup_name, r.frames, r.ms_per_frame, r.pass_ms_per_frame[0].1, r.pass_ms_per_frame[1].1, r.rays_per_second / 1e6, r.camera_rays, r.bounce_rays, r.shadow_rays, reps.join(", "), r.bih_build_ms, r.bih_nodes
             );
         }
         if self.rows.iter().any(|r| r.divergence.is_some()) {
-            s += "\n## Divergence per bounce (counted render, untimed)\n\nSIMD utilisation: active lanes ÷ (traversal iterations × subgroup size), from subgroupBallot in the traversal loop (glsl/divergence.glsl).\n";
+            s += "\n## Divergence per bounce (counted render, untimed)\n\nSIMD utilisation: active lanes ÷ (traversal iterations × subgroup size), from subgroupBallot in the traversal loop (glsl/divergence.glsl). Clock ticks/ray (where the device has VK_KHR_shader_clock): the subgroup clock from a query's start to its end, averaged over the queries; a latency in the device's clock that includes stalls and the other subgroups sharing the core.\n";
             for r in self.rows.iter().filter(|r| r.divergence.is_some()) {
                 s += &format!("\n### {} ({}) {}\n\n{}\n", r.scene, r.setup, r.setup_name, r.divergence.as_ref().unwrap());
             }
@@ -462,13 +469,13 @@ impl BenchReport {
     }
 
     pub fn csv(&self) -> String {
-        let mut s = String::from("scene,setup,setup_name,accel,triangles,vertices,seconds,ms_per_frame,seconds_for_200_frames,camera_rays,bounce_rays,shadow_rays,rays_per_second,bih_build_ms,bih_nodes,simd_utilisation,nodes_per_ray\n");
+        let mut s = String::from("scene,setup,setup_name,accel,triangles,vertices,seconds,ms_per_frame,seconds_for_200_frames,camera_rays,bounce_rays,shadow_rays,rays_per_second,bih_build_ms,bih_nodes,simd_utilisation,nodes_per_ray,clock_ticks_per_ray\n");
         for r in &self.rows {
             let opt = |v: Option<f64>| v.map_or(String::new(), |v| format!("{v:.5}"));
             s += &format!(
-                "{},{},\"{}\",{},{},{},{:.6},{:.6},{:.6},{},{},{},{:.1},{:.4},{},{},{}\n",
+                "{},{},\"{}\",{},{},{},{:.6},{:.6},{:.6},{},{},{},{:.1},{:.4},{},{},{},{}\n",
                 r.scene, r.setup, r.setup_name, r.accel, r.triangles, r.vertices, r.seconds, r.ms_per_frame, r.seconds_for_200_frames, r.camera_rays, r.bounce_rays, r.shadow_rays, r.rays_per_second, r.bih_build_ms, r.bih_nodes,
-                opt(r.simd_utilisation()), opt(r.nodes_per_ray())
+                opt(r.simd_utilisation()), opt(r.nodes_per_ray()), opt(r.clock_ticks_per_ray())
             );
         }
         s

@@ -157,6 +157,10 @@ pub struct DeviceInfo {
     pub timestamp_valid_bits: u32,
     /// `shaderFloat64`: supported (strahl's own device) or enabled (`Context::from_raw`).
     pub shader_float64: bool,
+    /// VK_KHR_shader_clock's `shaderSubgroupClock`: supported (strahl's own device, which then
+    /// enables it) or enabled (`Context::from_raw`). The divergence counters then also count
+    /// clock ticks per ray.
+    pub shader_subgroup_clock: bool,
     /// Loop iterations the driver allows one shader invocation before it ends the loop by
     /// force: llvmpipe/lavapipe stops after 65535 iterations shared by all loops of a shader
     /// (`LP_MAX_TGSI_LOOP_ITERATIONS` in Mesa's gallivm). `None`: no such limit known.
@@ -242,6 +246,7 @@ impl std::fmt::Display for DeviceInfo {
         writeln!(f, "  workgroup invocations    {}", self.max_workgroup_invocations)?;
         writeln!(f, "  timestamp period         {} ns ({} valid bits)", self.timestamp_period_ns, self.timestamp_valid_bits)?;
         writeln!(f, "  shaderFloat64            {}", self.shader_float64)?;
+        writeln!(f, "  shaderSubgroupClock      {}", self.shader_subgroup_clock)?;
         write!(f, "  device-local memory      {} MiB", self.device_local_bytes >> 20)
     }
 }
@@ -418,6 +423,7 @@ fn device_info(instance: &ash::Instance, pd: vk::PhysicalDevice) -> DeviceInfo {
         timestamp_period_ns: p.limits.timestamp_period,
         timestamp_valid_bits,
         shader_float64: features.shader_float64 == vk::TRUE,
+        shader_subgroup_clock: shader_subgroup_clock(instance, pd),
         loop_iteration_limit: (driver.driver_id == vk::DriverId::MESA_LLVMPIPE).then_some(65535),
         device_local_bytes,
     }
@@ -447,6 +453,20 @@ fn subgroup_size_control(instance: &ash::Instance, pd: vk::PhysicalDevice) -> Op
         size_control: features.subgroup_size_control == vk::TRUE,
         full_subgroups: features.compute_full_subgroups == vk::TRUE,
     })
+}
+
+/// Whether `pd` offers VK_KHR_shader_clock with its `shaderSubgroupClock` feature.
+fn shader_subgroup_clock(instance: &ash::Instance, pd: vk::PhysicalDevice) -> bool {
+    // SAFETY: plain queries on a physical device of this instance; the extension's feature
+    // struct is chained only when the device lists the extension.
+    let Ok(extensions) = (unsafe { instance.enumerate_device_extension_properties(pd) }) else { return false };
+    if !extensions.iter().any(|e| e.extension_name_as_c_str() == Ok(ash::khr::shader_clock::NAME)) {
+        return false;
+    }
+    let mut clock = vk::PhysicalDeviceShaderClockFeaturesKHR::default();
+    let mut features2 = vk::PhysicalDeviceFeatures2::default().push_next(&mut clock);
+    unsafe { instance.get_physical_device_features2(pd, &mut features2) };
+    clock.shader_subgroup_clock == vk::TRUE
 }
 
 /// Every Vulkan device the loader reports, in its order (the order `--device N` indexes).
@@ -558,8 +578,9 @@ impl Context {
         // Subgroup size control, where the device has the feature: required subgroup sizes for
         // the render and sort kernels (`pipeline::subgroup_request`), full subgroups with it.
         let size_control = info.subgroup_size_control.is_some_and(|c| c.size_control);
+        let clock = info.shader_subgroup_clock;
         for (on, name) in [(executable_properties, ash::khr::pipeline_executable_properties::NAME), (checkpoints, ash::nv::device_diagnostic_checkpoints::NAME),
-            (size_control, ash::ext::subgroup_size_control::NAME)] {
+            (size_control, ash::ext::subgroup_size_control::NAME), (clock, ash::khr::shader_clock::NAME)] {
             if on && !extensions.device.contains(&name) {
                 device_ext_ptrs.push(name.as_ptr());
             }
@@ -585,6 +606,8 @@ impl Context {
             .subgroup_size_control(true)
             .compute_full_subgroups(info.subgroup_size_control.is_some_and(|c| c.full_subgroups));
         let device_info_ci = if size_control { device_info_ci.push_next(&mut size_features) } else { device_info_ci };
+        let mut clock_features = vk::PhysicalDeviceShaderClockFeaturesKHR::default().shader_subgroup_clock(true);
+        let device_info_ci = if clock { device_info_ci.push_next(&mut clock_features) } else { device_info_ci };
         let device_info_ci = if rt_on { device_info_ci.push_next(&mut accel_features).push_next(&mut rt_features) } else { device_info_ci };
         // From here `info` says what is enabled: without the extension, no full subgroups either.
         if let (false, Some(c)) = (size_control, info.subgroup_size_control.as_mut()) {
@@ -656,6 +679,7 @@ impl Context {
         let mut info = device_info(&instance, physical_device);
         // What the device supports is not what the host enabled: only enabled features count.
         info.shader_float64 = features.shader_float64;
+        info.shader_subgroup_clock = features.shader_subgroup_clock;
         // Likewise subgroup size control: the properties stay (for reports), the features are
         // what the host says it enabled (both or neither, see `DeviceFeatures`).
         if let Some(c) = info.subgroup_size_control.as_mut() {

@@ -8,7 +8,7 @@ use gpu_allocator::MemoryLocation;
 use super::image::Image;
 use super::scene_data::{Accel, SceneData};
 use crate::error::{Error, Result, VkContext};
-use crate::gpu::pipeline::{self, check_subgroup_size, compute_pipeline_sized, descriptor_type, subgroup_request, Layouts, SubgroupRequest, BINDING_COUNT};
+use crate::gpu::pipeline::{self, check_subgroup_size, compute_pipeline_sized, descriptor_type, spirv, subgroup_request, Layouts, SubgroupRequest, BINDING_COUNT};
 use crate::gpu::{Buffer, Context};
 use crate::layout::*;
 use crate::gpu::pipeline_cache::PipelineCache;
@@ -121,11 +121,28 @@ pub struct Variant {
     /// The loop-limiter probe compiled in (glsl/common.glsl); the renderer sets it where the
     /// device has `DeviceInfo::loop_iteration_limit`.
     pub loop_probe: bool,
+    /// Build from the module whose divergence counters also read the subgroup clock
+    /// (`*_CLOCK`, build.rs); the renderer sets it with the counters where the device has
+    /// `shaderSubgroupClock` (and f64: the clock modules are the f64 ones).
+    pub shader_clock: bool,
+}
+
+impl Variant {
+    /// The SPIR-V module of a kernel for this variant, of its three builds (build.rs).
+    pub(crate) fn module(&self, full: &'static [u8], no_float64: &'static [u8], clock: &'static [u8]) -> &'static [u8] {
+        if self.float64_free {
+            no_float64
+        } else if self.shader_clock {
+            clock
+        } else {
+            full
+        }
+    }
 }
 
 impl Default for Variant {
     fn default() -> Self {
-        Variant { accel: Accel::Bih, nodes: NodeMemory::Storage, tile: (8, 8), effects: Effects::all(), robustness: Default::default(), assign: Assign::Tiles, divergence: false, roulette: None, float64_free: false, loop_probe: false }
+        Variant { accel: Accel::Bih, nodes: NodeMemory::Storage, tile: (8, 8), effects: Effects::all(), robustness: Default::default(), assign: Assign::Tiles, divergence: false, roulette: None, float64_free: false, loop_probe: false, shader_clock: false }
     }
 }
 
@@ -567,6 +584,7 @@ impl<'c> Renderer<'c> {
         key.variant.float64_free = self.float64_free;
         key.variant.assign = if key.kernel.shades() { self.assign } else { Assign::Tiles };
         key.variant.divergence = self.divergence && key.kernel != Kernel::LayoutProbe;
+        key.variant.shader_clock = key.variant.divergence && self.counts_clock();
         key.variant.loop_probe = self.ctx.info.loop_iteration_limit.is_some() && key.kernel != Kernel::LayoutProbe;
         // The render and trace kernels run with the renderer's subgroup size (their subgroup
         // sums, and the divergence counters' ballots, then see the size reported); the layout
@@ -591,10 +609,10 @@ impl<'c> Renderer<'c> {
             )));
         }
         let (name, code) = match key.kernel {
-            Kernel::Render => ("render", if key.variant.float64_free { pipeline::spirv::RENDER_NO_FLOAT64 } else { pipeline::spirv::RENDER }),
-            Kernel::Trace => ("trace", if key.variant.float64_free { pipeline::spirv::TRACE_NO_FLOAT64 } else { pipeline::spirv::TRACE }),
-            Kernel::LayoutProbe => ("layout_probe", pipeline::spirv::LAYOUT_PROBE),
-            Kernel::Wavefront(pass) => (pass.name(), pass.spirv(key.variant.float64_free)),
+            Kernel::Render => ("render", key.variant.module(spirv::RENDER, spirv::RENDER_NO_FLOAT64, spirv::RENDER_CLOCK)),
+            Kernel::Trace => ("trace", key.variant.module(spirv::TRACE, spirv::TRACE_NO_FLOAT64, spirv::TRACE_CLOCK)),
+            Kernel::LayoutProbe => ("layout_probe", spirv::LAYOUT_PROBE),
+            Kernel::Wavefront(pass) => (pass.name(), pass.spirv(&key.variant)),
         };
         let spec = key.variant.specialization(self.data.max_depth);
         let v = &key.variant;
@@ -662,9 +680,15 @@ impl<'c> Renderer<'c> {
         unsafe { self.ctx.device.cmd_fill_buffer(cmd, self.scene.buffers[binding::DIVERGENCE as usize].raw, 0, vk::WHOLE_SIZE, 0) };
     }
 
+    /// Whether the divergence counters, when compiled in, also read the subgroup clock: the
+    /// device has it, and the renderer uses the f64 modules (the clock builds are those).
+    fn counts_clock(&self) -> bool {
+        self.ctx.info.shader_subgroup_clock && !self.float64_free
+    }
+
     fn read_divergence(&self) -> Result<Divergence> {
         let bytes = self.scene.buffers[binding::DIVERGENCE as usize].download(self.ctx, 4 * crate::layout::divergence::WORDS as u64)?;
-        Ok(Divergence::from_words(bytemuck::cast_slice(&bytes)))
+        Ok(Divergence::from_words(bytemuck::cast_slice(&bytes), self.counts_clock()))
     }
 
     /// Renders `settings.frames` progressive frames and returns their average.

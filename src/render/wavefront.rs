@@ -81,22 +81,17 @@ impl Pass {
         }
     }
 
-    /// The embedded SPIR-V (build.rs compiles every glsl/*.comp; the f64-free module where asked).
-    pub(crate) fn spirv(self, float64_free: bool) -> &'static [u8] {
-        match (self, float64_free) {
-            (Pass::Generate, false) => spirv::WAVEFRONT_GENERATE,
-            (Pass::Generate, true) => spirv::WAVEFRONT_GENERATE_NO_FLOAT64,
-            (Pass::Dispatch, false) => spirv::WAVEFRONT_DISPATCH,
-            (Pass::Dispatch, true) => spirv::WAVEFRONT_DISPATCH_NO_FLOAT64,
-            (Pass::Extend, false) => spirv::WAVEFRONT_EXTEND,
-            (Pass::Extend, true) => spirv::WAVEFRONT_EXTEND_NO_FLOAT64,
-            (Pass::Shade, false) => spirv::WAVEFRONT_SHADE,
-            (Pass::Shade, true) => spirv::WAVEFRONT_SHADE_NO_FLOAT64,
-            (Pass::Connect, false) => spirv::WAVEFRONT_CONNECT,
-            (Pass::Connect, true) => spirv::WAVEFRONT_CONNECT_NO_FLOAT64,
-            (Pass::Finish, false) => spirv::WAVEFRONT_FINISH,
-            (Pass::Finish, true) => spirv::WAVEFRONT_FINISH_NO_FLOAT64,
-        }
+    /// The embedded SPIR-V (build.rs compiles every glsl/*.comp) of `variant`'s build.
+    pub(crate) fn spirv(self, variant: &Variant) -> &'static [u8] {
+        let (full, no_float64, clock) = match self {
+            Pass::Generate => (spirv::WAVEFRONT_GENERATE, spirv::WAVEFRONT_GENERATE_NO_FLOAT64, spirv::WAVEFRONT_GENERATE_CLOCK),
+            Pass::Dispatch => (spirv::WAVEFRONT_DISPATCH, spirv::WAVEFRONT_DISPATCH_NO_FLOAT64, spirv::WAVEFRONT_DISPATCH_CLOCK),
+            Pass::Extend => (spirv::WAVEFRONT_EXTEND, spirv::WAVEFRONT_EXTEND_NO_FLOAT64, spirv::WAVEFRONT_EXTEND_CLOCK),
+            Pass::Shade => (spirv::WAVEFRONT_SHADE, spirv::WAVEFRONT_SHADE_NO_FLOAT64, spirv::WAVEFRONT_SHADE_CLOCK),
+            Pass::Connect => (spirv::WAVEFRONT_CONNECT, spirv::WAVEFRONT_CONNECT_NO_FLOAT64, spirv::WAVEFRONT_CONNECT_CLOCK),
+            Pass::Finish => (spirv::WAVEFRONT_FINISH, spirv::WAVEFRONT_FINISH_NO_FLOAT64, spirv::WAVEFRONT_FINISH_CLOCK),
+        };
+        variant.module(full, no_float64, clock)
     }
 
     /// The workgroup size: generate takes 2D tiles as the megakernel does; the dispatch pass is
