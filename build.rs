@@ -74,22 +74,14 @@ fn main() {
             failed = true;
             continue;
         };
-        let spv = out.join(format!("{name}.spv"));
-        std::fs::write(&spv, &spirv).unwrap();
         let upper = name.to_uppercase();
-        let _ = writeln!(embedded, "pub const {upper}: &[u8] = include_bytes!(\"{}\");", spv.display().to_string().replace('\\', "/"));
+        embed(&mut embedded, &out, name, "", "", &spirv);
         let Some(clock) = compile(&compiler, &header, glsl_dir, &file, shaderc::ShaderKind::Compute, source, &["STRAHL_SHADER_CLOCK"]) else {
             failed = true;
             continue;
         };
         if declares_capability(&clock, CAPABILITY_SHADER_CLOCK) {
-            let spv = out.join(format!("{name}_clock.spv"));
-            std::fs::write(&spv, &clock).unwrap();
-            let _ = writeln!(
-                embedded,
-                "/// `{upper}` compiled with `STRAHL_SHADER_CLOCK`: divergence counters with the subgroup clock.\npub const {upper}_CLOCK: &[u8] = include_bytes!(\"{}\");",
-                spv.display().to_string().replace('\\', "/")
-            );
+            embed(&mut embedded, &out, name, "_clock", "compiled with `STRAHL_SHADER_CLOCK`: divergence counters with the subgroup clock", &clock);
         } else {
             let _ = writeln!(embedded, "/// `{upper}` reads no clock: it is its own clock variant.\npub const {upper}_CLOCK: &[u8] = {upper};");
         }
@@ -106,13 +98,7 @@ fn main() {
             failed = true;
             continue;
         }
-        let spv = out.join(format!("{name}_no_float64.spv"));
-        std::fs::write(&spv, &no_f64).unwrap();
-        let _ = writeln!(
-            embedded,
-            "/// `{upper}` compiled with `STRAHL_NO_FLOAT64`: no `double`, no `Float64` capability.\npub const {upper}_NO_FLOAT64: &[u8] = include_bytes!(\"{}\");",
-            spv.display().to_string().replace('\\', "/")
-        );
+        embed(&mut embedded, &out, name, "_no_float64", "compiled with `STRAHL_NO_FLOAT64`: no `double`, no `Float64` capability", &no_f64);
     }
     // Ray tracing stages (`.rgen`, `.rmiss`, `.rchit`, ...) of the driver's ray tracing pipeline,
     // the peer `strahl bench --trace --backend rtpipeline` measures (src/rtpipeline.rs): embedded
@@ -122,15 +108,23 @@ fn main() {
             failed = true;
             continue;
         };
-        let name = file.replace('.', "_");
-        let spv = out.join(format!("{name}.spv"));
-        std::fs::write(&spv, &spirv).unwrap();
-        let _ = writeln!(embedded, "pub const {}: &[u8] = include_bytes!(\"{}\");", name.to_uppercase(), spv.display().to_string().replace('\\', "/"));
+        embed(&mut embedded, &out, &file.replace('.', "_"), "", "", &spirv);
     }
     if failed {
         std::process::exit(1);
     }
     std::fs::write(out.join("shaders.rs"), embedded).unwrap();
+}
+
+/// Writes `{name}{suffix}.spv` into `out` and embeds it as `pub const NAME_SUFFIX`, with the doc
+/// line "`NAME` {doc}." when `doc` is not empty.
+fn embed(embedded: &mut String, out: &Path, name: &str, suffix: &str, doc: &str, spirv: &[u8]) {
+    let spv = out.join(format!("{name}{suffix}.spv"));
+    std::fs::write(&spv, spirv).unwrap();
+    if !doc.is_empty() {
+        let _ = writeln!(embedded, "/// `{}` {doc}.", name.to_uppercase());
+    }
+    let _ = writeln!(embedded, "pub const {}: &[u8] = include_bytes!(\"{}\");", format!("{name}{suffix}").to_uppercase(), spv.display().to_string().replace('\\', "/"));
 }
 
 /// The shaderc stage of a ray tracing shader's file extension (None: not a ray tracing stage).
