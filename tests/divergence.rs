@@ -120,9 +120,12 @@ fn render_counters_match_the_ray_counts_and_leave_the_image_alone() {
     // A path of B bounces casts at most B + 1 closest-hit queries.
     assert!(d.slots[bounces as usize + 1..Divergence::SHADOW].iter().all(|s| s.rays == 0));
     assert!(d.slots[1].rays > 0 && d.slots[1].rays <= d.slots[0].rays);
+    assert_eq!(d.clock, ctx.info.shader_subgroup_clock);
     for s in d.slots.iter().filter(|s| s.rays > 0) {
         let u = d.simd_utilisation(s).unwrap();
         assert!(u > 0.0 && u <= 1.0, "utilisation {u}");
+        // The render kernel's clock build books ticks for every kind of query it traces.
+        assert_eq!(s.cycles > 0, d.clock, "{s:?}");
     }
     drop(r);
     common::assert_validation_clean(&ctx);

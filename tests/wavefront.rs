@@ -189,6 +189,8 @@ fn divergence_counters_count_the_same_traversal_work_in_both_kernels() {
         if w.rays > 0 {
             let (um, uw) = (mega.simd_utilisation(m).unwrap(), wave.simd_utilisation(w).unwrap());
             assert!(uw > 0.0 && uw <= 1.0, "slot {k}: utilisation {uw}");
+            // The wavefront's clock builds (where the device has the clock) book ticks too.
+            assert_eq!(w.cycles > 0, ctx.info.shader_subgroup_clock, "slot {k}: {w:?}");
             eprintln!("slot {k}: {} rays, SIMD utilisation megakernel {:.1}% wavefront {:.1}%", w.rays, 100.0 * um, 100.0 * uw);
         }
     }

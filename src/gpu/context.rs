@@ -401,7 +401,11 @@ fn device_info(instance: &ash::Instance, pd: vk::PhysicalDevice) -> DeviceInfo {
         .unwrap_or(0);
     let queues = unsafe { instance.get_physical_device_queue_family_properties(pd) };
     let timestamp_valid_bits = queues.iter().find(|q| q.queue_flags.contains(vk::QueueFlags::COMPUTE)).map_or(0, |q| q.timestamp_valid_bits);
-    let subgroup_size_control = subgroup_size_control(instance, pd);
+    // SAFETY: `pd` came from this instance. An extension's structs are chained below only
+    // where the device lists the extension.
+    let extensions = unsafe { instance.enumerate_device_extension_properties(pd) }.unwrap_or_default();
+    let offered = |name: &CStr| extensions.iter().any(|e| e.extension_name_as_c_str() == Ok(name));
+    let subgroup_size_control = offered(ash::ext::subgroup_size_control::NAME).then(|| subgroup_size_control(instance, pd));
     let driver_name = driver.driver_name_as_c_str().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
     let driver_info = driver.driver_info_as_c_str().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
     DeviceInfo {
@@ -423,46 +427,37 @@ fn device_info(instance: &ash::Instance, pd: vk::PhysicalDevice) -> DeviceInfo {
         timestamp_period_ns: p.limits.timestamp_period,
         timestamp_valid_bits,
         shader_float64: features.shader_float64 == vk::TRUE,
-        shader_subgroup_clock: shader_subgroup_clock(instance, pd),
+        shader_subgroup_clock: offered(ash::khr::shader_clock::NAME) && shader_subgroup_clock(instance, pd),
         loop_iteration_limit: (driver.driver_id == vk::DriverId::MESA_LLVMPIPE).then_some(65535),
         device_local_bytes,
     }
 }
 
-/// What VK_EXT_subgroup_size_control offers on `pd` (what it supports), `None` where the device
-/// does not list the extension. strahl's instance is Vulkan 1.2, so on a 1.3 device too the
+/// What VK_EXT_subgroup_size_control offers on `pd` (what it supports); call it only where the
+/// device lists the extension. strahl's instance is Vulkan 1.2, so on a 1.3 device too the
 /// extension (which 1.3 drivers keep listing) is what makes the 1.3 feature usable.
-fn subgroup_size_control(instance: &ash::Instance, pd: vk::PhysicalDevice) -> Option<SubgroupSizeControl> {
-    // SAFETY: plain queries on a physical device of this instance; the extension's structs are
-    // chained only when the device lists the extension.
-    let extensions = unsafe { instance.enumerate_device_extension_properties(pd) }.ok()?;
-    if !extensions.iter().any(|e| e.extension_name_as_c_str() == Ok(ash::ext::subgroup_size_control::NAME)) {
-        return None;
-    }
+fn subgroup_size_control(instance: &ash::Instance, pd: vk::PhysicalDevice) -> SubgroupSizeControl {
+    // SAFETY: plain queries on a physical device of this instance, which lists the extension.
     let mut props = vk::PhysicalDeviceSubgroupSizeControlProperties::default();
     let mut props2 = vk::PhysicalDeviceProperties2::default().push_next(&mut props);
     unsafe { instance.get_physical_device_properties2(pd, &mut props2) };
     let mut features = vk::PhysicalDeviceSubgroupSizeControlFeatures::default();
     let mut features2 = vk::PhysicalDeviceFeatures2::default().push_next(&mut features);
     unsafe { instance.get_physical_device_features2(pd, &mut features2) };
-    Some(SubgroupSizeControl {
+    SubgroupSizeControl {
         min_size: props.min_subgroup_size,
         max_size: props.max_subgroup_size,
         max_compute_workgroup_subgroups: props.max_compute_workgroup_subgroups,
         required_size_stages: props.required_subgroup_size_stages,
         size_control: features.subgroup_size_control == vk::TRUE,
         full_subgroups: features.compute_full_subgroups == vk::TRUE,
-    })
+    }
 }
 
-/// Whether `pd` offers VK_KHR_shader_clock with its `shaderSubgroupClock` feature.
+/// Whether `pd` has VK_KHR_shader_clock's `shaderSubgroupClock` feature; call it only where the
+/// device lists the extension.
 fn shader_subgroup_clock(instance: &ash::Instance, pd: vk::PhysicalDevice) -> bool {
-    // SAFETY: plain queries on a physical device of this instance; the extension's feature
-    // struct is chained only when the device lists the extension.
-    let Ok(extensions) = (unsafe { instance.enumerate_device_extension_properties(pd) }) else { return false };
-    if !extensions.iter().any(|e| e.extension_name_as_c_str() == Ok(ash::khr::shader_clock::NAME)) {
-        return false;
-    }
+    // SAFETY: a plain query on a physical device of this instance, which lists the extension.
     let mut clock = vk::PhysicalDeviceShaderClockFeaturesKHR::default();
     let mut features2 = vk::PhysicalDeviceFeatures2::default().push_next(&mut clock);
     unsafe { instance.get_physical_device_features2(pd, &mut features2) };

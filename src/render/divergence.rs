@@ -1,5 +1,6 @@
 //! Divergence counters (issue 3): SIMD utilisation, node visits and triangle tests per ray, per
-//! bounce, and where the device has VK_KHR_shader_clock the subgroup-clock ticks per ray, read back from the buffer `glsl/divergence.glsl` writes when
+//! bounce, and where the device has VK_KHR_shader_clock the subgroup-clock ticks per ray, read
+//! back from the buffer `glsl/divergence.glsl` writes when
 //! [`Renderer::set_divergence_counters`](super::Renderer::set_divergence_counters) compiles the
 //! counting code in. The word layout is `crate::layout::divergence` on both sides.
 
