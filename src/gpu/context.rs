@@ -292,6 +292,9 @@ pub struct Context {
     /// Owned through the messenger's user-data pointer; freed after the messenger.
     validation: Option<Arc<ValidationCounter>>,
     command_pool: vk::CommandPool,
+    /// Command buffers and fences of finished submissions, reused by the next ones (see
+    /// [`Context::submit_and_wait`]); freed with the pool.
+    spare_submissions: Mutex<Vec<Submission>>,
     /// Whether strahl created (and so destroys) the instance and device.
     owns_device: bool,
     /// `pipelineStatisticsQuery` is enabled (strahl's device: where supported; a host's: as it said).
@@ -634,6 +637,7 @@ impl Context {
             messenger,
             validation: counter,
             command_pool,
+            spare_submissions: Mutex::default(),
             owns_device: true,
             pipeline_statistics: required.pipeline_statistics,
             executable_properties,
@@ -738,6 +742,7 @@ impl Context {
             messenger,
             validation: counter,
             command_pool,
+            spare_submissions: Mutex::default(),
             owns_device: false,
             // strahl cannot know which optional extensions a host enabled, so it uses none.
             pipeline_statistics: features.pipeline_statistics_query,
@@ -841,46 +846,110 @@ impl Context {
         self.validation.clone()
     }
 
-    /// Records commands into a fresh command buffer, submits them and waits for completion.
+    /// Records commands into a command buffer, submits them and waits for completion.
+    ///
+    /// Command buffers and their fences are kept and reused (a nested call takes another), not
+    /// allocated and freed per submission. Besides saving the churn, this keeps
+    /// `vkFreeCommandBuffers` out of the steady state: the Khronos validation layer before
+    /// 1.3.243 (Debian 12 ships 1.3.239) erased a freed command buffer's debug labels without
+    /// its lock, racing its own queue thread, and now and then crashed a later
+    /// `vkCmdEndDebugUtilsLabelEXT` (Vulkan-ValidationLayers issue 5172, fixed by PR 5312).
     pub fn submit_and_wait(&self, label: &str, record: impl FnOnce(vk::CommandBuffer)) -> Result<()> {
+        let Submission { cmd, fence } = self.take_submission()?;
+        self.name(cmd, label);
+        self.name(fence, label);
+        let result = (|| unsafe {
+            self.device
+                .begin_command_buffer(cmd, &vk::CommandBufferBeginInfo::default().flags(vk::CommandBufferUsageFlags::ONE_TIME_SUBMIT))
+                .vk("vkBeginCommandBuffer")?;
+            self.passes.start(cmd, label);
+            self.begin_label(cmd, label);
+            record(cmd);
+            self.end_label(cmd);
+            self.passes.finish_recording(self, cmd);
+            // Every failure from here on goes through `passes.failure`, which forgets the
+            // submission's labels and turns a lost device into an error naming its pass.
+            self.device.end_command_buffer(cmd).map_err(|r| self.passes.failure(self, cmd, "vkEndCommandBuffer", r))?;
+            let cmds = [cmd];
+            let submit = [vk::SubmitInfo::default().command_buffers(&cmds)];
+            let submitted = std::time::Instant::now();
+            self.device.queue_submit(self.queue, &submit, fence).map_err(|r| self.passes.failure(self, cmd, "vkQueueSubmit", r))?;
+            self.device.wait_for_fences(&[fence], true, u64::MAX).map_err(|r| self.passes.failure(self, cmd, "vkWaitForFences", r))?;
+            self.device.reset_fences(&[fence]).vk("vkResetFences")?;
+            self.passes.complete(self, cmd, submitted)
+        })();
+        // A submission that failed may leave its fence pending or its buffer unfinished: it is
+        // not reused. (Beginning a reused buffer resets it: the pool has RESET_COMMAND_BUFFER.)
+        if result.is_ok() {
+            self.spare_submissions().push(Submission { cmd, fence });
+        } else {
+            unsafe {
+                let _ = self.device.device_wait_idle();
+                self.device.destroy_fence(fence, None);
+                self.device.free_command_buffers(self.command_pool, &[cmd]);
+            }
+        }
+        result
+    }
+
+    fn spare_submissions(&self) -> std::sync::MutexGuard<'_, Vec<Submission>> {
+        self.spare_submissions.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
+    /// A spare command buffer and unsignalled fence, or new ones.
+    fn take_submission(&self) -> Result<Submission> {
+        if let Some(s) = self.spare_submissions().pop() {
+            return Ok(s);
+        }
         let alloc = vk::CommandBufferAllocateInfo::default()
             .command_pool(self.command_pool)
             .level(vk::CommandBufferLevel::PRIMARY)
             .command_buffer_count(1);
         let cmd = unsafe { self.device.allocate_command_buffers(&alloc) }.vk("vkAllocateCommandBuffers")?[0];
-        self.name(cmd, label);
-        let fence = unsafe { self.device.create_fence(&vk::FenceCreateInfo::default(), None) };
-        let result = (|| {
-            let fence = fence.vk("vkCreateFence")?;
-            self.name(fence, label);
-            unsafe {
-                self.device
-                    .begin_command_buffer(cmd, &vk::CommandBufferBeginInfo::default().flags(vk::CommandBufferUsageFlags::ONE_TIME_SUBMIT))
-                    .vk("vkBeginCommandBuffer")?;
-                self.passes.start(cmd, label);
-                self.begin_label(cmd, label);
-                record(cmd);
-                self.end_label(cmd);
-                self.passes.finish_recording(self, cmd);
-                // Every failure from here on goes through `passes.failure`, which forgets the
-                // submission's labels and turns a lost device into an error naming its pass.
-                self.device.end_command_buffer(cmd).map_err(|r| self.passes.failure(self, cmd, "vkEndCommandBuffer", r))?;
-                let cmds = [cmd];
-                let submit = [vk::SubmitInfo::default().command_buffers(&cmds)];
-                let submitted = std::time::Instant::now();
-                self.device.queue_submit(self.queue, &submit, fence).map_err(|r| self.passes.failure(self, cmd, "vkQueueSubmit", r))?;
-                self.device.wait_for_fences(&[fence], true, u64::MAX).map_err(|r| self.passes.failure(self, cmd, "vkWaitForFences", r))?;
-                self.passes.complete(self, cmd, submitted)
+        match unsafe { self.device.create_fence(&vk::FenceCreateInfo::default(), None) }.vk("vkCreateFence") {
+            Ok(fence) => Ok(Submission { cmd, fence }),
+            Err(e) => {
+                unsafe { self.device.free_command_buffers(self.command_pool, &[cmd]) };
+                Err(e)
             }
-        })();
-        unsafe {
-            if let Ok(f) = fence {
-                self.device.destroy_fence(f, None);
-            }
-            self.device.free_command_buffers(self.command_pool, &[cmd]);
         }
-        result
     }
+}
+
+#[cfg(test)]
+mod submission_tests {
+    use super::*;
+
+    /// Sequential submissions reuse one command buffer; a nested one takes a second; all stay
+    /// validation clean.
+    #[test]
+    fn submissions_reuse_their_command_buffers() {
+        let ctx = Context::new(&ContextOptions { device_index: None, validation: true }).expect("a Vulkan device (lavapipe)");
+        let mut seen = Vec::new();
+        for i in 0..50 {
+            ctx.submit_and_wait(&format!("submission {i}"), |cmd| seen.push(cmd)).unwrap();
+        }
+        assert!(seen.iter().all(|&c| c == seen[0]), "50 sequential submissions recorded into one command buffer");
+        assert_eq!(ctx.spare_submissions().len(), 1);
+        let (mut outer, mut inner) = (vk::CommandBuffer::null(), vk::CommandBuffer::null());
+        ctx.submit_and_wait("outer", |cmd| {
+            outer = cmd;
+            ctx.submit_and_wait("nested", |cmd| inner = cmd).unwrap();
+        })
+        .unwrap();
+        assert_eq!(outer, seen[0]);
+        assert_ne!(inner, outer, "a nested submission records into a buffer of its own");
+        assert_eq!(ctx.spare_submissions().len(), 2);
+        if let Some((errors, _)) = ctx.validation_messages() {
+            assert_eq!(errors, 0);
+        }
+    }
+}
+
+/// A primary command buffer of the context's pool and the fence its submission signals.
+struct Submission {
+    cmd: vk::CommandBuffer,
+    fence: vk::Fence,
 }
 
 struct RequiredFeatures {
@@ -979,6 +1048,10 @@ impl Drop for Context {
             let _ = self.device.device_wait_idle();
             // A profiler still attached (one leaked with mem::forget) loses its query pools here.
             self.passes.detach(self);
+            for s in self.spare_submissions.get_mut().unwrap_or_else(|e| e.into_inner()).drain(..) {
+                self.device.destroy_fence(s.fence, None);
+            }
+            // Frees the spare command buffers with it.
             self.device.destroy_command_pool(self.command_pool, None);
             // An owned allocator frees its memory blocks here (and logs any leaked allocation by
             // name); a host-shared one only loses strahl's reference.

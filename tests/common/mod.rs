@@ -13,7 +13,9 @@ use strahl::scene::{Camera, Instance, Material, MaterialKind, Mesh, Scene};
 /// died of glibc heap corruption (`malloc_consolidate(): unaligned fastbin chunk detected`)
 /// that 14 runs here (fresh caches, MALLOC_CHECK_=3, GPU-assisted validation) and a
 /// valgrind memcheck run of its GPU tests (no invalid write) did not reproduce. The CLI drives one device from one thread; the tests now do the same. CPU-only tests still
-/// run in parallel, and lavapipe spreads each dispatch over both cores anyway.
+/// run in parallel, and lavapipe spreads each dispatch over both cores anyway. (A later
+/// one-in-sixty crash, inside the layer's `vkCmdEndDebugUtilsLabelEXT`, was the layer's own
+/// race on freed command buffers' labels; see `Context::submit_and_wait`.)
 pub fn context() -> GpuTest {
     let guard = gpu_lock();
     let ctx = Context::new(&ContextOptions { device_index: None, validation: true }).expect("a Vulkan device (lavapipe: apt-get install mesa-vulkan-drivers)");
