@@ -206,7 +206,7 @@ impl Host {
         unsafe {
             // The host's allocator goes before its device: strahl dropped its reference already.
             let allocator = self.allocator.take().unwrap();
-            drop(Arc::try_unwrap(allocator).ok().expect("strahl released the host's allocator"));
+            drop(Arc::try_unwrap(allocator).unwrap_or_else(|_| panic!("strahl released the host's allocator")));
             self.device.destroy_device(None);
             if let Some((di, m)) = self.debug.take() {
                 di.destroy_debug_utils_messenger(m, None);

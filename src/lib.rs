@@ -4,6 +4,10 @@
 //! compute shaders ([`render`]) on a Vulkan context it creates or one a host engine owns ([`gpu`]).
 //! [`reference`](mod@reference) is a CPU tracer over the same BIH and intersection code, the tests' oracle.
 
+// `!(a > b)` is how strahl rejects NaN along with the ordered failure (the comparison is false
+// for NaN); rewriting it with `partial_cmp` would hide that intent, not clarify it.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
+
 pub mod bench;
 pub mod bih;
 pub mod error;

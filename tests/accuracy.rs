@@ -25,7 +25,7 @@ fn metrics_match_hand_computed_values() {
     assert!((psnr - 20.0).abs() < 1e-4, "{psnr}");
     // PSNR is of the clamped (displayed) values: an error above 1 counts only up to 1.
     let bright = vec![Vec3::splat(3.0); 4];
-    let (_, _, psnr) = metrics(&bright, &vec![Vec3::splat(1.0); 4]);
+    let (_, _, psnr) = metrics(&bright, &[Vec3::splat(1.0); 4]);
     assert!(psnr.is_infinite());
 }
 

@@ -4,6 +4,7 @@
 //!   triangle, the random stream itself);
 //! - Σ f·cos/pdf ≤ 1.01 for every BSDF (diffuse, mirror, dielectric), sample by sample;
 //! - the closed-sphere emission test, radiance 1 − 0.5^(D+1) for D bounces, CPU and GPU.
+//!
 //! (The white furnace per material is hard case 22, in tests/hard_cases.rs.)
 
 mod common;

@@ -244,7 +244,7 @@ fn ballot_binning_matches_cpu_stable_bin_sort() {
     {
         let mut sort = RadixSort::new(&ctx, 200_000).unwrap();
         let block = sort.block_size() as usize;
-        let mut rng = Rng(0xb411_07);
+        let mut rng = Rng(0x00b4_1107);
         // Odd lengths: partial last blocks and partial subgroups within them.
         for n in [1usize, 2, 3, 7, 9, 255, 257, block - 1, block, block + 1, 3 * block + 5, 99_999] {
             let keys: Vec<u32> = (0..n).map(|_| rng.next()).collect();

@@ -132,7 +132,7 @@ pub fn run(ctx: &Context, options: &Measurement, scenes: &[EffectsScene], mut pr
         });
     }
     progress(scenes.len(), scenes.len(), "done");
-    Ok(EffectsReport { provenance: Provenance::of(ctx), options: options.clone(), rows })
+    Ok(EffectsReport { provenance: Provenance::of(ctx), options: *options, rows })
 }
 
 impl EffectsReport {

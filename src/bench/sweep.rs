@@ -346,7 +346,7 @@ pub fn run(ctx: &Context, options: &SweepOptions, command: &str, mut progress: i
     if o.leaf_sizes.iter().chain([&o.depth_leaf_size]).any(|&l| l == 0) {
         return Err(Error::Invalid("leaf sizes must be at least 1".into()));
     }
-    if o.sizes.iter().any(|&n| n == 0) {
+    if o.sizes.contains(&0) {
         return Err(Error::Invalid("scene sizes must be at least 1 triangle".into()));
     }
     let hierarchy_points = o.scenes.len() * (if o.kind.depth() { o.depths.len() } else { 0 } + if o.kind.leaf() { o.leaf_sizes.len() } else { 0 });

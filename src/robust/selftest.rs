@@ -700,7 +700,7 @@ fn case_reintersect(b: Backend, variant: &str, r: &Robustness, size: Size, trans
         };
         let xf = if transforms {
             let s = 10f32.powf(rng.range(-4.0, 4.0) as f32);
-            let q = Quat::from_axis_angle(v32(rng.sphere()), rng.range(0.0, 6.28) as f32);
+            let q = Quat::from_axis_angle(v32(rng.sphere()), rng.range(0.0, std::f64::consts::TAU) as f32);
             let tr = v32(DVec3::new(rng.range(-1e8, 1e8), rng.range(-1e8, 1e8), rng.range(-1e8, 1e8)));
             Mat4::from_scale_rotation_translation(Vec3::splat(s), q, tr)
         } else {
