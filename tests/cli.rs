@@ -126,3 +126,20 @@ fn missing_vulkan_loader_is_a_clear_error() {
     assert_clean_failure(&out, "Vulkan");
     no_files_in(&dir);
 }
+
+/// A hard case the device cannot run at full size (on lavapipe: case 13's 100000 coplanar
+/// copies in one leaf outrun the loop limiter) is reported as not run, and the suite goes on
+/// and succeeds; on a device without a limiter the same case runs and passes.
+#[test]
+fn selftest_reports_a_case_the_device_cannot_run_and_goes_on() {
+    let _gpu = common::gpu_lock();
+    let out = common::strahl(&["selftest", "--full", "--gpu-only", "--case", "13"]);
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{text}{}", String::from_utf8_lossy(&out.stderr));
+    if text.contains("NOT RUN") {
+        assert!(text.contains("13 coplanar-duplicates          gpu robust") && text.contains("loop limiter"), "{text}");
+        assert!(text.contains("0 of 1 hard cases pass with the robust defaults; 1 could not run on this device: 13 coplanar-duplicates (gpu)"), "{text}");
+    } else {
+        assert!(text.contains("all 1 hard cases pass with the robust defaults"), "{text}");
+    }
+}

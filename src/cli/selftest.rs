@@ -46,6 +46,7 @@ pub fn run(a: SelftestArgs) -> Result<(), Error> {
         backends.push(Backend::Gpu(ctx));
     }
     let mut failed = Vec::new();
+    let mut not_run = Vec::new();
     let mut total = 0;
     for backend in backends {
         for &case in &cases {
@@ -53,7 +54,20 @@ pub fn run(a: SelftestArgs) -> Result<(), Error> {
                 if name != "robust" && !a.fast {
                     continue;
                 }
-                let o = run_case(case, backend, name, &r, size)?;
+                // A case this device cannot run (lavapipe's loop limiter ending a 100000-triangle
+                // leaf, or memory) is reported and counted, not passed and not a failure of the
+                // robust variants: the rest of the suite still runs.
+                let o = match run_case(case, backend, name, &r, size) {
+                    Err(Error::TooBig(why)) if matches!(backend, Backend::Gpu(_)) => {
+                        println!("{case:>2} {:<28} {:<3} {name:<34} NOT RUN on this device: {why}", CASES[case as usize - 1], backend.name());
+                        if name == "robust" {
+                            total += 1;
+                            not_run.push(format!("{case} {} ({})", CASES[case as usize - 1], backend.name()));
+                        }
+                        continue;
+                    }
+                    o => o?,
+                };
                 println!("{o}");
                 if name == "robust" {
                     total += 1;
@@ -64,8 +78,12 @@ pub fn run(a: SelftestArgs) -> Result<(), Error> {
             }
         }
     }
-    if failed.is_empty() {
+    if failed.is_empty() && not_run.is_empty() {
         println!("all {total} hard cases pass with the robust defaults");
+        Ok(())
+    } else if failed.is_empty() {
+        println!("{} of {total} hard cases pass with the robust defaults; {} could not run on this device: {}",
+            total - not_run.len(), not_run.len(), not_run.join(", "));
         Ok(())
     } else {
         Err(Error::Invalid(format!("{} of {total} hard cases failed: {}", failed.len(), failed.join(", "))))

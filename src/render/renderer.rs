@@ -817,8 +817,11 @@ impl<'c> Renderer<'c> {
     pub(crate) fn loops_cut_error(&self, invocations: u32, accel: Accel, bounces: Option<u32>) -> Error {
         let limit = self.ctx.info.loop_iteration_limit.unwrap_or_default();
         let bounces = bounces.map_or(String::new(), |b| format!(" with {b} bounces"));
+        // Under a full hierarchy the loops run long only where a leaf holds more triangles than
+        // the limit (coplanar duplicates no plane can split): no other accel helps there.
+        let advice = if accel == Accel::Bih { "fewer triangles per leaf, or another device" } else { "use --accel bih or faces, fewer bounces, or another device" };
         Error::TooBig(format!(
-            "{} ended the shader loops of {invocations} invocations by force after {limit} iterations (its loop limiter), so --accel {}{bounces} over {} triangles would give a wrong result: use --accel bih or faces, fewer bounces, or another device",
+            "{} ended the shader loops of {invocations} invocations by force after {limit} iterations (its loop limiter), so --accel {}{bounces} over {} triangles would give a wrong result: {advice}",
             self.ctx.info.name, accel.name(), self.data.instanced_triangles()
         ))
     }
