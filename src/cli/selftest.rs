@@ -2,7 +2,7 @@
 //! CPU reference and on this machine's Vulkan driver, one line per case and variant.
 
 use strahl::gpu::{Context, ContextOptions};
-use strahl::robust::selftest::{run_case, variants, Backend, Size, CASES};
+use strahl::robust::selftest::{case_heading, run_case, variants, Backend, Size, CASES};
 use strahl::Error;
 
 #[derive(clap::Args)]
@@ -57,24 +57,24 @@ pub fn run(a: SelftestArgs) -> Result<(), Error> {
                 // A case this device cannot run (lavapipe's loop limiter ending a 100000-triangle
                 // leaf, or memory) is reported and counted, not passed and not a failure of the
                 // robust variants: the rest of the suite still runs.
-                let o = match run_case(case, backend, name, &r, size) {
+                let robust = name == "robust";
+                let who = || format!("{case} {} ({})", CASES[case as usize - 1], backend.name());
+                match run_case(case, backend, name, &r, size) {
                     Err(Error::TooBig(why)) if matches!(backend, Backend::Gpu(_)) => {
-                        println!("{case:>2} {:<28} {:<3} {name:<34} NOT RUN on this device: {why}", CASES[case as usize - 1], backend.name());
-                        if name == "robust" {
-                            total += 1;
-                            not_run.push(format!("{case} {} ({})", CASES[case as usize - 1], backend.name()));
+                        println!("{} NOT RUN on this device: {why}", case_heading(case, backend.name(), name));
+                        if robust {
+                            not_run.push(who());
                         }
-                        continue;
                     }
-                    o => o?,
-                };
-                println!("{o}");
-                if name == "robust" {
-                    total += 1;
-                    if !o.pass {
-                        failed.push(format!("{} {} ({})", o.case, o.name, o.backend));
+                    o => {
+                        let o = o?;
+                        println!("{o}");
+                        if robust && !o.pass {
+                            failed.push(who());
+                        }
                     }
                 }
+                total += robust as usize;
             }
         }
     }

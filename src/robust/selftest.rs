@@ -71,15 +71,18 @@ pub struct Outcome {
     pub seconds: f64,
 }
 
+/// The columns that open every report line of case `case` on `backend` with `variant` (an
+/// [`Outcome`]'s, or a line saying the case could not run).
+pub fn case_heading(case: u32, backend: &str, variant: &str) -> String {
+    format!("{case:>2} {:<28} {backend:<3} {variant:<34}", CASES[case as usize - 1])
+}
+
 impl std::fmt::Display for Outcome {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         write!(
             f,
-            "{:>2} {:<28} {:<3} {:<34} measured {:<12} bound {:<10} {}  ({:.2} s{}{})",
-            self.case,
-            self.name,
-            self.backend,
-            self.variant,
+            "{} measured {:<12} bound {:<10} {}  ({:.2} s{}{})",
+            case_heading(self.case, self.backend, &self.variant),
             fmt_value(self.measured),
             fmt_value(self.bound),
             if self.pass { "PASS" } else { "FAIL" },
