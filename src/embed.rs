@@ -495,7 +495,7 @@ impl Renderer<'_> {
         // The render dispatch and (reassigning) the sort of each sample, each followed by a
         // compute -> compute barrier: the code `render` records its frames with.
         for f in first..frames {
-            self.record_frame(cmd, render, f, extent.width, extent.height, tile, None);
+            self.record_frame(cmd, render, f, extent, tile, None);
         }
         // Every earlier use of the target, strahl's or the host's, completes before it is written.
         let range = vk::ImageSubresourceRange { aspect_mask: vk::ImageAspectFlags::COLOR, base_mip_level: 0, level_count: 1, base_array_layer: 0, layer_count: 1 };

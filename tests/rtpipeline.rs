@@ -245,12 +245,14 @@ fn read_u32(bytes: &[u8], at: usize) -> u32 {
     u32::from_le_bytes(bytes[at..at + 4].try_into().unwrap())
 }
 
+/// One TLAS instance as decoded: 3×4 transform, custom index, mask, flags, BLAS reference.
+type DriverInstance = ([[f64; 4]; 3], u32, u32, u32, u64);
+
 /// The driver's view of the scene, decoded from exactly the bytes the peer hands it (vertex
 /// data and `VkAccelerationStructureInstanceKHR` records), traced by brute force in f64:
 /// returns (custom index, primitive) of the closest hit, as the closest-hit shader sees them.
 struct DriverModel {
-    /// Per TLAS instance: 3×4 transform, custom index, mask, flags, BLAS reference.
-    instances: Vec<([[f64; 4]; 3], u32, u32, u32, u64)>,
+    instances: Vec<DriverInstance>,
     /// BLAS reference → (vertex data byte offset, primitive count).
     blas: std::collections::HashMap<u64, (usize, u32)>,
     vertices: Vec<u8>,

@@ -753,7 +753,7 @@ impl<'c> Renderer<'c> {
                     let queries = (ts != vk::QueryPool::null()).then_some((ts, 1 + 2 * k as u32));
                     match &wave {
                         Some(w) => self.record_wavefront_frame(cmd, w, f, k as u32, settings, queries),
-                        None => self.record_frame(cmd, pipeline, f, settings.width, settings.height, settings.tile, queries),
+                        None => self.record_frame(cmd, pipeline, f, vk::Extent2D { width: settings.width, height: settings.height }, settings.tile, queries),
                     }
                 }
             })?;
@@ -886,15 +886,16 @@ impl<'c> Renderer<'c> {
         self.sort_scope
     }
 
-    /// Records frame `frame` of a progressive `width` × `height` render with `pipeline` (a
+    /// Records frame `frame` of a progressive render of `extent` pixels with `pipeline` (a
     /// render pipeline of the current assignment) into `cmd`: the render dispatch and, for a
     /// reassigning strategy, the sort of the keys it wrote into the next frame's permutation
     /// (the sorter must exist: `ensure_sorter`). Each is followed by a compute → compute barrier
     /// (`SHADER_WRITE` → `SHADER_READ | SHADER_WRITE`), so the next frame sees both. With
     /// `timestamps` = (pool, q) it writes timestamp q after the render and q + 1 after the sort.
     /// `render` and the embedding API's `record` both record their frames with it.
-    pub(crate) fn record_frame(&self, cmd: vk::CommandBuffer, pipeline: vk::Pipeline, frame: u32, width: u32, height: u32, tile: (u32, u32), timestamps: Option<(vk::QueryPool, u32)>) {
+    pub(crate) fn record_frame(&self, cmd: vk::CommandBuffer, pipeline: vk::Pipeline, frame: u32, extent: vk::Extent2D, tile: (u32, u32), timestamps: Option<(vk::QueryPool, u32)>) {
         let d = &self.ctx.device;
+        let (width, height) = (extent.width, extent.height);
         let reassign = self.assign != Assign::Tiles;
         let groups = if reassign {
             // One tile's worth of invocations per workgroup, workgroups in a row (see render.comp).

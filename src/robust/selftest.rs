@@ -1002,8 +1002,9 @@ fn case_nan_vertices(b: Backend, variant: &str) -> Result<Outcome> {
     Ok(outcome(20, b, variant, failures as f64, 0.0, "NaN/Inf vertices refused with a clear error; with them dropped the bounds stay finite (host-side; same on both backends)"))
 }
 
-/// Image mean and non-finite count of a render on `b`.
-fn render(b: Backend, scene: &Scene, camera: Camera, w: u32, h: u32, frames: u32, bounces: u32, r: &Robustness) -> Result<(Vec<Vec3>, u64)> {
+/// Pixels and non-finite sample count of a square `w` × `w` render on `b`.
+fn render(b: Backend, scene: &Scene, camera: Camera, w: u32, frames: u32, bounces: u32, r: &Robustness) -> Result<(Vec<Vec3>, u64)> {
+    let h = w;
     let data = SceneData::build(scene, &BihParams::default())?;
     match b {
         Backend::Cpu => {
@@ -1034,7 +1035,7 @@ fn case_emission(b: Backend, variant: &str, r: &Robustness, size: Size) -> Resul
     let camera = Camera::look_at(v32(c + DVec3::new(0.1, 0.2, 0.3)), v32(c + DVec3::new(0.0, 0.0, -1.0)), Vec3::Y, 1.4);
     let bounces = 5;
     let (w, frames) = (size.pick(16, 64) as u32, size.pick(64, 256) as u32);
-    let (pixels, bad) = render(b, &scene, camera, w, w, frames, bounces, r)?;
+    let (pixels, bad) = render(b, &scene, camera, w, frames, bounces, r)?;
     let expected = 1.0 - 0.5f64.powi(bounces as i32 + 1);
     let m = mean(&pixels);
     let err = (m - expected).abs() + if bad > 0 { 1.0 } else { 0.0 };
@@ -1051,7 +1052,7 @@ fn case_furnace(b: Backend, variant: &str, r: &Robustness, size: Size) -> Result
         scene.environment = Vec3::ONE;
         let camera = Camera::look_at(Vec3::new(0.0, 0.0, 3.0), Vec3::ZERO, Vec3::Y, 0.9);
         let (w, frames) = (size.pick(16, 48) as u32, size.pick(16, 64) as u32);
-        let (pixels, bad) = render(b, &scene, camera, w, w, frames, 12, r)?;
+        let (pixels, bad) = render(b, &scene, camera, w, frames, 12, r)?;
         let m = mean(&pixels);
         worst = worst.max((m - 1.0).abs() + if bad > 0 { 1.0 } else { 0.0 });
         notes.push(format!("{name} {m:.4}"));
@@ -1070,8 +1071,8 @@ fn case_regression(b: Backend, variant: &str, r: &Robustness, size: Size) -> Res
     scene.meshes[1].triangle_materials.iter_mut().for_each(|m| *m = 1);
     let camera = Camera::look_at(Vec3::new(0.0, 0.5, 4.0), Vec3::ZERO, Vec3::Y, 0.9);
     let (w, frames) = (size.pick(32, 96) as u32, size.pick(8, 32) as u32);
-    let (a, _) = render(b, &scene, camera, w, w, frames, 3, r)?;
-    let (reference, _) = render(Backend::Cpu, &scene, camera, w, w, frames, 3, r)?;
+    let (a, _) = render(b, &scene, camera, w, frames, 3, r)?;
+    let (reference, _) = render(Backend::Cpu, &scene, camera, w, frames, 3, r)?;
     let tone = |v: f32| v.clamp(0.0, 1.0);
     let failed = a.iter().zip(&reference).filter(|(x, y)| (0..3).any(|i| (tone(x[i]) - tone(y[i])).abs() > 0.016)).count();
     let what = if matches!(b, Backend::Cpu) { "CPU against itself (determinism)" } else { "GPU against the CPU reference" };
