@@ -1004,18 +1004,17 @@ fn case_nan_vertices(b: Backend, variant: &str) -> Result<Outcome> {
 
 /// Pixels and non-finite sample count of a square `w` × `w` render on `b`.
 fn render(b: Backend, scene: &Scene, camera: Camera, w: u32, frames: u32, bounces: u32, r: &Robustness) -> Result<(Vec<Vec3>, u64)> {
-    let h = w;
     let data = SceneData::build(scene, &BihParams::default())?;
     match b {
         Backend::Cpu => {
-            let tracer = PathTracer { params: data.frame_params(&camera, w, h, bounces, 7), data: &data, accel: Accel::Bih };
+            let tracer = PathTracer { params: data.frame_params(&camera, w, w, bounces, 7), data: &data, accel: Accel::Bih };
             let (img, bad) = tracer.render_with(frames, r);
             Ok((img.pixels, bad))
         }
         Backend::Gpu(ctx) => {
             let mut gpu = Renderer::new(ctx, data)?;
             gpu.set_robustness(*r);
-            let settings = RenderSettings { width: w, height: h, frames, bounces, seed: 7, accel: Accel::Bih, nodes: NodeMemory::Storage, camera, tile: (8, 8) };
+            let settings = RenderSettings { width: w, height: w, frames, bounces, seed: 7, accel: Accel::Bih, nodes: NodeMemory::Storage, camera, tile: (8, 8) };
             let (img, stats) = gpu.render(&settings, |_| {})?;
             Ok((img.pixels, stats.non_finite_samples))
         }
