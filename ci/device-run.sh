@@ -4,7 +4,8 @@
 # here, writing under $OUT (one results.tar.gz plus info.txt). Parts that would start after
 # $BUDGET seconds (default 540) are skipped and each part is cut at its own cap (CAP_<part>
 # seconds, defaults in `caps` below), so a call always returns its results. FRAMES sets the seed
-# table's frames per render, ACCURACY_SCENES the accuracy step's scenes.
+# table's frames per render, ACCURACY_SCENES the accuracy step's scenes, EFFECTS_FRAMES and
+# EFFECTS_REPEATS the effects bench's frames per render and repeats (defaults 50 and 5).
 #   ci/device-run.sh verify trace peer seed bench strategies effects sweep profile accuracy
 # Parts run in the order named. With little device time left, name first the parts that each
 # finish an issue on their own (verify effects strategies accuracy: issues 5, 3, 4), then
@@ -89,7 +90,7 @@ for what in "$@"; do
             timeout $(prem) $bin profile scenes/spheres5.toml --width 1920 --height 1080 --frames 4 --assign $a --out "$out/profile-$a" > /dev/null 2>"$out/profile-$a.err" || tail -3 "$out/profile-$a.err"
         done ;;
     effects)
-        timeout $(prem) $bin bench --effects --models-dir "$models" --width 1920 --height 1080 --frames 50 --repeats 5 --warmup 5 --out "$out/effects" > /dev/null 2>"$out/effects.err" || tail -3 "$out/effects.err" ;;
+        timeout $(prem) $bin bench --effects --models-dir "$models" --width 1920 --height 1080 --frames "${EFFECTS_FRAMES:-50}" --repeats "${EFFECTS_REPEATS:-5}" --warmup 5 --out "$out/effects" > /dev/null 2>"$out/effects.err" || tail -3 "$out/effects.err" ;;
     accuracy)
         # Issue 4's results: three seed scenes and two sample models, full size (640x480, 8192-spp
         # reference), 3 seeds per row.
