@@ -5,7 +5,7 @@
 //! (the same distance to within rounding, e.g. two triangles sharing the edge the ray hits).
 
 use glam::Vec3;
-use strahl::bih::{self, Bih, BihNode, BihParams, BihStats, LEAF};
+use strahl::bih::{self, Bih, BihNode, BihParams, BihStats, Split, LEAF};
 use strahl::geometry::{intersect_triangle, Aabb, Ray, TriangleHit};
 
 type Tri = [Vec3; 3];
@@ -416,6 +416,8 @@ fn node_bytes(nodes: &[BihNode]) -> &[u8] {
 // Tests
 
 const DEPTHS: [u32; 5] = [1, 2, 6, 16, 32];
+/// Every test of the build's invariants runs with both split heuristics.
+const SPLITS: [Split; 2] = [Split::Global, Split::Sah];
 
 /// Builds `tris` with several depths and leaf sizes, checks structure and every ray.
 fn check_scene(tris: &[Tri], what: &str, seed: u64) -> RayCheck {
@@ -423,14 +425,16 @@ fn check_scene(tris: &[Tri], what: &str, seed: u64) -> RayCheck {
     let rays = rays(tris, seed);
     let expected: Vec<_> = rays.iter().map(|r| brute_force(tris, r)).collect();
     let mut result = None;
-    for max_depth in DEPTHS {
-        for leaf_size in [1, 4] {
-            let params = BihParams { max_depth, leaf_size };
-            let bih = bih::build(&prim_boxes, &params);
-            check_structure(&bih, &prim_boxes, &params);
-            let check = check_rays(tris, &bih, &params, &rays, &expected, &format!("{what} depth {max_depth} leaf {leaf_size}"));
-            if params == BihParams::default() {
-                result = Some(check);
+    for split in SPLITS {
+        for max_depth in DEPTHS {
+            for leaf_size in [1, 4] {
+                let params = BihParams { max_depth, leaf_size, split };
+                let bih = bih::build(&prim_boxes, &params);
+                check_structure(&bih, &prim_boxes, &params);
+                let check = check_rays(tris, &bih, &params, &rays, &expected, &format!("{what} {split:?} depth {max_depth} leaf {leaf_size}"));
+                if params == BihParams::default() {
+                    result = Some(check);
+                }
             }
         }
     }
@@ -439,7 +443,7 @@ fn check_scene(tris: &[Tri], what: &str, seed: u64) -> RayCheck {
 
 #[test]
 fn params_and_constants() {
-    assert_eq!(BihParams::default(), BihParams { max_depth: 32, leaf_size: 4 });
+    assert_eq!(BihParams::default(), BihParams { max_depth: 32, leaf_size: 4, split: Split::Global });
     assert_eq!(LEAF, 3);
     assert_eq!(std::mem::size_of::<BihNode>(), 12);
 }
@@ -589,19 +593,79 @@ fn grid_matches_brute_force() {
     eprintln!("grid: {} hits, {} ties", check.hits, check.ties);
 }
 
+/// Closest-hit traversal work (nodes visited + triangles tested) of `rays`, summed.
+fn closest_hit_work(tris: &[Tri], bih: &Bih, rays: &[Ray]) -> u64 {
+    let ordered = reordered(tris, bih);
+    let mut work = 0u64;
+    for ray in rays {
+        let stats = bih::traverse(&bih.nodes, 0, &bih.bounds, ray, 32, |first, count, mut tmax| {
+            work += count as u64;
+            for i in first..first + count {
+                let [p0, p1, p2] = ordered[i as usize];
+                if let Some(h) = intersect_triangle(ray, p0, p1, p2, tmax) {
+                    tmax = h.t;
+                }
+            }
+            tmax
+        });
+        work += stats.nodes_visited as u64;
+    }
+    work
+}
+
+/// The "teapot in a stadium": a dense cluster of small triangles inside a large, sparse room,
+/// where splitting the middle of space wastes levels on empty room and the SAH should not.
+fn cluster_in_a_room() -> Vec<Tri> {
+    let mut tris = soup(3000, 41).into_iter().map(|t| t.map(|p| 0.02 * p + Vec3::new(3.0, -4.0, 2.0))).collect::<Vec<_>>();
+    let c = |x: f32, y: f32, z: f32| 10.0 * Vec3::new(x, y, z);
+    for (a, b, d) in [(c(-1., -1., -1.), c(1., -1., -1.), c(1., -1., 1.)), (c(-1., -1., -1.), c(1., -1., 1.), c(-1., -1., 1.)), (c(-1., 1., -1.), c(1., 1., 1.), c(1., 1., -1.)), (c(-1., -1., -1.), c(-1., 1., -1.), c(-1., 1., 1.))] {
+        tris.push([a, b, d]);
+    }
+    tris
+}
+
+#[test]
+fn sah_trees_cost_less_and_trace_the_same_hits() {
+    let monkey = strahl::scene::Scene::load(std::path::Path::new("scenes/monkey.toml")).unwrap();
+    let monkey: Vec<Tri> = monkey.meshes.iter().flat_map(|m| m.triangles.iter().map(|t| t.map(|i| m.positions[i as usize]))).collect();
+    for (tris, what, at_most) in [(soup(20000, 5), "soup 20000", 0.95), (cluster_in_a_room(), "cluster in a room", 0.8), (monkey, "monkey", 0.7)] {
+        let prim_boxes = boxes(&tris);
+        let rays = rays(&tris, 401);
+        let expected: Vec<_> = rays.iter().map(|r| brute_force(&tris, r)).collect();
+        let build = |split| {
+            let params = BihParams { split, ..BihParams::default() };
+            let bih = bih::build(&prim_boxes, &params);
+            check_structure(&bih, &prim_boxes, &params);
+            check_rays(&tris, &bih, &params, &rays, &expected, &format!("{what} {split:?}"));
+            bih
+        };
+        let (global, sah) = (build(Split::Global), build(Split::Sah));
+        let (eg, es) = (global.expected_work(), sah.expected_work());
+        let (wg, ws) = (closest_hit_work(&tris, &global, &rays), closest_hit_work(&tris, &sah, &rays));
+        eprintln!("{what}: expected work global {eg:.1} sah {es:.1}; closest-hit work global {wg} sah {ws} ({:.3})", ws as f64 / wg as f64);
+        // The SAH minimises the expected cost greedily, node by node, so its tree must come out
+        // cheaper by that measure; and on the rays themselves at least as cheap, clearly so where
+        // the middle split wastes levels (the cluster) or follows no shape (the mesh).
+        assert!(es < eg, "{what}: the SAH tree's expected work {es} is not below the global tree's {eg}");
+        assert!((ws as f64) <= at_most * wg as f64, "{what}: SAH closest-hit work {ws} above {at_most} × global's {wg}");
+    }
+}
+
 #[test]
 fn depth_limit_is_respected() {
     let tris = soup(5000, 8);
     let prim_boxes = boxes(&tris);
-    for max_depth in DEPTHS {
-        for leaf_size in [1, 2, 4, 16] {
-            let params = BihParams { max_depth, leaf_size };
-            let bih = bih::build(&prim_boxes, &params);
-            check_structure(&bih, &prim_boxes, &params);
-            assert!(bih.stats.depth <= max_depth);
-            if max_depth <= 6 {
-                // 5000 primitives can't fit leaves of <= 16 below depth 6: the limit must bind.
-                assert_eq!(bih.stats.depth, max_depth);
+    for split in SPLITS {
+        for max_depth in DEPTHS {
+            for leaf_size in [1, 2, 4, 16] {
+                let params = BihParams { max_depth, leaf_size, split };
+                let bih = bih::build(&prim_boxes, &params);
+                check_structure(&bih, &prim_boxes, &params);
+                assert!(bih.stats.depth <= max_depth);
+                if max_depth <= 6 {
+                    // 5000 primitives can't fit leaves of <= 16 below depth 6: the limit must bind.
+                    assert_eq!(bih.stats.depth, max_depth, "{split:?}");
+                }
             }
         }
     }
@@ -611,12 +675,18 @@ fn depth_limit_is_respected() {
 fn deterministic_across_runs_and_threads() {
     let tris = soup(20000, 9);
     let prim_boxes = boxes(&tris);
-    let params = BihParams::default();
-    let a = bih::build(&prim_boxes, &params);
-    let b = bih::build(&prim_boxes, &params);
-    let one = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap().install(|| bih::build(&prim_boxes, &params));
-    let three = rayon::ThreadPoolBuilder::new().num_threads(3).build().unwrap().install(|| bih::build(&prim_boxes, &params));
+    for split in SPLITS {
+        deterministic(&prim_boxes, &BihParams { split, ..BihParams::default() });
+    }
+}
+
+fn deterministic(prim_boxes: &[Aabb], params: &BihParams) {
+    let a = bih::build(prim_boxes, params);
+    let b = bih::build(prim_boxes, params);
+    let one = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap().install(|| bih::build(prim_boxes, params));
+    let three = rayon::ThreadPoolBuilder::new().num_threads(3).build().unwrap().install(|| bih::build(prim_boxes, params));
     for (other, what) in [(&b, "second build"), (&one, "1 thread"), (&three, "3 threads")] {
+        let what = format!("{:?} {what}", params.split);
         assert!(node_bytes(&a.nodes) == node_bytes(&other.nodes), "{what}: nodes differ");
         assert_eq!(a.order, other.order, "{what}: order differs");
         assert_eq!(a.bounds, other.bounds);
@@ -714,11 +784,18 @@ fn relocation_offsets_inner_children_only() {
 fn large_input_is_not_pathological() {
     let tris = soup(200_000, 12);
     let prim_boxes = boxes(&tris);
-    let params = BihParams::default();
-    let bih = bih::build(&prim_boxes, &params);
+    for split in SPLITS {
+        large_input(&tris, &prim_boxes, &BihParams { split, ..BihParams::default() });
+    }
+}
+
+fn large_input(tris: &[Tri], prim_boxes: &[Aabb], params: &BihParams) {
+    let params = *params;
+    let bih = bih::build(prim_boxes, &params);
     let s = &bih.stats;
     eprintln!(
-        "soup 200000: build {:.2} ms, {} nodes ({} bytes), {} leaves, depth {}, largest leaf {}",
+        "soup 200000, {:?}: build {:.2} ms, {} nodes ({} bytes), {} leaves, depth {}, largest leaf {}",
+        params.split,
         s.build_seconds * 1e3,
         s.nodes,
         bih.bytes(),
@@ -726,11 +803,11 @@ fn large_input_is_not_pathological() {
         s.depth,
         s.largest_leaf
     );
-    let w = check_structure(&bih, &prim_boxes, &params);
+    let w = check_structure(&bih, prim_boxes, &params);
     assert!(s.depth <= params.max_depth);
     let mean_leaf = tris.len() as f64 / w.non_empty_leaves as f64;
-    eprintln!("soup 200000: mean leaf size {mean_leaf:.2}");
-    assert!(mean_leaf <= 2.0 * params.leaf_size as f64, "mean leaf size {mean_leaf}");
+    eprintln!("soup 200000, {:?}: mean leaf size {mean_leaf:.2}", params.split);
+    assert!(mean_leaf <= 2.0 * params.leaf_size as f64, "{:?}: mean leaf size {mean_leaf}", params.split);
 }
 
 
@@ -745,9 +822,11 @@ fn rays_in_a_face_of_the_root_box() {
         let rays: Vec<Ray> = all_rays(&tris, seed).into_iter().filter(|r| in_root_face(r, &scene)).collect();
         assert!(rays.len() > 50, "{what}: only {} face rays", rays.len());
         let expected: Vec<_> = rays.iter().map(|r| brute_force(&tris, r)).collect();
-        let params = BihParams::default();
-        let bih = bih::build(&prim_boxes, &params);
-        check_rays(&tris, &bih, &params, &rays, &expected, &format!("{what} face rays"));
+        for split in SPLITS {
+            let params = BihParams { split, ..BihParams::default() };
+            let bih = bih::build(&prim_boxes, &params);
+            check_rays(&tris, &bih, &params, &rays, &expected, &format!("{what} {split:?} face rays"));
+        }
     }
 }
 
@@ -763,8 +842,14 @@ fn centres_one_ulp_apart_still_split() {
     // "centre < plane" puts both on the right however often the split is retried. The build must
     // still separate them (a 2-primitive leaf with leaf_size 1 would break the "oversized leaves
     // only for identical centres" invariant that check_structure asserts).
+    for split in SPLITS {
+        centres_one_ulp_apart(&BihParams { max_depth: 32, leaf_size: 1, split });
+    }
+}
+
+fn centres_one_ulp_apart(params: &BihParams) {
+    let params = *params;
     let mut rng = Rng(31);
-    let params = BihParams { max_depth: 32, leaf_size: 1 };
     for _ in 0..200 {
         let x = rng.range(0.5, 1000.0);
         let prim_boxes = [x, next_up(x)].map(|x| Aabb::from_points([Vec3::new(x, 2.0, 3.0)]));

@@ -278,3 +278,35 @@ fn loops_the_driver_ends_by_force_are_an_error_not_a_wrong_image() {
     drop(r);
     common::assert_validation_clean(&ctx);
 }
+
+/// The SAH builds another tree over the same triangles, so every ray finds the same closest hit
+/// and, with each pixel's own random stream, the image is the same but where a ray hits two
+/// triangles at one distance (a shared edge) and the other tree's order picks the other one.
+/// Checked on a mesh scene and on the seed scene with the most glass and mirrors (both come out
+/// bit-identical on lavapipe; the bound leaves room for ties). tests/bih.rs checks that the SAH
+/// tree does less work.
+#[test]
+fn sah_trees_render_the_image_of_global_trees() {
+    use strahl::bih::Split;
+    let ctx = common::context();
+    for name in ["monkey", "spheres5"] {
+        let scene = strahl::scene::Scene::load(format!("{}/scenes/{name}.toml", env!("CARGO_MANIFEST_DIR")).as_ref()).unwrap();
+        let camera = scene.camera(None).unwrap();
+        let s = RenderSettings { width: 32, height: 24, frames: 2, bounces: 5, seed: 3, accel: Accel::Bih, nodes: NodeMemory::Storage, camera, tile: (8, 8) };
+        let mut images = Vec::new();
+        for split in [Split::Global, Split::Sah] {
+            let mut renderer = Renderer::new(&ctx, SceneData::build(&scene, &BihParams { split, ..BihParams::default() }).unwrap()).unwrap();
+            let (img, stats) = renderer.render(&s, |_| {}).unwrap();
+            assert_eq!(stats.non_finite_samples, 0);
+            images.push((img, stats.rays));
+        }
+        let (global, sah) = (&images[0], &images[1]);
+        let pixels = global.0.pixels.len();
+        let same = global.0.pixels.iter().zip(&sah.0.pixels).filter(|(a, b)| a == b).count();
+        let (mg, ms) = (global.0.mean(), sah.0.mean());
+        eprintln!("{name}: {same} of {pixels} pixels identical; means {mg} (global) {ms} (sah); rays {:?} {:?}", global.1, sah.1);
+        assert!(same as f64 >= 0.98 * pixels as f64, "{name}: only {same} of {pixels} pixels identical");
+        assert!((mg - ms).abs().max_element() <= 0.01 * mg.max_element(), "{name}: means {mg} and {ms}");
+    }
+    common::assert_validation_clean(&ctx);
+}

@@ -97,9 +97,9 @@ fn sweep_report_has_one_row_per_point_with_the_expected_values() {
         calls += 1;
     })
     .unwrap();
-    assert_eq!(calls, 2 * depths.len() + 2 * leaves.len() + sizes.len() + 1, "one progress call per point, and one at the end");
+    assert_eq!(calls, 2 * depths.len() + 2 * leaves.len() + 2 * 2 + sizes.len() + 1, "one progress call per point, and one at the end");
     let written = report.write(&dir).unwrap();
-    for name in ["sweep.json", "sweep.md", "sweep-depth.csv", "sweep-leaf.csv", "sweep-size.csv"] {
+    for name in ["sweep.json", "sweep.md", "sweep-depth.csv", "sweep-leaf.csv", "sweep-split.csv", "sweep-size.csv"] {
         assert!(written.contains(&dir.join(name)), "{name} not written");
     }
 
@@ -154,6 +154,26 @@ fn sweep_report_has_one_row_per_point_with_the_expected_values() {
     assert_eq!(fit.points, 2);
     assert!(fit.slope.is_finite());
     assert!(std::fs::read_to_string(dir.join("sweep.md")).unwrap().contains("Fit of the best depth against log2(triangles)"));
+
+    // Split sweep: one row per (scene, heuristic) at the default depth and leaf size; on monkey's
+    // knot the SAH tree does less exact work per ray than the global one (tests/bih.rs checks the
+    // trees themselves).
+    let split = json["split"].as_array().unwrap();
+    assert_eq!(split.len(), 2 * 2, "split rows");
+    for sc in ["cube", "monkey"] {
+        for h in ["global", "sah"] {
+            let matching: Vec<&Value> = split.iter().filter(|r| r["scene"] == sc && r["split"] == h).collect();
+            assert_eq!(matching.len(), 1, "split sweep: one row for ({sc}, {h})");
+            assert!(positive_finite(&matching[0]["ms_per_frame"]) && positive_finite(&matching[0]["mean_work"]));
+            assert_eq!(matching[0]["max_depth"].as_u64(), Some(32));
+        }
+    }
+    let split_work = |h: strahl::bih::Split| report.split.iter().find(|r| r.scene == "monkey" && r.split == h).unwrap().mean_work;
+    let (wg, ws) = (split_work(strahl::bih::Split::Global), split_work(strahl::bih::Split::Sah));
+    assert!(ws < 0.95 * wg, "monkey: SAH work per ray {ws} vs global {wg}");
+    let md = std::fs::read_to_string(dir.join("sweep.md")).unwrap();
+    assert!(md.contains("## BIH split heuristic") && md.lines().any(|l| l.starts_with("| monkey | 1100 |")), "split table in sweep.md");
+    assert_eq!(std::fs::read_to_string(dir.join("sweep-split.csv")).unwrap().lines().count(), 1 + split.len());
 
     // Size sweep: one BIH and one linear row per size, all measured here (no cap, small sizes).
     let size = json["size"].as_array().unwrap();

@@ -110,7 +110,8 @@ fn every_accel_mode_finds_the_same_closest_hits_on_the_cpu() {
     for name in ["monkey", "spheres3"] {
         let path = format!("{}/scenes/{name}.toml", env!("CARGO_MANIFEST_DIR"));
         let scene = Scene::load(path.as_ref()).unwrap();
-        for params in [BihParams::default(), BihParams { max_depth: 3, leaf_size: 1 }, BihParams { max_depth: 12, leaf_size: 16 }] {
+        let sah = BihParams { split: strahl::bih::Split::Sah, ..BihParams::default() };
+        for params in [BihParams::default(), BihParams { max_depth: 3, leaf_size: 1, ..sah }, BihParams { max_depth: 12, leaf_size: 16, ..BihParams::default() }, sah] {
             let data = SceneData::build(&scene, &params).unwrap();
             let rays = random_rays(&data, scene.camera(None).unwrap().position, 2000, 99);
             for ray in &rays {

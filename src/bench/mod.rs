@@ -113,7 +113,7 @@ impl Measurement {
 pub struct BenchOptions {
     #[serde(flatten)]
     pub measure: Measurement,
-    pub bih: BihDesc,
+    pub bih: BihParams,
     /// Skip `linear` renders of scenes with more triangles than this (they take hours on a CPU
     /// driver); 0 = never skip.
     pub linear_triangle_limit: u64,
@@ -131,19 +131,12 @@ pub struct BenchOptions {
     pub scene_dir: PathBuf,
 }
 
-#[derive(Clone, Copy, Debug, Serialize)]
-pub struct BihDesc {
-    pub max_depth: u32,
-    pub leaf_size: u32,
-}
-
 impl BenchOptions {
     /// Defaults for a GPU: the seed's 200 frames at 1920×1080, 5 bounces, 5 repeats.
     pub fn gpu(scene_dir: &Path) -> BenchOptions {
-        let p = BihParams::default();
         BenchOptions {
             measure: Measurement { width: 1920, height: 1080, frames: 200, bounces: 5, repeats: 5, warmup_frames: 20 },
-            bih: BihDesc { max_depth: p.max_depth, leaf_size: p.leaf_size },
+            bih: BihParams::default(),
             linear_triangle_limit: 0,
             slow_frames: 20,
             scenes: SEED_SCENES.iter().map(|s| scene_dir.join(format!("{s}.toml"))).collect(),
@@ -301,7 +294,7 @@ pub fn run(ctx: &Context, options: &BenchOptions, setups: &[Setup], mut progress
     let total = sources.len() * setups.len();
     let mut rows = Vec::new();
     let mut skipped = Vec::new();
-    let params = BihParams { max_depth: options.bih.max_depth, leaf_size: options.bih.leaf_size };
+    let params = options.bih;
     for (si, (name, path, generated)) in sources.into_iter().enumerate() {
         let scene = match path {
             Some(path) => Scene::load(path)?,
@@ -409,11 +402,11 @@ impl BenchReport {
         let mut s = format!(
             "# strahl bench: the seed's table\n\n{}\n\n\
              {}×{}, {} bounces, {} frames per render ({} for the face-scanning setups `linear` and `objects`, scaled to 200), \
-             median of {} GPU-timed repeats after {} warm-up frames; BIH depth {}, leaf size {}. \
+             median of {} GPU-timed repeats after {} warm-up frames; BIH depth {}, leaf size {}, split {}. \
              Times are GPU timestamps around the frame loop; rays are the kernel's exact counts.\n\n\
              Reproduce: `{command}`\n\n",
             self.provenance.line(),
-            o.measure.width, o.measure.height, o.measure.bounces, o.measure.frames, o.slow_frames, o.measure.repeats, o.measure.warmup_frames, o.bih.max_depth, o.bih.leaf_size
+            o.measure.width, o.measure.height, o.measure.bounces, o.measure.frames, o.slow_frames, o.measure.repeats, o.measure.warmup_frames, o.bih.max_depth, o.bih.leaf_size, o.bih.split.name()
         );
         s += "## Seconds for 200 frames\n\n| scene | triangles |";
         for st in &self.setups {

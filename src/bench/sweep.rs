@@ -4,6 +4,8 @@
 //!   found depth 6 best at about 10k vertices and predicted that the best depth grows with the
 //!   logarithm of the scene size; the report fits the best depth against log2(triangles).
 //! - **leaf**: the same renders over leaf sizes (1, 2, 4, 8, 16 by default) at one max depth.
+//! - **split**: the same renders with each split heuristic (`global`, W&K 2006's; `sah`, the
+//!   surface area heuristic) at the default depth and leaf size.
 //! - **size**: generated scenes of 10 to 2M random small triangles, traced (trace-only, camera
 //!   and diffuse batches) with the BIH and with the linear scan, for time per ray and traversal
 //!   work per ray against the triangle count: O(log n) against O(n).
@@ -27,7 +29,7 @@ use glam::{Mat4, Vec3};
 use serde::Serialize;
 
 use super::{median, trace, Measurement, Provenance, SEED_SCENES};
-use crate::bih::BihParams;
+use crate::bih::{BihParams, Split};
 use crate::error::{Error, Result};
 use crate::gpu::Context;
 use crate::layout::{limits, GpuHit, GpuRay};
@@ -45,7 +47,9 @@ pub enum SweepKind {
     Leaf,
     /// Generated scenes of growing size, BIH against linear scan (trace-only).
     Size,
-    /// All three.
+    /// The split heuristics (global, sah) per scene.
+    Split,
+    /// All four.
     All,
 }
 
@@ -58,6 +62,9 @@ impl SweepKind {
     }
     pub fn size(self) -> bool {
         matches!(self, SweepKind::Size | SweepKind::All)
+    }
+    pub fn split(self) -> bool {
+        matches!(self, SweepKind::Split | SweepKind::All)
     }
 }
 
@@ -73,12 +80,14 @@ pub struct SweepOptions {
     pub scenes: Vec<PathBuf>,
     /// Max depths of the depth sweep.
     pub depths: Vec<u32>,
-    /// Leaf size of the depth sweep.
+    /// Leaf size of the depth and split sweeps.
     pub depth_leaf_size: u32,
     /// Leaf sizes of the leaf sweep.
     pub leaf_sizes: Vec<u32>,
-    /// Max depth of the leaf sweep.
+    /// Max depth of the leaf and split sweeps.
     pub leaf_max_depth: u32,
+    /// Split heuristic of the depth and leaf sweeps (the split sweep runs every one).
+    pub split: Split,
     /// Triangle counts of the size sweep.
     pub sizes: Vec<u32>,
     /// Camera rays per size-sweep batch (a square grid of about this many).
@@ -105,6 +114,7 @@ impl SweepOptions {
             depth_leaf_size: p.leaf_size,
             leaf_sizes: vec![1, 2, 4, 8, 16],
             leaf_max_depth: p.max_depth,
+            split: p.split,
             sizes: DEFAULT_SIZES.to_vec(),
             size_rays: 1 << 20,
             size_seed: 2015,
@@ -130,16 +140,17 @@ impl SweepOptions {
     }
 }
 
-/// One render measurement of the depth or leaf sweep.
+/// One render measurement of the depth, leaf or split sweep.
 #[derive(Clone, Debug, Serialize)]
 pub struct HierarchyRow {
-    /// `depth` or `leaf`.
+    /// `depth`, `leaf` or `split`.
     pub sweep: String,
     pub scene: String,
     pub triangles: u64,
     pub vertices: u64,
     pub max_depth: u32,
     pub leaf_size: u32,
+    pub split: Split,
     /// Deepest leaf the face BIHs actually have (at most `max_depth`), and their largest leaf.
     pub tree_depth: u32,
     pub largest_leaf: u32,
@@ -273,6 +284,7 @@ pub struct SweepReport {
     /// The same for `work_within_5_percent` (exact work, no timing noise).
     pub depth_fit_work: Option<LineFit>,
     pub best_leaf: Vec<Best>,
+    pub split: Vec<HierarchyRow>,
     /// log10(ns per ray) and log10(work per ray) against log10(triangles), per accel, over the
     /// measured points with at least 1000 triangles: slope 1 is O(n), slope near 0 is O(log n);
     /// and work per ray against log2(triangles), a straight line (r near 1) for O(log n).
@@ -349,32 +361,41 @@ pub fn run(ctx: &Context, options: &SweepOptions, command: &str, mut progress: i
     if o.sizes.contains(&0) {
         return Err(Error::Invalid("scene sizes must be at least 1 triangle".into()));
     }
-    let hierarchy_points = o.scenes.len() * (if o.kind.depth() { o.depths.len() } else { 0 } + if o.kind.leaf() { o.leaf_sizes.len() } else { 0 });
+    let splits = [Split::Global, Split::Sah];
+    let hierarchy_points = o.scenes.len()
+        * (if o.kind.depth() { o.depths.len() } else { 0 } + if o.kind.leaf() { o.leaf_sizes.len() } else { 0 } + if o.kind.split() { splits.len() } else { 0 });
     let total = hierarchy_points + if o.kind.size() { o.sizes.len() } else { 0 };
     let mut done = 0;
     let mut notes = Vec::new();
-    let (mut depth, mut leaf) = (Vec::new(), Vec::new());
-    if o.kind.depth() || o.kind.leaf() {
+    let (mut depth, mut leaf, mut split) = (Vec::new(), Vec::new(), Vec::new());
+    if o.kind.depth() || o.kind.leaf() || o.kind.split() {
         for path in &o.scenes {
             let scene = Scene::load(path)?;
             let name = scene_name(path);
             if o.kind.depth() {
                 for &d in &o.depths {
                     progress(done, total, &format!("depth sweep: {name}, max depth {d}"));
-                    depth.push(measure_hierarchy(ctx, o, &scene, &name, "depth", BihParams { max_depth: d, leaf_size: o.depth_leaf_size })?);
+                    depth.push(measure_hierarchy(ctx, o, &scene, &name, "depth", BihParams { max_depth: d, leaf_size: o.depth_leaf_size, split: o.split })?);
                     done += 1;
                 }
             }
             if o.kind.leaf() {
                 for &l in &o.leaf_sizes {
                     progress(done, total, &format!("leaf sweep: {name}, leaf size {l}"));
-                    leaf.push(measure_hierarchy(ctx, o, &scene, &name, "leaf", BihParams { max_depth: o.leaf_max_depth, leaf_size: l })?);
+                    leaf.push(measure_hierarchy(ctx, o, &scene, &name, "leaf", BihParams { max_depth: o.leaf_max_depth, leaf_size: l, split: o.split })?);
+                    done += 1;
+                }
+            }
+            if o.kind.split() {
+                for &h in &splits {
+                    progress(done, total, &format!("split sweep: {name}, {}", h.name()));
+                    split.push(measure_hierarchy(ctx, o, &scene, &name, "split", BihParams { max_depth: o.leaf_max_depth, leaf_size: o.depth_leaf_size, split: h })?);
                     done += 1;
                 }
             }
         }
     }
-    for r in depth.iter().chain(&leaf) {
+    for r in depth.iter().chain(&leaf).chain(&split) {
         if let Some(why) = &r.refused {
             notes.push(format!("{} sweep, {} at depth {} / leaf {}: refused: {why}", r.sweep, r.scene, r.max_depth, r.leaf_size));
         } else if r.loop_limit_risk {
@@ -430,6 +451,7 @@ pub fn run(ctx: &Context, options: &SweepOptions, command: &str, mut progress: i
         depth_fit_within_5_percent,
         depth_fit_work,
         best_leaf,
+        split,
         size_fits,
         notes,
     })
@@ -447,6 +469,7 @@ fn measure_hierarchy(ctx: &Context, o: &SweepOptions, scene: &Scene, name: &str,
         vertices: stats.vertices,
         max_depth: params.max_depth,
         leaf_size: params.leaf_size,
+        split: params.split,
         tree_depth: data.report.faces.depth,
         largest_leaf: data.report.faces.largest_leaf,
         bih_nodes: data.report.faces.nodes + data.report.objects.nodes,
@@ -742,6 +765,9 @@ impl SweepReport {
             s += &self.hierarchy_markdown(&self.leaf, &self.best_leaf, "leaf", |r| r.leaf_size);
             s += "\n";
         }
+        if !self.split.is_empty() {
+            s += &self.split_markdown();
+        }
         if !self.size.is_empty() {
             let g = self.options.ray_grid();
             s += &format!(
@@ -793,12 +819,49 @@ impl SweepReport {
         s
     }
 
+    /// The split sweep's table: per scene, each heuristic's time, work, build time and tree.
+    fn split_markdown(&self) -> String {
+        let o = &self.options;
+        let mut s = format!(
+            "## BIH split heuristic\n\nMax depth {}, leaf size {}; {}×{}, {} bounces, {} frames per render, median of {} GPU-timed repeats after {} warm-up frames. \
+             Work per ray: nodes visited + triangles tested over a camera batch and one diffuse bounce from each hit (exact, device-independent). \
+             Build: both BIH levels on the CPU. Speedup and work ratio: global over sah (above 1: the SAH tree is better).\n\n\
+             | scene | triangles | global ms/frame | sah ms/frame | speedup | global work/ray | sah work/ray | work ratio | global build ms | sah build ms | global nodes | sah nodes | global depth | sah depth |\n\
+             |---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
+            o.leaf_max_depth, o.depth_leaf_size, o.measure.width, o.measure.height, o.measure.bounces, o.measure.frames, o.measure.repeats, o.measure.warmup_frames
+        );
+        let mut names: Vec<&str> = Vec::new();
+        for r in &self.split {
+            if !names.contains(&r.scene.as_str()) {
+                names.push(&r.scene);
+            }
+        }
+        for name in names {
+            let row = |h: Split| self.split.iter().find(|r| r.scene == name && r.split == h);
+            let (Some(g), Some(a)) = (row(Split::Global), row(Split::Sah)) else { continue };
+            let time = |r: &HierarchyRow| match (&r.refused, r.ms_per_frame) {
+                (Some(_), _) => "refused".to_string(),
+                (None, t) => format!("{}{}", fmt_opt(t, 2), if r.loop_limit_risk { " †" } else { "" }),
+            };
+            let speedup = match (g.ms_per_frame, a.ms_per_frame) {
+                (Some(x), Some(y)) if y > 0.0 => format!("{:.2}×", x / y),
+                _ => String::new(),
+            };
+            let work_ratio = if a.mean_work > 0.0 { format!("{:.2}×", g.mean_work / a.mean_work) } else { String::new() };
+            s += &format!(
+                "| {name} | {} | {} | {} | {speedup} | {:.1} | {:.1} | {work_ratio} | {:.1} | {:.1} | {} | {} | {} | {} |\n",
+                g.triangles, time(g), time(a), g.mean_work, a.mean_work, g.bih_build_ms, a.bih_build_ms, g.bih_nodes, a.bih_nodes, g.tree_depth, a.tree_depth
+            );
+        }
+        s + "\n"
+    }
+
     pub fn hierarchy_csv(rows: &[HierarchyRow]) -> String {
-        let mut s = String::from("sweep,scene,triangles,vertices,max_depth,leaf_size,tree_depth,largest_leaf,bih_nodes,bih_build_ms,frames,ms_per_frame,rays_per_second,mean_work,max_work,loop_limit_risk,refused\n");
+        let mut s = String::from("sweep,scene,triangles,vertices,max_depth,leaf_size,split,tree_depth,largest_leaf,bih_nodes,bih_build_ms,frames,ms_per_frame,rays_per_second,mean_work,max_work,loop_limit_risk,refused\n");
         for r in rows {
             s += &format!(
-                "{},{},{},{},{},{},{},{},{},{:.4},{},{},{},{:.3},{},{},\"{}\"\n",
-                r.sweep, r.scene, r.triangles, r.vertices, r.max_depth, r.leaf_size, r.tree_depth, r.largest_leaf, r.bih_nodes, r.bih_build_ms, r.frames,
+                "{},{},{},{},{},{},{},{},{},{},{:.4},{},{},{},{:.3},{},{},\"{}\"\n",
+                r.sweep, r.scene, r.triangles, r.vertices, r.max_depth, r.leaf_size, r.split.name(), r.tree_depth, r.largest_leaf, r.bih_nodes, r.bih_build_ms, r.frames,
                 fmt_opt(r.ms_per_frame, 6), fmt_opt(r.rays_per_second, 1), r.mean_work, r.max_work, r.loop_limit_risk, r.refused.as_deref().unwrap_or("").replace('"', "'")
             );
         }
@@ -817,7 +880,7 @@ impl SweepReport {
         s
     }
 
-    /// Writes `sweep.json`, `sweep.md` and, per sweep run, `sweep-{depth,leaf,size}.csv` and
+    /// Writes `sweep.json`, `sweep.md` and, per sweep run, `sweep-{depth,leaf,split,size}.csv` and
     /// PNG plots into `dir`. Plots that can't be drawn (no font) are skipped with a warning.
     pub fn write(&self, dir: &Path) -> Result<Vec<PathBuf>> {
         let json = serde_json::to_string_pretty(self).map_err(|e| Error::Invalid(format!("serialising the sweep report: {e}")))?;
@@ -827,6 +890,9 @@ impl SweepReport {
         }
         if !self.leaf.is_empty() {
             files.push(("sweep-leaf.csv", Self::hierarchy_csv(&self.leaf)));
+        }
+        if !self.split.is_empty() {
+            files.push(("sweep-split.csv", Self::hierarchy_csv(&self.split)));
         }
         if !self.size.is_empty() {
             files.push(("sweep-size.csv", self.size_csv()));

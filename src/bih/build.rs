@@ -1,12 +1,21 @@
-//! BIH construction with the global heuristic of Wächter & Keller 2006, section 2.
+//! BIH construction: the global heuristic of Wächter & Keller 2006, section 2, or the surface
+//! area heuristic.
 //!
-//! Every node carries a *candidate box*, which starts as the scene box and is halved at every
-//! split, independent of where the primitives actually are. The split plane is always the middle
-//! of the candidate box's longest axis and primitives go left or right by their box centre. This
-//! is the paper's global heuristic (W&K 2006 section 2): the planes come from one grid over the
-//! whole scene rather than from each node's primitives, so a level costs one partition (the build
-//! is a variant of quicksort), far less than evaluating the surface area heuristic.
-//! The clip planes stored in a node are the tight extents of the primitives on each side.
+//! **Global** (the default, the seed's): every node carries a *candidate box*, which starts as
+//! the scene box and is halved at every split, independent of where the primitives actually
+//! are. The split plane is always the middle of the candidate box's longest axis and primitives
+//! go left or right by their box centre. The planes come from one grid over the whole scene
+//! rather than from each node's primitives, so a level costs one partition (the build is a
+//! variant of quicksort), far less than evaluating the surface area heuristic.
+//!
+//! **SAH**: every node carries its *region*, the scene box clipped at its ancestors' planes
+//! (all that traversal lets in), and takes the binned split that minimises the children's
+//! region areas times their primitive counts. W&K 2006 leave the heuristic open ("any
+//! heuristic can be used"); a BIH's SAH differs from a BVH's only in that a child's region is
+//! clipped on one axis, not boxed on all three.
+//!
+//! Either way, the clip planes stored in a node are the tight extents of the primitives on each
+//! side, and a node with primitives on one side only is never stored.
 //!
 //! The tree is built recursively; large nodes build their two children with `rayon::join`. Each
 //! parallel child is built into a `Vec` of its own and appended in a fixed order, so the nodes
@@ -16,7 +25,7 @@ use std::time::Instant;
 
 use glam::Vec3;
 
-use super::{Bih, BihNode, BihParams, BihStats};
+use super::{Bih, BihNode, BihParams, BihStats, Split};
 use crate::geometry::Aabb;
 
 /// Nodes with at least this many primitives build their children in parallel. Below it the
@@ -52,7 +61,7 @@ pub fn build(prim_bounds: &[Aabb], params: &BihParams) -> Bih {
     let mut nodes = vec![BihNode::leaf(0, 0)];
     if !prim_bounds.is_empty() {
         let input = Input { boxes: prim_bounds, centers: prim_bounds.iter().map(Aabb::center).collect(), params: *params };
-        // The root's candidate box is the scene box (W&K 2006 section 2).
+        // The root's candidate box (W&K 2006 section 2), and its region, is the scene box.
         build_node(&input, &mut nodes, 0, &mut order, 0, bounds, 0);
     }
 
@@ -69,8 +78,10 @@ pub fn build(prim_bounds: &[Aabb], params: &BihParams) -> Bih {
 /// [`attach`] reproduce exactly this layout, which is what makes the parallel build
 /// deterministic.
 ///
-/// Invariant: `candidate` contains the centre of every primitive in `prims`.
-fn build_node(input: &Input, out: &mut Vec<BihNode>, slot: usize, prims: &mut [u32], first: u32, candidate: Aabb, depth: u32) {
+/// `node_box` is the global heuristic's candidate box, or the SAH's region (the part of space
+/// traversal lets into this node). Invariant: it contains the centre of every primitive in
+/// `prims`.
+fn build_node(input: &Input, out: &mut Vec<BihNode>, slot: usize, prims: &mut [u32], first: u32, node_box: Aabb, depth: u32) {
     let count = prims.len();
     let params = &input.params;
     // Depth counts emitted inner nodes only, so the traversal stack never needs more than
@@ -93,6 +104,73 @@ fn build_node(input: &Input, out: &mut Vec<BihNode>, slot: usize, prims: &mut [u
         return;
     }
 
+    let chosen = match params.split {
+        Split::Global => split_global(input, prims, node_box, prim_box, center_box),
+        Split::Sah => split_sah(input, prims, node_box, center_box),
+    };
+    let Some(Chosen { axis, split, grid }) = chosen else {
+        // Defensive: no plane separated the centres within the retry budget.
+        out[slot] = BihNode::leaf(first, count as u32);
+        return;
+    };
+
+    let (left, right) = prims.split_at_mut(split);
+    // Clip planes are the tight extents of each side's boxes (W&K 2006 section 2), not the
+    // split plane: boxes straddle it. The folds start from -inf / +inf, the "no ray enters"
+    // planes of an empty child, though a stored split never has one (both heuristics only
+    // return splits with primitives on each side).
+    let left_max = left.iter().map(|&p| input.boxes[p as usize].max[axis]).fold(f32::NEG_INFINITY, f32::max);
+    let right_min = right.iter().map(|&p| input.boxes[p as usize].min[axis]).fold(f32::INFINITY, f32::min);
+
+    let pair = out.len();
+    out[slot] = BihNode::inner(axis as u32, pair as u32, left_max, right_min);
+    out.push(BihNode::default());
+    out.push(BihNode::default());
+
+    let (mut left_box, mut right_box) = (node_box, node_box);
+    match grid {
+        // The global heuristic's children take the two halves of the candidate box: planes
+        // stay on the global grid.
+        Some((plane, candidate)) => {
+            (left_box, right_box) = (candidate, candidate);
+            left_box.max[axis] = plane;
+            right_box.min[axis] = plane;
+        }
+        // The SAH's children take the region traversal really gives them: the node's region
+        // clipped at their own plane. Each side's centres lie between its planes, so each
+        // region still holds its centres.
+        None => {
+            left_box.max[axis] = left_box.max[axis].min(left_max);
+            right_box.min[axis] = right_box.min[axis].max(right_min);
+        }
+    }
+    let right_first = first + split as u32;
+
+    if count >= PARALLEL_THRESHOLD {
+        let (left_nodes, right_nodes) = rayon::join(
+            || build_detached(input, left, first, left_box, depth + 1),
+            || build_detached(input, right, right_first, right_box, depth + 1),
+        );
+        attach(out, pair, left_nodes);
+        attach(out, pair + 1, right_nodes);
+    } else {
+        build_node(input, out, pair, left, first, left_box, depth + 1);
+        build_node(input, out, pair + 1, right, right_first, right_box, depth + 1);
+    }
+}
+
+/// A node's split: primitives `..split` of the node's (partitioned) list go left.
+struct Chosen {
+    axis: usize,
+    split: usize,
+    /// The global heuristic's plane and the candidate box it halves; `None` for the SAH.
+    grid: Option<(f32, Aabb)>,
+}
+
+/// W&K 2006 section 2: the middle of the candidate box's longest axis, centres left or right of
+/// it. `candidate` contains every centre of `prims`.
+fn split_global(input: &Input, prims: &mut [u32], candidate: Aabb, prim_box: Aabb, center_box: Aabb) -> Option<Chosen> {
+    let count = prims.len();
     let mut candidate = candidate;
     for _ in 0..=MAX_RETRIES {
         let axis = longest_axis(candidate.extent());
@@ -104,73 +182,142 @@ fn build_node(input: &Input, out: &mut Vec<BihNode>, slot: usize, prims: &mut [u
             plane = candidate.max[axis];
         }
         let split = partition(prims, |p| input.centers[p as usize][axis] < plane);
-
-        if split == 0 || split == count {
-            // W&K 2006 section 2: a split with an empty side is not stored; the candidate box
-            // is replaced by its half that holds the primitives and the split is repeated.
-            // Intersecting that half with the primitives' bounds skips the many halvings a
-            // small cluster far from the candidate's planes would otherwise need. Both boxes
-            // contain every centre, so the invariant holds.
-            let before = candidate;
-            if split == 0 {
-                candidate.min[axis] = plane;
-            } else {
-                candidate.max[axis] = plane;
-            }
-            candidate = Aabb { min: candidate.min.max(prim_box.min), max: candidate.max.min(prim_box.max) };
-            if candidate == before {
-                // No progress: the longest axis is one the centres don't spread along and it
-                // can't shrink below the float spacing (e.g. centres at x = 1000 differing by
-                // 1e-7 in y). Clamping to the centres' own bounds makes a spread axis the
-                // longest, and on it the next split always succeeds: the centres span the whole
-                // candidate, so the lowest goes left and the highest right. Only reached where
-                // the plain heuristic would stall, so ordinary trees are unchanged.
-                candidate = Aabb { min: candidate.min.max(center_box.min), max: candidate.max.min(center_box.max) };
-            }
-            continue;
+        if split != 0 && split != count {
+            return Some(Chosen { axis, split, grid: Some((plane, candidate)) });
         }
-
-        let (left, right) = prims.split_at_mut(split);
-        // Clip planes are the tight extents of each side's boxes (W&K 2006 section 2), not the
-        // split plane: boxes straddle it. The folds start from -inf / +inf, the "no ray enters"
-        // planes of an empty child, though a stored split never has one (see the retry above).
-        let left_max = left.iter().map(|&p| input.boxes[p as usize].max[axis]).fold(f32::NEG_INFINITY, f32::max);
-        let right_min = right.iter().map(|&p| input.boxes[p as usize].min[axis]).fold(f32::INFINITY, f32::min);
-
-        let pair = out.len();
-        out[slot] = BihNode::inner(axis as u32, pair as u32, left_max, right_min);
-        out.push(BihNode::default());
-        out.push(BihNode::default());
-
-        // The children's candidate boxes are the two halves: planes stay on the global grid.
-        let mut left_candidate = candidate;
-        left_candidate.max[axis] = plane;
-        let mut right_candidate = candidate;
-        right_candidate.min[axis] = plane;
-        let right_first = first + split as u32;
-
-        if count >= PARALLEL_THRESHOLD {
-            let (left_nodes, right_nodes) = rayon::join(
-                || build_detached(input, left, first, left_candidate, depth + 1),
-                || build_detached(input, right, right_first, right_candidate, depth + 1),
-            );
-            attach(out, pair, left_nodes);
-            attach(out, pair + 1, right_nodes);
+        // W&K 2006 section 2: a split with an empty side is not stored; the candidate box is
+        // replaced by its half that holds the primitives and the split is repeated.
+        // Intersecting that half with the primitives' bounds skips the many halvings a small
+        // cluster far from the candidate's planes would otherwise need. Both boxes contain
+        // every centre, so the invariant holds.
+        let before = candidate;
+        if split == 0 {
+            candidate.min[axis] = plane;
         } else {
-            build_node(input, out, pair, left, first, left_candidate, depth + 1);
-            build_node(input, out, pair + 1, right, right_first, right_candidate, depth + 1);
+            candidate.max[axis] = plane;
         }
-        return;
+        candidate = Aabb { min: candidate.min.max(prim_box.min), max: candidate.max.min(prim_box.max) };
+        if candidate == before {
+            // No progress: the longest axis is one the centres don't spread along and it can't
+            // shrink below the float spacing (e.g. centres at x = 1000 differing by 1e-7 in y).
+            // Clamping to the centres' own bounds makes a spread axis the longest, and on it the
+            // next split always succeeds: the centres span the whole candidate, so the lowest
+            // goes left and the highest right. Only reached where the plain heuristic would
+            // stall, so ordinary trees are unchanged.
+            candidate = Aabb { min: candidate.min.max(center_box.min), max: candidate.max.min(center_box.max) };
+        }
+    }
+    None
+}
+
+/// Bins per axis of the SAH's sweep. Wald 2007 finds 16–32 bins within a few percent of the
+/// full sweep's tree quality.
+const SAH_BINS: usize = 32;
+
+/// The binned SAH split of a node covering `region`: on each axis the centres fall into
+/// [`SAH_BINS`] equal bins over their extent, and every boundary between bins is priced as
+/// `area(left region) · left count + area(right region) · right count`, where each child's
+/// region is `region` clipped at that side's tight plane (what a BIH child covers). The cheapest
+/// boundary with primitives on both sides wins; ties go to the lower axis and boundary.
+///
+/// Bins are computed in f64, so a tiny but nonzero extent can't overflow the scale and the
+/// binning of the sweep and of the partition are the same function. On any axis the centres
+/// spread along, the lowest centre falls in the first bin and the highest in the last, so a
+/// split exists whenever `center_box` has a nonzero extent (the caller's precondition).
+fn split_sah(input: &Input, prims: &mut [u32], region: Aabb, center_box: Aabb) -> Option<Chosen> {
+    let count = prims.len();
+    let measure = region_measure(region);
+    let mut best: Option<(f64, usize, usize)> = None;
+    for axis in 0..3 {
+        let Some(bins) = Bins::over(center_box, axis) else { continue };
+        let mut counts = [0usize; SAH_BINS];
+        let mut highs = [f32::NEG_INFINITY; SAH_BINS];
+        let mut lows = [f32::INFINITY; SAH_BINS];
+        for &p in prims.iter() {
+            let b = bins.of(input.centers[p as usize][axis]);
+            let bounds = input.boxes[p as usize];
+            counts[b] += 1;
+            highs[b] = highs[b].max(bounds.max[axis]);
+            lows[b] = lows[b].min(bounds.min[axis]);
+        }
+        // right_cost[b]: the right side's cost when bins b.. go right.
+        let mut right_cost = [0f64; SAH_BINS];
+        let (mut n, mut low) = (0usize, f32::INFINITY);
+        for b in (1..SAH_BINS).rev() {
+            n += counts[b];
+            low = low.min(lows[b]);
+            if n > 0 {
+                let mut r = region;
+                r.min[axis] = r.min[axis].max(low);
+                right_cost[b] = n as f64 * measure(r);
+            }
+        }
+        let (mut n, mut high) = (0usize, f32::NEG_INFINITY);
+        for b in 0..SAH_BINS - 1 {
+            n += counts[b];
+            high = high.max(highs[b]);
+            if n == 0 || n == count {
+                continue;
+            }
+            let mut l = region;
+            l.max[axis] = l.max[axis].min(high);
+            let cost = n as f64 * measure(l) + right_cost[b + 1];
+            if best.map_or(true, |(c, _, _)| cost < c) {
+                best = Some((cost, axis, b + 1));
+            }
+        }
+    }
+    let (_, axis, boundary) = best?;
+    let bins = Bins::over(center_box, axis)?;
+    let split = partition(prims, |p| bins.of(input.centers[p as usize][axis]) < boundary);
+    debug_assert!(split != 0 && split != count, "SAH split with an empty side");
+    Some(Chosen { axis, split, grid: None })
+}
+
+/// Equal bins over the centres' extent on one axis.
+struct Bins {
+    low: f64,
+    scale: f64,
+}
+
+impl Bins {
+    /// `None` where the centres don't spread along `axis`.
+    fn over(center_box: Aabb, axis: usize) -> Option<Bins> {
+        let low = center_box.min[axis] as f64;
+        let extent = center_box.max[axis] as f64 - low;
+        (extent > 0.0).then(|| Bins { low, scale: SAH_BINS as f64 / extent })
     }
 
-    // Defensive: no plane separated the centres within the retry budget.
-    out[slot] = BihNode::leaf(first, count as u32);
+    fn of(&self, c: f32) -> usize {
+        // `as usize` saturates, and the highest centre lands on SAH_BINS itself.
+        (((c as f64 - self.low) * self.scale) as usize).min(SAH_BINS - 1)
+    }
+}
+
+/// The SAH's measure of a region: proportional to the chance that a uniformly random line
+/// meeting `parent` also meets it (Crofton: the surface area, up to a constant). A region flat
+/// in two or three axes has no area; inside such a parent the lines that matter lie in its
+/// line or point, and the half perimeter (the sum of extents) takes the area's place.
+fn region_measure(parent: Aabb) -> impl Fn(Aabb) -> f64 {
+    let area = |b: Aabb| {
+        let e = (b.max - b.min).as_dvec3().max(glam::DVec3::ZERO);
+        e.x * e.y + e.y * e.z + e.z * e.x
+    };
+    let use_area = area(parent) > 0.0;
+    move |b: Aabb| {
+        if use_area {
+            area(b)
+        } else {
+            let e = (b.max - b.min).as_dvec3().max(glam::DVec3::ZERO);
+            e.x + e.y + e.z
+        }
+    }
 }
 
 /// Builds a subtree into a fresh `Vec`: its root at index 0, its descendants after it.
-fn build_detached(input: &Input, prims: &mut [u32], first: u32, candidate: Aabb, depth: u32) -> Vec<BihNode> {
+fn build_detached(input: &Input, prims: &mut [u32], first: u32, node_box: Aabb, depth: u32) -> Vec<BihNode> {
     let mut nodes = vec![BihNode::default()];
-    build_node(input, &mut nodes, 0, prims, first, candidate, depth);
+    build_node(input, &mut nodes, 0, prims, first, node_box, depth);
     nodes
 }
 
@@ -233,4 +380,29 @@ fn tree_stats(nodes: &[BihNode]) -> BihStats {
         }
     }
     stats
+}
+
+/// See [`Bih::expected_work`]: every node weighs by its region's measure (as in the SAH build)
+/// over the root's; a node costs one unit to visit, a leaf one more per primitive it tests.
+pub(super) fn expected_work(nodes: &[BihNode], bounds: Aabb) -> f64 {
+    let measure = region_measure(bounds);
+    let root = measure(bounds);
+    let mut work = 0.0;
+    let mut stack = vec![(0u32, bounds)];
+    while let Some((n, region)) = stack.pop() {
+        let node = nodes[n as usize];
+        let weight = if root > 0.0 { measure(region) / root } else { 1.0 };
+        if node.is_leaf() {
+            work += weight * (1.0 + node.primitive_count() as f64);
+        } else {
+            work += weight;
+            let axis = node.axis() as usize;
+            let (mut left, mut right) = (region, region);
+            left.max[axis] = left.max[axis].min(node.left_max);
+            right.min[axis] = right.min[axis].max(node.right_min);
+            stack.push((node.left_child(), left));
+            stack.push((node.right_child(), right));
+        }
+    }
+    work
 }

@@ -7,7 +7,7 @@
 //! that should touch its bit fields.
 //!
 //! - [`build()`] builds a tree over primitive boxes with the global "middle of the candidate box"
-//!   heuristic of W&K 2006 section 2.
+//!   heuristic of W&K 2006 section 2, or with the surface area heuristic ([`Split`]).
 //! - [`traverse()`] walks it front to back with an explicit stack, exactly like the GLSL traversal,
 //!   so the CPU reference renderer and the GPU agree.
 
@@ -27,18 +27,44 @@ pub const LEAF: u32 = 3;
 const MAX_PAYLOAD: u32 = (1 << 30) - 1;
 
 /// Build parameters.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
 pub struct BihParams {
     /// Most inner nodes on any root-to-leaf path. This is also the traversal stack size (the
     /// shaders get it as the `MAX_DEPTH` specialization constant), so a deeper tree can't exist.
     pub max_depth: u32,
     /// A node with at most this many primitives becomes a leaf.
     pub leaf_size: u32,
+    /// Where an inner node puts its split plane.
+    pub split: Split,
 }
 
 impl Default for BihParams {
     fn default() -> Self {
-        BihParams { max_depth: 32, leaf_size: 4 }
+        BihParams { max_depth: 32, leaf_size: 4, split: Split::Global }
+    }
+}
+
+/// How the builder chooses a node's split (`--bih-split`). Both build the same kind of tree, so
+/// traversal, node layout and every shader are the same; only the tree's quality differs.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum Split {
+    /// The middle of the candidate box, on one grid over the whole scene (W&K 2006 section 2,
+    /// the seed's heuristic): one partition per node, the fastest build.
+    #[default]
+    Global,
+    /// The binned surface area heuristic (Goldsmith & Salmon 1987; MacDonald & Booth 1990;
+    /// binning after Wald 2007) over the region a BIH node really covers: the node's box
+    /// clipped only on its ancestors' split axes. Costs three binning passes per node.
+    Sah,
+}
+
+impl Split {
+    pub fn name(self) -> &'static str {
+        match self {
+            Split::Global => "global",
+            Split::Sah => "sah",
+        }
     }
 }
 
@@ -142,5 +168,13 @@ impl Bih {
     /// Size of the node array in bytes (12 per node).
     pub fn bytes(&self) -> usize {
         self.nodes.len() * std::mem::size_of::<BihNode>()
+    }
+
+    /// The tree's surface-area cost with one unit per node visited and per primitive tested:
+    /// the expected traversal work of a ray through the root box, the rays uniformly distributed
+    /// over the lines that meet it (the SAH's model, which ignores that traversal stops at the
+    /// closest hit). Comparable between trees over the same primitives, e.g. the two [`Split`]s.
+    pub fn expected_work(&self) -> f64 {
+        build::expected_work(&self.nodes, self.bounds)
     }
 }

@@ -68,6 +68,11 @@ pub struct BenchArgs {
     /// Where --effects looks for glTF sample models.
     #[arg(long, default_value = "../shared/models")]
     models_dir: PathBuf,
+    /// The BIH of the seed table; in --sweep, --bih-depth is the leaf and split sweeps' max
+    /// depth, --leaf-size the depth and split sweeps' leaf size, --bih-split the depth and leaf
+    /// sweeps' heuristic.
+    #[command(flatten)]
+    bih: super::BihArgs,
     /// Hierarchy for --trace.
     #[arg(long, value_enum, default_value_t = Accel::Bih)]
     accel: Accel,
@@ -78,9 +83,9 @@ pub struct BenchArgs {
     backend: bench::trace::Backend,
     #[arg(long)]
     device: Option<usize>,
-    /// Sweeps instead of the seed table: BIH max depth 1..N and leaf size per scene (ms/frame),
-    /// and scene size 10..2M generated triangles, BIH against linear scan (trace-only time per
-    /// ray). Without a value: all three.
+    /// Sweeps instead of the seed table: BIH max depth 1..N, leaf size and split heuristic per
+    /// scene (ms/frame), and scene size 10..2M generated triangles, BIH against linear scan
+    /// (trace-only time per ray). Without a value: all four.
     #[arg(long, value_enum, num_args = 0..=1, default_missing_value = "all", conflicts_with_all = ["trace", "strategies", "effects"])]
     sweep: Option<SweepKind>,
     /// Depth sweep: max depths 1..=N (default 24; --quick 16).
@@ -122,6 +127,7 @@ pub fn run(a: BenchArgs) -> Result<(), strahl::Error> {
     o.linear_triangle_limit = a.linear_limit.unwrap_or(o.linear_triangle_limit);
     o.slow_frames = a.slow_frames.unwrap_or(o.slow_frames);
     o.divergence = a.divergence || a.strategies;
+    o.bih = a.bih.params();
     o.generated = a.generated.clone();
     if !a.scenes.is_empty() {
         o.scenes = a.scenes.clone();
@@ -212,6 +218,7 @@ fn sweep(a: &BenchArgs, kind: SweepKind, command: &str) -> Result<(), strahl::Er
     if let Some(n) = a.max_depth {
         o.depths = (1..=n).collect();
     }
+    (o.leaf_max_depth, o.depth_leaf_size, o.split) = (a.bih.depth, a.bih.leaf_size, a.bih.split);
     if !a.leaf_sizes.is_empty() {
         o.leaf_sizes = a.leaf_sizes.clone();
     }

@@ -13,7 +13,7 @@ mod accuracy;
 mod view;
 
 use clap::{Parser, Subcommand};
-use strahl::bih::BihParams;
+use strahl::bih::{BihParams, Split};
 
 #[derive(Parser)]
 #[command(name = "strahl", version, about = "A Vulkan compute path tracer over a bounding interval hierarchy")]
@@ -31,11 +31,15 @@ pub struct BihArgs {
     /// Largest number of primitives a BIH leaf holds above the max depth.
     #[arg(long = "leaf-size", default_value_t = BihParams::default().leaf_size)]
     pub leaf_size: u32,
+    /// Where BIH nodes split: `global` (the middle of the candidate box, Wächter & Keller 2006)
+    /// or `sah` (the binned surface area heuristic).
+    #[arg(long = "bih-split", value_enum, default_value_t = BihParams::default().split)]
+    pub split: Split,
 }
 
 impl BihArgs {
     pub fn params(&self) -> BihParams {
-        BihParams { max_depth: self.depth, leaf_size: self.leaf_size }
+        BihParams { max_depth: self.depth, leaf_size: self.leaf_size, split: self.split }
     }
 }
 

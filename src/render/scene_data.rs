@@ -52,6 +52,8 @@ impl Accel {
 /// Build statistics of both levels.
 #[derive(Clone, Debug, Default)]
 pub struct BuildReport {
+    /// The parameters both levels were built with.
+    pub params: BihParams,
     /// The face BIHs of all meshes, summed (build time: wall time of the parallel build).
     pub faces: BihStats,
     pub objects: BihStats,
@@ -60,6 +62,8 @@ pub struct BuildReport {
 
 impl std::fmt::Display for BuildReport {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let p = &self.params;
+        writeln!(f, "BIH max depth {}, leaf size {}, {} split", p.max_depth, p.leaf_size, p.split.name())?;
         writeln!(f, "BIH over faces:   {} nodes ({} leaves, depth {}), {:.3} ms", self.faces.nodes, self.faces.leaves, self.faces.depth, self.faces.build_seconds * 1e3)?;
         writeln!(f, "BIH over objects: {} nodes ({} leaves, depth {}), {:.3} ms", self.objects.nodes, self.objects.leaves, self.objects.depth, self.objects.build_seconds * 1e3)?;
         write!(f, "BIH node size {} bytes; {} nodes = {} KiB; build + flatten {:.3} ms", std::mem::size_of::<BihNode>(),
@@ -251,7 +255,7 @@ impl SceneData {
             data.texels.extend(t.texels.iter().map(|&c| u32::from_le_bytes(c)));
         }
         data.build_lights(scene);
-        data.report = BuildReport { faces: face_stats, objects: objects.stats.clone(), total_seconds: start.elapsed().as_secs_f64() };
+        data.report = BuildReport { params: *params, faces: face_stats, objects: objects.stats.clone(), total_seconds: start.elapsed().as_secs_f64() };
         Ok(data)
     }
 

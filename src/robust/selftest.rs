@@ -884,7 +884,7 @@ fn case_fan(b: Backend, variant: &str, r: &Robustness, size: Size) -> Result<Out
     let mut worst = 0;
     let mut notes = Vec::new();
     for depth in [4u32, 8, 32] {
-        let params = BihParams { max_depth: depth, leaf_size: 4 };
+        let params = BihParams { max_depth: depth, leaf_size: 4, ..BihParams::default() };
         let mut t = Tracer::new(&scene_of(m.clone()), params, b)?;
         let mut rng = Rng::new(116);
         let rays: Vec<Ray> = (0..n)
