@@ -76,6 +76,10 @@ fn a_tiny_sweep_reports_what_each_knob_does() {
     assert_eq!(robust, (0.0, 0.0, 0.0));
     assert!(fast.0 + fast.1 + fast.2 > 0.0, "fast probes {fast:?}");
     assert!(row("spp", "1").probes.is_none());
+    // The SAH tree finds the same hits as the global one: the same image, so the same error.
+    let (global, sah) = (row("bih-split", "global"), row("bih-split", "sah"));
+    assert!((sah.rmse - global.rmse).abs() <= 1e-3 * global.rmse, "bih-split: RMSE {} (sah) against {} (global)", sah.rmse, global.rmse);
+    assert_eq!(sah.rays.camera + sah.rays.bounce, global.rays.camera + global.rays.bounce);
     assert!(!report.trace.is_empty() && report.trace.iter().all(|(_, s, mrays)| *s > 0.0 && *mrays > 0.0));
 
     let dir = std::env::temp_dir().join(format!("strahl-accuracy-{}", std::process::id()));

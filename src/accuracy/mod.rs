@@ -19,7 +19,7 @@ use std::time::Instant;
 
 use glam::Vec3;
 
-use crate::bih::BihParams;
+use crate::bih::{BihParams, Split};
 use crate::gpu::Context;
 use crate::render::{Accel, NodeMemory, RenderSettings, Renderer, SceneData};
 use crate::robust::selftest::{run_case, Backend, Size};
@@ -241,6 +241,10 @@ fn configs(o: &AccuracyOptions) -> Vec<Config> {
     for &l in &o.leaf_sizes {
         v.push(Config { bih: BihParams { leaf_size: l, ..BihParams::default() }, ..base("leaf-size", l.to_string()) });
     }
+    // The split heuristic changes the tree, not the hits: its rows show a time, not an error.
+    for split in [Split::Global, Split::Sah] {
+        v.push(Config { bih: BihParams { split, ..BihParams::default() }, ..base("bih-split", split.name().into()) });
+    }
     v
 }
 
@@ -390,6 +394,7 @@ impl Report {
                 "all-robustness" => r.setting == "robust",
                 "bih-depth" => r.setting == BihParams::default().max_depth.to_string(),
                 "leaf-size" => r.setting == BihParams::default().leaf_size.to_string(),
+                "bih-split" => r.setting == BihParams::default().split.name(),
                 "bounces" => r.bounces == o.bounces,
                 _ => r.spp == o.knob_spp,
             };
