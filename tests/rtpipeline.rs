@@ -66,11 +66,14 @@ fn both_backends_write_the_bih_rows_and_say_the_peer_was_skipped() {
     let has = device_has_ray_tracing();
     let _gpu = common::gpu_lock();
     let dir = common::temp_dir("both");
-    let out = common::strahl(&["bench", "--trace", "--backend", "both", "--quick", "--scenes", &common::scene_file("cube"), "--out", dir.to_str().unwrap()]);
+    // strahl's side on an SAH tree: the report names the tree it traced.
+    let out = common::strahl(&["bench", "--trace", "--backend", "both", "--quick", "--bih-split", "sah", "--scenes", &common::scene_file("cube"), "--out", dir.to_str().unwrap()]);
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "{stderr}");
     let json: serde_json::Value = serde_json::from_slice(&std::fs::read(dir.join("trace.json")).unwrap()).unwrap();
     let md = std::fs::read_to_string(dir.join("trace.md")).unwrap();
+    assert_eq!((json["bih"]["split"].as_str(), json["bih"]["max_depth"].as_u64()), (Some("sah"), Some(32)));
+    assert!(md.contains("max depth 32, leaf size 4, sah split"), "{md}");
     let rows = json["rows"].as_array().unwrap();
     let strahl_rows: Vec<_> = rows.iter().filter(|r| r["backend"] == "strahl").collect();
     assert_eq!(strahl_rows.len(), 3, "camera, diffuse and ao from strahl's BIH: {rows:?}");

@@ -184,12 +184,12 @@ pub fn secondary_rays(data: &SceneData, camera: &[GpuRay], hits: &[GpuHit], tmax
         .collect()
 }
 
-/// Measures every batch of every scene with `backend`. `--backend rtpipeline` on a device
+/// Measures every batch of every scene with `backend`, strahl's BIH built with `bih`. `--backend rtpipeline` on a device
 /// without the driver's ray tracing is [`Error::NoDevice`](crate::Error::NoDevice), before
 /// anything is measured; `both` there measures strahl alone and says why in `peer_skipped`.
 #[allow(clippy::too_many_arguments)]
 pub fn run(
-    ctx: &Context, scenes: &[std::path::PathBuf], width: u32, height: u32, repeats: u32, accel: Accel, backend: Backend, mut progress: impl FnMut(&str),
+    ctx: &Context, scenes: &[std::path::PathBuf], width: u32, height: u32, repeats: u32, accel: Accel, backend: Backend, bih: &BihParams, mut progress: impl FnMut(&str),
 ) -> Result<TraceReport> {
     let mut report = TraceReport::default();
     let missing = if backend.driver() { crate::rtpipeline::unsupported(ctx) } else { None };
@@ -204,7 +204,7 @@ pub fn run(
         progress(&name);
         let camera = scene.camera(None)?;
         let triangles = scene.stats().triangles;
-        let data = SceneData::build(&scene, &BihParams::default())?;
+        let data = SceneData::build(&scene, bih)?;
         let ao_tmax = 0.1 * data.bounds.extent().length();
         let mut renderer = if backend.strahl() { Some(Renderer::new(ctx, data.clone())?) } else { None };
         let mut peer = if driver { Some(RtPipeline::new(ctx, &data)?) } else { None };
@@ -282,6 +282,7 @@ pub struct TraceSettings {
     pub height: u32,
     pub repeats: u32,
     pub backend: Backend,
+    pub bih: BihParams,
 }
 
 impl TraceReport {
@@ -290,8 +291,8 @@ impl TraceReport {
     pub fn write(&self, dir: &std::path::Path, provenance: &Provenance, settings: TraceSettings, command: &str) -> Result<Vec<std::path::PathBuf>> {
         let backend = settings.backend.name();
         let md = format!(
-            "# strahl bench --trace\n\n{}\n\n{}×{} rays per batch, median of {} timed dispatches after one warm-up; backend {backend}.\n\nReproduce: `{command}`\n\n{}",
-            provenance.line(), settings.width, settings.height, settings.repeats, report_markdown(self)
+            "# strahl bench --trace\n\n{}\n\n{}×{} rays per batch, median of {} timed dispatches after one warm-up; backend {backend}; strahl's BIH: max depth {}, leaf size {}, {} split.\n\nReproduce: `{command}`\n\n{}",
+            provenance.line(), settings.width, settings.height, settings.repeats, settings.bih.max_depth, settings.bih.leaf_size, settings.bih.split.name(), report_markdown(self)
         );
         #[derive(Serialize)]
         struct File<'a> {
@@ -302,10 +303,11 @@ impl TraceReport {
             width: u32,
             height: u32,
             repeats: u32,
+            bih: BihParams,
             #[serde(flatten)]
             report: &'a TraceReport,
         }
-        let json = File { provenance, command, backend, width: settings.width, height: settings.height, repeats: settings.repeats, report: self };
+        let json = File { provenance, command, backend, width: settings.width, height: settings.height, repeats: settings.repeats, bih: settings.bih, report: self };
         super::write_text_files(dir, vec![("trace.md", md), ("trace.json", serde_json::to_string_pretty(&json).unwrap())])
     }
 }

@@ -162,11 +162,11 @@ pub fn run(a: BenchArgs) -> Result<(), strahl::Error> {
     let bar = progress_bar();
     if a.trace {
         bar.set_length(o.scenes.len() as u64);
-        let report = bench::trace::run(&ctx, &o.scenes, o.measure.width, o.measure.height, o.measure.repeats, a.accel, a.backend, |name| {
+        let report = bench::trace::run(&ctx, &o.scenes, o.measure.width, o.measure.height, o.measure.repeats, a.accel, a.backend, &o.bih, |name| {
             bar.set_message(name.to_string());
             bar.inc(1);
         })?;
-        let settings = bench::trace::TraceSettings { width: o.measure.width, height: o.measure.height, repeats: o.measure.repeats, backend: a.backend };
+        let settings = bench::trace::TraceSettings { width: o.measure.width, height: o.measure.height, repeats: o.measure.repeats, backend: a.backend, bih: o.bih };
         let written = report.write(&a.out, &bench::Provenance::of(&ctx), settings, &command)?;
         finish(&bar, written, &bench::trace::report_markdown(&report));
         return Ok(());
