@@ -86,7 +86,11 @@ for what in "$@"; do
         # Every strategy in both kernels on the seed scenes and a 1M-triangle room (issue 3's table).
         timeout $(prem) $bin bench --strategies --generated 1000000 --width 1280 --height 720 --frames 10 --repeats 3 --warmup 3 --out "$out/strategies" > /dev/null 2>"$out/strategies.err" || tail -3 "$out/strategies.err" ;;
     sweep)
-        timeout $(prem) $bin bench --sweep all --width 960 --height 540 --frames 10 --repeats 3 --warmup 3 --out "$out/sweep" > /dev/null 2>"$out/sweep.err" || tail -3 "$out/sweep.err" ;;
+        # One folder per sweep, the quickest first, so a cut keeps the sweeps done.
+        for k in split leaf size depth; do
+            (( $(prem) > 1 )) || { echo "sweep: skipped $k"; continue; }
+            timeout $(prem) $bin bench --sweep $k --width 960 --height 540 --frames 10 --repeats 3 --warmup 3 --out "$out/sweep-$k" > /dev/null 2>"$out/sweep-$k.err" || tail -3 "$out/sweep-$k.err"
+        done ;;
     profile)
         for a in tiles morton; do
             timeout $(prem) $bin profile scenes/spheres5.toml --width 1920 --height 1080 --frames 4 --assign $a --out "$out/profile-$a" > /dev/null 2>"$out/profile-$a.err" || tail -3 "$out/profile-$a.err"
