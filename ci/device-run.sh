@@ -72,9 +72,9 @@ for what in "$@"; do
     peer)
         # strahl's BIH against the driver's own acceleration structure and ray tracing pipeline
         # (src/rtpipeline.rs): same batches, Mrays/s ratio and hit cross-check in trace.md; with
-        # the default (global) tree, then with the SAH tree.
+        # the default (SAH) tree, then with the global heuristic's (the seed's).
         timeout $(prem) $bin bench --trace --backend both --out "$out/peer" --repeats 10 2>&1 | tail -45
-        timeout $(prem) $bin bench --trace --backend both --bih-split sah --out "$out/peer-sah" --repeats 10 2>&1 | tail -20 ;;
+        timeout $(prem) $bin bench --trace --backend both --bih-split global --out "$out/peer-global" --repeats 10 2>&1 | tail -20 ;;
     seed)
         timeout $(prem) env STRAHL=$bin LINEAR_FRAMES=16 ci/seed-times.sh > "$out/seed-times.md" 2>&1; cat "$out/seed-times.md" ;;
     bench)

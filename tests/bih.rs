@@ -443,7 +443,7 @@ fn check_scene(tris: &[Tri], what: &str, seed: u64) -> RayCheck {
 
 #[test]
 fn params_and_constants() {
-    assert_eq!(BihParams::default(), BihParams { max_depth: 32, leaf_size: 4, split: Split::Global });
+    assert_eq!(BihParams::default(), BihParams { max_depth: 32, leaf_size: 4, split: Split::Sah });
     assert_eq!(LEAF, 3);
     assert_eq!(std::mem::size_of::<BihNode>(), 12);
 }

@@ -1,18 +1,18 @@
 //! BIH construction: the global heuristic of Wächter & Keller 2006, section 2, or the surface
 //! area heuristic.
 //!
-//! **Global** (the default, the seed's): every node carries a *candidate box*, which starts as
+//! **Global** (the seed's): every node carries a *candidate box*, which starts as
 //! the scene box and is halved at every split, independent of where the primitives actually
 //! are. The split plane is always the middle of the candidate box's longest axis and primitives
 //! go left or right by their box centre. The planes come from one grid over the whole scene
 //! rather than from each node's primitives, so a level costs one partition (the build is a
 //! variant of quicksort), far less than evaluating the surface area heuristic.
 //!
-//! **SAH**: every node carries its *region*, the scene box clipped at its ancestors' planes
-//! (all that traversal lets in), and takes the binned split that minimises the children's
-//! region areas times their primitive counts. W&K 2006 leave the heuristic open ("any
-//! heuristic can be used"); a BIH's SAH differs from a BVH's only in that a child's region is
-//! clipped on one axis, not boxed on all three.
+//! **SAH** (the default): every node carries its *region*, the scene box clipped at its
+//! ancestors' planes (all that traversal lets in), and takes the binned split that minimises
+//! the children's region areas times their primitive counts. A BIH's SAH differs from a BVH's
+//! only in that a child's region is clipped on one axis, not boxed on all three; the trees
+//! differ from the global heuristic's in their planes only, not in their layout.
 //!
 //! Either way, the clip planes stored in a node are the tight extents of the primitives on each
 //! side, and a node with primitives on one side only is never stored.

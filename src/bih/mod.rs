@@ -40,22 +40,26 @@ pub struct BihParams {
 
 impl Default for BihParams {
     fn default() -> Self {
-        BihParams { max_depth: 32, leaf_size: 4, split: Split::Global }
+        BihParams { max_depth: 32, leaf_size: 4, split: Split::Sah }
     }
 }
 
 /// How the builder chooses a node's split (`--bih-split`). Both build the same kind of tree, so
 /// traversal, node layout and every shader are the same; only the tree's quality differs.
+///
+/// The SAH is the default: its trees do 8–48% less traversal work per ray than the global
+/// heuristic's on the seed scenes and sample models (exact counts, docs/results/split-lavapipe)
+/// for a build that stays in milliseconds.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, clap::ValueEnum)]
 #[serde(rename_all = "lowercase")]
 pub enum Split {
     /// The middle of the candidate box, on one grid over the whole scene (W&K 2006 section 2,
     /// the seed's heuristic): one partition per node, the fastest build.
-    #[default]
     Global,
     /// The binned surface area heuristic (Goldsmith & Salmon 1987; MacDonald & Booth 1990;
     /// binning after Wald 2007) over the region a BIH node really covers: the node's box
     /// clipped only on its ancestors' split axes. Costs three binning passes per node.
+    #[default]
     Sah,
 }
 

@@ -31,8 +31,8 @@ pub struct BihArgs {
     /// Largest number of primitives a BIH leaf holds above the max depth.
     #[arg(long = "leaf-size", default_value_t = BihParams::default().leaf_size)]
     pub leaf_size: u32,
-    /// Where BIH nodes split: `global` (the middle of the candidate box, Wächter & Keller 2006)
-    /// or `sah` (the binned surface area heuristic).
+    /// Where BIH nodes split: `sah` (the binned surface area heuristic) or `global` (the middle
+    /// of the candidate box, Wächter & Keller 2006, the seed's).
     #[arg(long = "bih-split", value_enum, default_value_t = BihParams::default().split)]
     pub split: Split,
 }
