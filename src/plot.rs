@@ -45,7 +45,10 @@ fn save(buffer: Vec<u8>, path: &Path) -> Result<()> {
     write_png_rgb8(path, W, H, buffer)
 }
 
-const COLORS: [RGBColor; 8] = [
+/// Series colours (the Tableau 10 palette, then black and maroon): distinct for up to twelve
+/// series (the accuracy plot draws ten knobs, a sweep of the seed scenes and two models ten
+/// scenes); beyond twelve they repeat.
+const COLORS: [RGBColor; 12] = [
     RGBColor(31, 119, 180),
     RGBColor(255, 127, 14),
     RGBColor(44, 160, 44),
@@ -54,6 +57,10 @@ const COLORS: [RGBColor; 8] = [
     RGBColor(140, 86, 75),
     RGBColor(227, 119, 194),
     RGBColor(127, 127, 127),
+    RGBColor(188, 189, 34),
+    RGBColor(23, 190, 207),
+    RGBColor(0, 0, 0),
+    RGBColor(128, 0, 0),
 ];
 
 /// Grouped bars: one group per category, one bar per series, on a log10 y axis when `log_y`.
