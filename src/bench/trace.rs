@@ -184,9 +184,9 @@ pub fn secondary_rays(data: &SceneData, camera: &[GpuRay], hits: &[GpuHit], tmax
         .collect()
 }
 
-/// Measures every batch of every scene with `backend`, strahl's BIH built with `bih`. `--backend rtpipeline` on a device
-/// without the driver's ray tracing is [`Error::NoDevice`](crate::Error::NoDevice), before
-/// anything is measured; `both` there measures strahl alone and says why in `peer_skipped`.
+/// Measures every batch of every scene with `backend`, strahl's BIH built with `bih`.
+/// `--backend rtpipeline` on a device without the driver's ray tracing is
+/// [`Error::NoDevice`](crate::Error::NoDevice), before anything is measured; `both` there measures strahl alone and says why in `peer_skipped`.
 #[allow(clippy::too_many_arguments)]
 pub fn run(
     ctx: &Context, scenes: &[std::path::PathBuf], width: u32, height: u32, repeats: u32, accel: Accel, backend: Backend, bih: &BihParams, mut progress: impl FnMut(&str),

@@ -68,9 +68,9 @@ pub struct BenchArgs {
     /// Where --effects looks for glTF sample models.
     #[arg(long, default_value = "../shared/models")]
     models_dir: PathBuf,
-    /// The BIH of the seed table; in --sweep, --bih-depth is the leaf and split sweeps' max
-    /// depth, --leaf-size the depth and split sweeps' leaf size, --bih-split the depth and leaf
-    /// sweeps' heuristic.
+    /// The BIH of the seed table, --strategies and --trace (--effects builds the default one);
+    /// in --sweep, --bih-depth is the leaf and split sweeps' max depth, --leaf-size the depth
+    /// and split sweeps' leaf size, --bih-split the depth and leaf sweeps' heuristic.
     #[command(flatten)]
     bih: super::BihArgs,
     /// Hierarchy for --trace.
