@@ -673,7 +673,8 @@ fn depth_limit_is_respected() {
 
 #[test]
 fn deterministic_across_runs_and_threads() {
-    let tris = soup(20000, 9);
+    // 50000 primitives: enough for the SAH's parallel binning near the root (from 32768).
+    let tris = soup(50000, 9);
     let prim_boxes = boxes(&tris);
     for split in SPLITS {
         deterministic(&prim_boxes, &BihParams { split, ..BihParams::default() });

@@ -24,6 +24,7 @@
 use std::time::Instant;
 
 use glam::Vec3;
+use rayon::prelude::*;
 
 use super::{Bih, BihNode, BihParams, BihStats, Split};
 use crate::geometry::Aabb;
@@ -227,51 +228,95 @@ const SAH_BINS: usize = 32;
 fn split_sah(input: &Input, prims: &mut [u32], region: Aabb, center_box: Aabb) -> Option<Chosen> {
     let count = prims.len();
     let measure = region_measure(region);
+    let bins = [0, 1, 2].map(|axis| Bins::over(center_box, axis));
+    // Binning is the SAH's O(n) pass; near the root it runs in parallel chunks. Counts, minima
+    // and maxima merge exactly in any order, so the tree is the same whatever the threads.
+    let binned = if count >= PARALLEL_BINNING {
+        prims.par_chunks(PARALLEL_BINNING / 4).map(|chunk| bin(input, chunk, &bins)).reduce(|| [AxisBins::EMPTY; 3], merge)
+    } else {
+        bin(input, prims, &bins)
+    };
     let mut best: Option<(f64, usize, usize)> = None;
-    for axis in 0..3 {
-        let Some(bins) = Bins::over(center_box, axis) else { continue };
-        let mut counts = [0usize; SAH_BINS];
-        let mut highs = [f32::NEG_INFINITY; SAH_BINS];
-        let mut lows = [f32::INFINITY; SAH_BINS];
-        for &p in prims.iter() {
-            let b = bins.of(input.centers[p as usize][axis]);
-            let bounds = input.boxes[p as usize];
-            counts[b] += 1;
-            highs[b] = highs[b].max(bounds.max[axis]);
-            lows[b] = lows[b].min(bounds.min[axis]);
+    for (axis, b) in binned.iter().enumerate() {
+        if bins[axis].is_none() {
+            continue;
         }
-        // right_cost[b]: the right side's cost when bins b.. go right.
+        // right_cost[k]: the right side's cost when bins k.. go right.
         let mut right_cost = [0f64; SAH_BINS];
         let (mut n, mut low) = (0usize, f32::INFINITY);
-        for b in (1..SAH_BINS).rev() {
-            n += counts[b];
-            low = low.min(lows[b]);
+        for k in (1..SAH_BINS).rev() {
+            n += b.counts[k];
+            low = low.min(b.lows[k]);
             if n > 0 {
                 let mut r = region;
                 r.min[axis] = r.min[axis].max(low);
-                right_cost[b] = n as f64 * measure(r);
+                right_cost[k] = n as f64 * measure(r);
             }
         }
         let (mut n, mut high) = (0usize, f32::NEG_INFINITY);
-        for b in 0..SAH_BINS - 1 {
-            n += counts[b];
-            high = high.max(highs[b]);
+        for k in 0..SAH_BINS - 1 {
+            n += b.counts[k];
+            high = high.max(b.highs[k]);
             if n == 0 || n == count {
                 continue;
             }
             let mut l = region;
             l.max[axis] = l.max[axis].min(high);
-            let cost = n as f64 * measure(l) + right_cost[b + 1];
+            let cost = n as f64 * measure(l) + right_cost[k + 1];
             if best.map_or(true, |(c, _, _)| cost < c) {
-                best = Some((cost, axis, b + 1));
+                best = Some((cost, axis, k + 1));
             }
         }
     }
     let (_, axis, boundary) = best?;
-    let bins = Bins::over(center_box, axis)?;
+    let bins = bins[axis].as_ref()?;
     let split = partition(prims, |p| bins.of(input.centers[p as usize][axis]) < boundary);
     debug_assert!(split != 0 && split != count, "SAH split with an empty side");
     Some(Chosen { axis, split, grid: None })
+}
+
+/// Nodes with at least this many primitives bin them in parallel chunks.
+const PARALLEL_BINNING: usize = 1 << 15;
+
+/// One axis's bins: primitive count, and the highest box maximum and lowest box minimum on the
+/// axis, per bin.
+#[derive(Clone, Copy)]
+struct AxisBins {
+    counts: [usize; SAH_BINS],
+    highs: [f32; SAH_BINS],
+    lows: [f32; SAH_BINS],
+}
+
+impl AxisBins {
+    const EMPTY: AxisBins = AxisBins { counts: [0; SAH_BINS], highs: [f32::NEG_INFINITY; SAH_BINS], lows: [f32::INFINITY; SAH_BINS] };
+}
+
+/// Bins `prims` on every axis the centres spread along, in one pass.
+fn bin(input: &Input, prims: &[u32], bins: &[Option<Bins>; 3]) -> [AxisBins; 3] {
+    let mut out = [AxisBins::EMPTY; 3];
+    for &p in prims {
+        let (center, bounds) = (input.centers[p as usize], input.boxes[p as usize]);
+        for (axis, b) in bins.iter().enumerate() {
+            let Some(b) = b else { continue };
+            let k = b.of(center[axis]);
+            let o = &mut out[axis];
+            o.counts[k] += 1;
+            o.highs[k] = o.highs[k].max(bounds.max[axis]);
+            o.lows[k] = o.lows[k].min(bounds.min[axis]);
+        }
+    }
+    out
+}
+
+fn merge(mut a: [AxisBins; 3], b: [AxisBins; 3]) -> [AxisBins; 3] {
+    for (x, y) in a.iter_mut().zip(&b) {
+        for k in 0..SAH_BINS {
+            x.counts[k] += y.counts[k];
+            x.highs[k] = x.highs[k].max(y.highs[k]);
+            x.lows[k] = x.lows[k].min(y.lows[k]);
+        }
+    }
+    a
 }
 
 /// Equal bins over the centres' extent on one axis.
