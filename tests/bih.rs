@@ -417,7 +417,7 @@ fn node_bytes(nodes: &[BihNode]) -> &[u8] {
 
 const DEPTHS: [u32; 5] = [1, 2, 6, 16, 32];
 /// Every test of the build's invariants runs with both split heuristics.
-const SPLITS: [Split; 2] = [Split::Global, Split::Sah];
+const SPLITS: [Split; 2] = Split::ALL;
 
 /// Builds `tris` with several depths and leaf sizes, checks structure and every ray.
 fn check_scene(tris: &[Tri], what: &str, seed: u64) -> RayCheck {

@@ -294,7 +294,7 @@ fn sah_trees_render_the_image_of_global_trees() {
         let camera = scene.camera(None).unwrap();
         let s = RenderSettings { width: 32, height: 24, frames: 2, bounces: 5, seed: 3, accel: Accel::Bih, nodes: NodeMemory::Storage, camera, tile: (8, 8) };
         let mut images = Vec::new();
-        for split in [Split::Global, Split::Sah] {
+        for split in Split::ALL {
             let mut renderer = Renderer::new(&ctx, SceneData::build(&scene, &BihParams { split, ..BihParams::default() }).unwrap()).unwrap();
             let (img, stats) = renderer.render(&s, |_| {}).unwrap();
             assert_eq!(stats.non_finite_samples, 0);

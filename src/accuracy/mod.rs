@@ -242,7 +242,7 @@ fn configs(o: &AccuracyOptions) -> Vec<Config> {
         v.push(Config { bih: BihParams { leaf_size: l, ..BihParams::default() }, ..base("leaf-size", l.to_string()) });
     }
     // The split heuristic changes the tree, not the hits: its rows show a time, not an error.
-    for split in [Split::Global, Split::Sah] {
+    for split in Split::ALL {
         v.push(Config { bih: BihParams { split, ..BihParams::default() }, ..base("bih-split", split.name().into()) });
     }
     v

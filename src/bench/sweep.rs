@@ -361,9 +361,8 @@ pub fn run(ctx: &Context, options: &SweepOptions, command: &str, mut progress: i
     if o.sizes.contains(&0) {
         return Err(Error::Invalid("scene sizes must be at least 1 triangle".into()));
     }
-    let splits = [Split::Global, Split::Sah];
     let hierarchy_points = o.scenes.len()
-        * (if o.kind.depth() { o.depths.len() } else { 0 } + if o.kind.leaf() { o.leaf_sizes.len() } else { 0 } + if o.kind.split() { splits.len() } else { 0 });
+        * (if o.kind.depth() { o.depths.len() } else { 0 } + if o.kind.leaf() { o.leaf_sizes.len() } else { 0 } + if o.kind.split() { Split::ALL.len() } else { 0 });
     let total = hierarchy_points + if o.kind.size() { o.sizes.len() } else { 0 };
     let mut done = 0;
     let mut notes = Vec::new();
@@ -387,7 +386,7 @@ pub fn run(ctx: &Context, options: &SweepOptions, command: &str, mut progress: i
                 }
             }
             if o.kind.split() {
-                for &h in &splits {
+                for h in Split::ALL {
                     progress(done, total, &format!("split sweep: {name}, {}", h.name()));
                     split.push(measure_hierarchy(ctx, o, &scene, &name, "split", BihParams { max_depth: o.leaf_max_depth, leaf_size: o.depth_leaf_size, split: h })?);
                     done += 1;
@@ -665,6 +664,17 @@ fn size_sweep(ctx: &Context, o: &SweepOptions, notes: &mut Vec<String>, mut prog
     Ok(rows)
 }
 
+/// The rows' scenes, each once, in the order they first appear.
+fn scene_names(rows: &[HierarchyRow]) -> Vec<&str> {
+    let mut names: Vec<&str> = Vec::new();
+    for r in rows {
+        if !names.contains(&r.scene.as_str()) {
+            names.push(&r.scene);
+        }
+    }
+    names
+}
+
 fn fmt_opt(v: Option<f64>, digits: usize) -> String {
     v.map_or(String::new(), |x| format!("{x:.digits$}"))
 }
@@ -700,12 +710,7 @@ impl SweepReport {
         s += "\n|---|---|";
         s += &"---|".repeat(params.len());
         s += "\n";
-        let mut names: Vec<&str> = Vec::new();
-        for r in rows {
-            if !names.contains(&r.scene.as_str()) {
-                names.push(&r.scene);
-            }
-        }
+        let names = scene_names(rows);
         let cell_table = |s: &mut String, value: &dyn Fn(&HierarchyRow) -> String| {
             for name in &names {
                 let tri = rows.iter().find(|r| r.scene == *name).map_or(0, |r| r.triangles);
@@ -830,13 +835,7 @@ impl SweepReport {
              |---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
             o.leaf_max_depth, o.depth_leaf_size, o.measure.width, o.measure.height, o.measure.bounces, o.measure.frames, o.measure.repeats, o.measure.warmup_frames
         );
-        let mut names: Vec<&str> = Vec::new();
-        for r in &self.split {
-            if !names.contains(&r.scene.as_str()) {
-                names.push(&r.scene);
-            }
-        }
-        for name in names {
+        for name in scene_names(&self.split) {
             let row = |h: Split| self.split.iter().find(|r| r.scene == name && r.split == h);
             let (Some(g), Some(a)) = (row(Split::Global), row(Split::Sah)) else { continue };
             let time = |r: &HierarchyRow| match (&r.refused, r.ms_per_frame) {

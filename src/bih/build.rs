@@ -128,23 +128,15 @@ fn build_node(input: &Input, out: &mut Vec<BihNode>, slot: usize, prims: &mut [u
     out.push(BihNode::default());
     out.push(BihNode::default());
 
-    let (mut left_box, mut right_box) = (node_box, node_box);
-    match grid {
+    let (left_box, right_box) = match grid {
         // The global heuristic's children take the two halves of the candidate box: planes
         // stay on the global grid.
-        Some((plane, candidate)) => {
-            (left_box, right_box) = (candidate, candidate);
-            left_box.max[axis] = plane;
-            right_box.min[axis] = plane;
-        }
+        Some((plane, candidate)) => clip(candidate, axis, plane, plane),
         // The SAH's children take the region traversal really gives them: the node's region
         // clipped at their own plane. Each side's centres lie between its planes, so each
         // region still holds its centres.
-        None => {
-            left_box.max[axis] = left_box.max[axis].min(left_max);
-            right_box.min[axis] = right_box.min[axis].max(right_min);
-        }
-    }
+        None => clip(node_box, axis, left_max, right_min),
+    };
     let right_first = first + split as u32;
 
     if count >= PARALLEL_THRESHOLD {
@@ -158,6 +150,14 @@ fn build_node(input: &Input, out: &mut Vec<BihNode>, slot: usize, prims: &mut [u
         build_node(input, out, pair, left, first, left_box, depth + 1);
         build_node(input, out, pair + 1, right, right_first, right_box, depth + 1);
     }
+}
+
+/// `b`'s two sides on `axis`: below `left_max` and above `right_min`.
+fn clip(b: Aabb, axis: usize, left_max: f32, right_min: f32) -> (Aabb, Aabb) {
+    let (mut left, mut right) = (b, b);
+    left.max[axis] = left.max[axis].min(left_max);
+    right.min[axis] = right.min[axis].max(right_min);
+    (left, right)
 }
 
 /// A node's split: primitives `..split` of the node's (partitioned) list go left.
@@ -211,8 +211,7 @@ fn split_global(input: &Input, prims: &mut [u32], candidate: Aabb, prim_box: Aab
     None
 }
 
-/// Bins per axis of the SAH's sweep. Wald 2007 finds 16–32 bins within a few percent of the
-/// full sweep's tree quality.
+/// Bins per axis of the SAH's sweep (binning instead of sorting: Wald 2007).
 const SAH_BINS: usize = 32;
 
 /// The binned SAH split of a node covering `region`: on each axis the centres fall into
@@ -248,9 +247,7 @@ fn split_sah(input: &Input, prims: &mut [u32], region: Aabb, center_box: Aabb) -
             n += b.counts[k];
             low = low.min(b.lows[k]);
             if n > 0 {
-                let mut r = region;
-                r.min[axis] = r.min[axis].max(low);
-                right_cost[k] = n as f64 * measure(r);
+                right_cost[k] = n as f64 * measure(clip(region, axis, f32::INFINITY, low).1);
             }
         }
         let (mut n, mut high) = (0usize, f32::NEG_INFINITY);
@@ -260,9 +257,7 @@ fn split_sah(input: &Input, prims: &mut [u32], region: Aabb, center_box: Aabb) -
             if n == 0 || n == count {
                 continue;
             }
-            let mut l = region;
-            l.max[axis] = l.max[axis].min(high);
-            let cost = n as f64 * measure(l) + right_cost[k + 1];
+            let cost = n as f64 * measure(clip(region, axis, high, f32::NEG_INFINITY).0) + right_cost[k + 1];
             if best.map_or(true, |(c, _, _)| cost < c) {
                 best = Some((cost, axis, k + 1));
             }
@@ -441,10 +436,7 @@ pub(super) fn expected_work(nodes: &[BihNode], bounds: Aabb) -> f64 {
             work += weight * (1.0 + node.primitive_count() as f64);
         } else {
             work += weight;
-            let axis = node.axis() as usize;
-            let (mut left, mut right) = (region, region);
-            left.max[axis] = left.max[axis].min(node.left_max);
-            right.min[axis] = right.min[axis].max(node.right_min);
+            let (left, right) = clip(region, node.axis() as usize, node.left_max, node.right_min);
             stack.push((node.left_child(), left));
             stack.push((node.right_child(), right));
         }

@@ -58,12 +58,14 @@ pub enum Split {
     Global,
     /// The binned surface area heuristic (Goldsmith & Salmon 1987; MacDonald & Booth 1990;
     /// binning after Wald 2007) over the region a BIH node really covers: the node's box
-    /// clipped only on its ancestors' split axes. Costs three binning passes per node.
+    /// clipped only on its ancestors' split axes. Costs one binning pass per node.
     #[default]
     Sah,
 }
 
 impl Split {
+    pub const ALL: [Split; 2] = [Split::Global, Split::Sah];
+
     pub fn name(self) -> &'static str {
         match self {
             Split::Global => "global",
