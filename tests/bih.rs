@@ -416,8 +416,6 @@ fn node_bytes(nodes: &[BihNode]) -> &[u8] {
 // Tests
 
 const DEPTHS: [u32; 5] = [1, 2, 6, 16, 32];
-/// Every test of the build's invariants runs with both split heuristics.
-const SPLITS: [Split; 2] = Split::ALL;
 
 /// Builds `tris` with several depths and leaf sizes, checks structure and every ray.
 fn check_scene(tris: &[Tri], what: &str, seed: u64) -> RayCheck {
@@ -425,7 +423,7 @@ fn check_scene(tris: &[Tri], what: &str, seed: u64) -> RayCheck {
     let rays = rays(tris, seed);
     let expected: Vec<_> = rays.iter().map(|r| brute_force(tris, r)).collect();
     let mut result = None;
-    for split in SPLITS {
+    for split in Split::ALL {
         for max_depth in DEPTHS {
             for leaf_size in [1, 4] {
                 let params = BihParams { max_depth, leaf_size, split };
@@ -655,7 +653,7 @@ fn sah_trees_cost_less_and_trace_the_same_hits() {
 fn depth_limit_is_respected() {
     let tris = soup(5000, 8);
     let prim_boxes = boxes(&tris);
-    for split in SPLITS {
+    for split in Split::ALL {
         for max_depth in DEPTHS {
             for leaf_size in [1, 2, 4, 16] {
                 let params = BihParams { max_depth, leaf_size, split };
@@ -676,7 +674,7 @@ fn deterministic_across_runs_and_threads() {
     // 50000 primitives: enough for the SAH's parallel binning near the root (from 32768).
     let tris = soup(50000, 9);
     let prim_boxes = boxes(&tris);
-    for split in SPLITS {
+    for split in Split::ALL {
         deterministic(&prim_boxes, &BihParams { split, ..BihParams::default() });
     }
 }
@@ -785,7 +783,7 @@ fn relocation_offsets_inner_children_only() {
 fn large_input_is_not_pathological() {
     let tris = soup(200_000, 12);
     let prim_boxes = boxes(&tris);
-    for split in SPLITS {
+    for split in Split::ALL {
         large_input(&tris, &prim_boxes, &BihParams { split, ..BihParams::default() });
     }
 }
@@ -823,7 +821,7 @@ fn rays_in_a_face_of_the_root_box() {
         let rays: Vec<Ray> = all_rays(&tris, seed).into_iter().filter(|r| in_root_face(r, &scene)).collect();
         assert!(rays.len() > 50, "{what}: only {} face rays", rays.len());
         let expected: Vec<_> = rays.iter().map(|r| brute_force(&tris, r)).collect();
-        for split in SPLITS {
+        for split in Split::ALL {
             let params = BihParams { split, ..BihParams::default() };
             let bih = bih::build(&prim_boxes, &params);
             check_rays(&tris, &bih, &params, &rays, &expected, &format!("{what} {split:?} face rays"));
@@ -843,7 +841,7 @@ fn centres_one_ulp_apart_still_split() {
     // "centre < plane" puts both on the right however often the split is retried. The build must
     // still separate them (a 2-primitive leaf with leaf_size 1 would break the "oversized leaves
     // only for identical centres" invariant that check_structure asserts).
-    for split in SPLITS {
+    for split in Split::ALL {
         centres_one_ulp_apart(&BihParams { max_depth: 32, leaf_size: 1, split });
     }
 }

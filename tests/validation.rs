@@ -2,7 +2,7 @@
 
 mod common;
 
-use strahl::bih::BihParams;
+use strahl::bih::{BihParams, Split};
 use strahl::render::{Accel, NodeMemory, RenderSettings, Renderer, SceneData};
 use strahl::scene::Scene;
 
@@ -20,7 +20,7 @@ fn render_and_teardown_are_validation_clean() {
     let camera = scene.camera(None).unwrap();
     // spheres2's global-heuristic tree (5324 nodes) nearly fills the 64 KiB uniform buffer (5461
     // nodes; its SAH tree, 5500, does not fit), so the uniform path runs close to its limit.
-    let params = BihParams { split: strahl::bih::Split::Global, ..BihParams::default() };
+    let params = BihParams { split: Split::Global, ..BihParams::default() };
     let data = SceneData::build(&scene, &params).unwrap();
     let mut renderer = Renderer::new(&ctx, data).unwrap();
     for (accel, nodes) in [(Accel::Bih, NodeMemory::Storage), (Accel::Bih, NodeMemory::Uniform), (Accel::Linear, NodeMemory::Storage)] {
