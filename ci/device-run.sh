@@ -83,8 +83,14 @@ for what in "$@"; do
             timeout $(prem) $bin bench --out "$out/bench/$s" "${bench_common[@]}" --scenes scenes/$s.toml > /dev/null 2>"$out/bench-$s.err" || tail -2 "$out/bench-$s.err"
         done ;;
     strategies)
-        # Every strategy in both kernels on the seed scenes and a 1M-triangle room (issue 3's table).
-        timeout $(prem) $bin bench --strategies --generated 1000000 --width 1280 --height 720 --frames 10 --repeats 3 --warmup 3 --out "$out/strategies" > /dev/null 2>"$out/strategies.err" || tail -3 "$out/strategies.err" ;;
+        # Every strategy in both kernels on the seed scenes and a 1M-triangle room (issue 3's table),
+        # one scene per run so that a cut keeps the scenes done (`room` is the base room with a
+        # cloud of 1M random triangles; its run measures `base` again).
+        for s in ${STRATEGY_SCENES:-room spheres5 monkey base cube spheres1 spheres2 spheres3 spheres4}; do
+            (( $(prem) > 1 )) || { echo "strategies: skipped $s"; continue; }
+            if [[ $s == room ]]; then scene=(--scenes scenes/base.toml --generated 1000000); else scene=(--scenes scenes/$s.toml); fi
+            timeout $(prem) $bin bench --strategies "${scene[@]}" --width 1280 --height 720 --frames 10 --repeats 3 --warmup 3 --out "$out/strategies/$s" > /dev/null 2>"$out/strategies-$s.err" || { echo "strategies: $s cut or failed"; tail -2 "$out/strategies-$s.err"; }
+        done ;;
     sweep)
         # One folder per sweep, the quickest first, so a cut keeps the sweeps done.
         for k in split leaf size depth; do
