@@ -72,9 +72,11 @@ for what in "$@"; do
     peer)
         # strahl's BIH against the driver's own acceleration structure and ray tracing pipeline
         # (src/rtpipeline.rs): same batches, Mrays/s ratio and hit cross-check in trace.md; with
-        # the default (SAH) tree, then with the global heuristic's (the seed's).
+        # the default (SAH) tree, then with the global heuristic's (the seed's), then on 1M triangles.
         timeout $(prem) $bin bench --trace --backend both --out "$out/peer" --repeats 10 2>&1 | tail -45
-        timeout $(prem) $bin bench --trace --backend both --bih-split global --out "$out/peer-global" --repeats 10 2>&1 | tail -20 ;;
+        timeout $(prem) $bin bench --trace --backend both --bih-split global --out "$out/peer-global" --repeats 10 2>&1 | tail -20
+        # The room with 1M random triangles (`--generated`), both backends: the ≥1M-triangle peer.
+        timeout $(prem) $bin bench --trace --backend both --scenes scenes/base.toml --generated 1000000 --out "$out/peer-1m" --repeats 10 2>&1 | tail -12 ;;
     seed)
         timeout $(prem) env STRAHL=$bin LINEAR_FRAMES=16 ci/seed-times.sh > "$out/seed-times.md" 2>&1; cat "$out/seed-times.md" ;;
     bench)

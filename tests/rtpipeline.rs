@@ -97,6 +97,49 @@ fn both_backends_write_the_bih_rows_and_say_the_peer_was_skipped() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// `--generated N` adds the generated room (`room+N`: the `base` room and N random triangles)
+/// to the trace batches, after the scene files, with both backends asked for.
+#[test]
+fn trace_measures_the_generated_room_after_the_files() {
+    let has = device_has_ray_tracing();
+    let _gpu = common::gpu_lock();
+    let dir = common::temp_dir("generated");
+    let (width, height, extra) = (16u64, 12u64, 2000u64);
+    let scene_dir = format!("{}/scenes", env!("CARGO_MANIFEST_DIR"));
+    let args = ["bench", "--trace", "--backend", "both", "--quick", "--width", "16", "--height", "12", "--repeats", "1", "--scene-dir", &scene_dir];
+    let cube = common::scene_file("cube");
+    let out = common::strahl(&[&args[..], &["--scenes", &cube, "--generated", "2000", "--out", dir.to_str().unwrap()]].concat());
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stderr}");
+    let json: serde_json::Value = serde_json::from_slice(&std::fs::read(dir.join("trace.json")).unwrap()).unwrap();
+    let md = std::fs::read_to_string(dir.join("trace.md")).unwrap();
+    let rows = json["rows"].as_array().unwrap();
+    let strahl_rows: Vec<_> = rows.iter().filter(|r| r["backend"] == "strahl").collect();
+    let scenes: Vec<&str> = strahl_rows.iter().map(|r| r["scene"].as_str().unwrap()).collect();
+    assert_eq!(scenes, ["cube", "cube", "cube", "room+2000", "room+2000", "room+2000"], "the file, then the generated room: {rows:?}");
+    let room = Scene::load(Path::new(&common::scene_file("base"))).unwrap().stats().triangles;
+    let generated: Vec<_> = strahl_rows.iter().filter(|r| r["scene"] == "room+2000").collect();
+    let camera = generated.iter().find(|r| r["batch"] == "camera").expect("a camera batch");
+    for r in &generated {
+        assert_eq!(r["triangles"].as_u64(), Some(room + extra), "the room's triangles + 2000: {r}");
+        let (rays, hits) = (r["rays"].as_u64().unwrap(), r["hits"].as_u64().unwrap());
+        // Camera rays: one per pixel; the secondary batches: one per camera hit.
+        let expected = if r["batch"] == "camera" { width * height } else { camera["hits"].as_u64().unwrap() };
+        assert_eq!(rays, expected, "{r}");
+        assert!(hits > 0 && hits <= rays, "{r}");
+        assert!(r["mrays_per_second"].as_f64().unwrap() > 0.0, "{r}");
+    }
+    // Inside the closed room every camera ray hits something.
+    assert_eq!(camera["hits"].as_u64(), Some(width * height), "{camera}");
+    assert!(md.contains(&format!("| room+2000 | {} | strahl |", room + extra)), "{md}");
+    if has {
+        let builds: Vec<&str> = json["builds"].as_array().unwrap().iter().map(|b| b["scene"].as_str().unwrap()).collect();
+        assert_eq!(builds, ["cube", "room+2000"]);
+        assert_eq!(json["peer"].as_array().unwrap().iter().filter(|p| p["scene"] == "room+2000").count(), 3);
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 #[test]
 fn backend_without_trace_is_refused() {
     let dir = common::temp_dir("no-trace");

@@ -153,6 +153,46 @@ impl BenchOptions {
     }
 }
 
+/// A scene a bench measures: a scene file, or the generated room (`--generated N`).
+#[derive(Clone, Debug, PartialEq)]
+pub enum SceneSource {
+    File(PathBuf),
+    /// `generated::room_with_cloud` of `triangles` extra triangles (seed 1), its `base` room
+    /// from `scene_dir`.
+    Generated { scene_dir: PathBuf, triangles: u32 },
+}
+
+impl SceneSource {
+    /// The name its rows carry: the file's stem, or `room+N`.
+    pub fn name(&self) -> String {
+        match self {
+            SceneSource::File(p) => p.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default(),
+            SceneSource::Generated { triangles, .. } => format!("room+{triangles}"),
+        }
+    }
+
+    pub fn load(&self) -> Result<Scene> {
+        match self {
+            SceneSource::File(p) => Scene::load(p),
+            SceneSource::Generated { scene_dir, triangles } => generated::room_with_cloud(scene_dir, *triangles, 1),
+        }
+    }
+}
+
+/// The scene files, then the generated rooms: what the seed table, `--strategies` and `--trace`
+/// measure, in this order.
+pub fn scene_sources(scenes: &[PathBuf], generated: &[u32], scene_dir: &Path) -> Vec<SceneSource> {
+    let files = scenes.iter().cloned().map(SceneSource::File);
+    files.chain(generated.iter().map(|&triangles| SceneSource::Generated { scene_dir: scene_dir.to_path_buf(), triangles })).collect()
+}
+
+impl BenchOptions {
+    /// `scenes`, then `generated` (see [`scene_sources`]).
+    pub fn sources(&self) -> Vec<SceneSource> {
+        scene_sources(&self.scenes, &self.generated, &self.scene_dir)
+    }
+}
+
 /// One (scene, setup) measurement.
 #[derive(Clone, Debug, Serialize)]
 pub struct BenchRow {
@@ -285,21 +325,14 @@ pub fn utc_now() -> String {
 pub fn run(ctx: &Context, options: &BenchOptions, setups: &[Setup], mut progress: impl FnMut(usize, usize, &str)) -> Result<BenchReport> {
     let m = &options.measure;
     m.check()?;
-    let sources: Vec<(String, Option<&PathBuf>, u32)> = options
-        .scenes
-        .iter()
-        .map(|p| (p.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default(), Some(p), 0))
-        .chain(options.generated.iter().map(|&n| (format!("room+{n}"), None, n)))
-        .collect();
+    let sources = options.sources();
     let total = sources.len() * setups.len();
     let mut rows = Vec::new();
     let mut skipped = Vec::new();
     let params = options.bih;
-    for (si, (name, path, generated)) in sources.into_iter().enumerate() {
-        let scene = match path {
-            Some(path) => Scene::load(path)?,
-            None => generated::room_with_cloud(&options.scene_dir, generated, 1)?,
-        };
+    for (si, source) in sources.iter().enumerate() {
+        let name = source.name();
+        let scene = source.load()?;
         let stats = scene.stats();
         let camera = scene.camera(None)?;
         let data = SceneData::build(&scene, &params)?;

@@ -15,7 +15,7 @@
 use glam::{Vec3, Vec4};
 use serde::Serialize;
 
-use super::Provenance;
+use super::{Provenance, SceneSource};
 use crate::bih::BihParams;
 use crate::error::Result;
 use crate::gpu::Context;
@@ -23,7 +23,6 @@ use crate::layout::{limits, GpuHit, GpuRay};
 use crate::reference::sampling::{pcg_hash, sample_cosine};
 use crate::render::{Accel, NodeMemory, Renderer, SceneData};
 use crate::rtpipeline::{CrossCheck, RtPipeline};
-use crate::scene::Scene;
 
 /// Whose traversal `strahl bench --trace` measures.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum)]
@@ -184,12 +183,13 @@ pub fn secondary_rays(data: &SceneData, camera: &[GpuRay], hits: &[GpuHit], tmax
         .collect()
 }
 
-/// Measures every batch of every scene with `backend`, strahl's BIH built with `bih`.
+/// Measures every batch of every scene (files, then generated rooms: [`super::scene_sources`])
+/// with `backend`, strahl's BIH built with `bih`.
 /// `--backend rtpipeline` on a device without the driver's ray tracing is
 /// [`Error::NoDevice`](crate::Error::NoDevice), before anything is measured; `both` there measures strahl alone and says why in `peer_skipped`.
 #[allow(clippy::too_many_arguments)]
 pub fn run(
-    ctx: &Context, scenes: &[std::path::PathBuf], width: u32, height: u32, repeats: u32, accel: Accel, backend: Backend, bih: &BihParams, mut progress: impl FnMut(&str),
+    ctx: &Context, scenes: &[SceneSource], width: u32, height: u32, repeats: u32, accel: Accel, backend: Backend, bih: &BihParams, mut progress: impl FnMut(&str),
 ) -> Result<TraceReport> {
     let mut report = TraceReport::default();
     let missing = if backend.driver() { crate::rtpipeline::unsupported(ctx) } else { None };
@@ -198,9 +198,9 @@ pub fn run(
     }
     let driver = backend.driver() && missing.is_none();
     report.peer_skipped = missing;
-    for path in scenes {
-        let scene = Scene::load(path)?;
-        let name = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+    for source in scenes {
+        let name = source.name();
+        let scene = source.load()?;
         progress(&name);
         let camera = scene.camera(None)?;
         let triangles = scene.stats().triangles;

@@ -37,8 +37,9 @@ pub struct BenchArgs {
     /// Where the seed scenes are.
     #[arg(long, default_value = "scenes")]
     scene_dir: PathBuf,
-    /// Also bench generated scenes: the `base` room with a cloud of N random triangles (a third
-    /// glass, a sixth mirror), for each N given (e.g. 1000000).
+    /// Also bench (with --trace: trace) generated scenes after the scene files: the `base` room
+    /// with a cloud of N random triangles (a third glass, a sixth mirror), named room+N, for
+    /// each N given (e.g. 1000000).
     #[arg(long, value_delimiter = ',')]
     generated: Vec<u32>,
     /// Skip linear-scan setups above this many triangles (0: never).
@@ -161,8 +162,9 @@ pub fn run(a: BenchArgs) -> Result<(), strahl::Error> {
     }
     let bar = progress_bar();
     if a.trace {
-        bar.set_length(o.scenes.len() as u64);
-        let report = bench::trace::run(&ctx, &o.scenes, o.measure.width, o.measure.height, o.measure.repeats, a.accel, a.backend, &o.bih, |name| {
+        let sources = o.sources();
+        bar.set_length(sources.len() as u64);
+        let report = bench::trace::run(&ctx, &sources, o.measure.width, o.measure.height, o.measure.repeats, a.accel, a.backend, &o.bih, |name| {
             bar.set_message(name.to_string());
             bar.inc(1);
         })?;
