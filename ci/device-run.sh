@@ -4,13 +4,19 @@
 # here, writing under $OUT (one results.tar.gz plus info.txt). Parts that would start after
 # $BUDGET seconds (default 540) are skipped and each part is cut at its own cap (CAP_<part>
 # seconds, defaults in `caps` below), so a call always returns its results. FRAMES sets the seed
-# table's frames per render, ACCURACY_SCENES the accuracy step's scenes, EFFECTS_FRAMES and
-# EFFECTS_REPEATS the effects bench's frames per render and repeats (defaults 50 and 5).
-#   ci/device-run.sh verify trace peer seed bench strategies effects sweep profile accuracy
-# Parts run in the order named. With little device time left, name first the parts that each
-# finish an issue on their own (verify effects strategies accuracy: issues 5, 3, 4), then
-# issue 7's six (trace peer seed profile bench sweep), and lower BUDGET to what is left minus
-# the machine's start (a minute or more).
+# table's frames per render, BENCH_SCENES its scenes, ACCURACY_SCENES the accuracy step's
+# scenes, STRATEGY_SCENES the strategies', SWEEPS the sweeps (split leaf size depth),
+# EFFECTS_FRAMES and EFFECTS_REPEATS the effects bench's frames per render and repeats (defaults
+# 50 and 5).
+#   ci/device-run.sh verify trace peer peer1m seed bench strategies effects sweep profile accuracy
+# Parts run in the order named. What the H100 calls of 2026-12-21 left to measure (issues 4 and
+# 7; docs/results/README.md), about 600 s in all, so two calls:
+#   ACCURACY_SCENES=scenes/monkey.toml BENCH_SCENES=spheres3 BUDGET=400 ci/device-run.sh peer1m accuracy bench
+#   SWEEPS=depth CAP_sweep=500 BUDGET=480 ci/device-run.sh sweep
+# Those results were made with leaf size 4, the default until that day (now 2): BIH_ARGS="--leaf-size 4"
+# passes it to every bench, trace and sweep command for rows that must match them (`strahl
+# accuracy` always builds the default tree and sweeps leaf sizes as one of its knobs). Lower BUDGET to
+# what is left minus the machine's start (30 s to a minute and more).
 # The glTF sample models come from ../shared/models, or from an ignored copy in .models/ carried
 # along (the device machine has no ../shared).
 set -uo pipefail
@@ -46,7 +52,9 @@ left() { (( SECONDS - start < budget )); }
 # Seconds a part may still run: its own cap (CAP_<part>, defaults below) or what is left of the
 # budget, whichever is less. A part that overruns is cut, so the archive is always written; the
 # multi-scene parts write one folder per scene, so a cut keeps the scenes done.
-declare -A caps=([verify]=30 [trace]=35 [peer]=50 [bench]=120 [strategies]=90 [effects]=50 [profile]=25 [sweep]=60 [accuracy]=120 [seed]=40)
+declare -A caps=([verify]=30 [trace]=35 [peer]=50 [peer1m]=60 [bench]=200 [strategies]=180 [effects]=60 [profile]=25 [sweep]=150 [accuracy]=150 [seed]=40)
+# Extra BIH options for every bench, trace, sweep and accuracy command (e.g. "--leaf-size 4").
+read -r -a bih_args <<< "${BIH_ARGS:-}"
 rem() { echo $(( budget + 30 - (SECONDS - start) )); }
 cap() { local c; c=$(printenv "CAP_$1" || echo "${caps[$1]:-600}"); local r; r=$(rem); echo $(( c < r ? c : r )); }
 # The seed table at 1920x1080: FRAMES frames per render (default 50), scaled to 200 in the tables.
@@ -68,21 +76,22 @@ for what in "$@"; do
             cmp -s "$out/verify-tiles.exr" "$out/verify-$a.exr" && echo "verify $a: identical to tiles" || echo "verify $a: DIFFERS from tiles"
         done | tee "$out/verify.txt" ;;
     trace)
-        timeout $(prem) $bin bench --trace --out "$out/trace" --repeats 10 2>&1 | tail -30 ;;
+        timeout $(prem) $bin bench --trace "${bih_args[@]}" --out "$out/trace" --repeats 10 2>&1 | tail -30 ;;
     peer)
         # strahl's BIH against the driver's own acceleration structure and ray tracing pipeline
         # (src/rtpipeline.rs): same batches, Mrays/s ratio and hit cross-check in trace.md; with
-        # the default (SAH) tree, then with the global heuristic's (the seed's), then on 1M triangles.
-        timeout $(prem) $bin bench --trace --backend both --out "$out/peer" --repeats 10 2>&1 | tail -45
-        timeout $(prem) $bin bench --trace --backend both --bih-split global --out "$out/peer-global" --repeats 10 2>&1 | tail -20
+        # the default (SAH) tree, then with the global heuristic's (the seed's).
+        timeout $(prem) $bin bench --trace --backend both "${bih_args[@]}" --out "$out/peer" --repeats 10 2>&1 | tail -45
+        timeout $(prem) $bin bench --trace --backend both "${bih_args[@]}" --bih-split global --out "$out/peer-global" --repeats 10 2>&1 | tail -20 ;;
+    peer1m)
         # The room with 1M random triangles (`--generated`), both backends: the ≥1M-triangle peer.
-        timeout $(prem) $bin bench --trace --backend both --scenes scenes/base.toml --generated 1000000 --out "$out/peer-1m" --repeats 10 2>&1 | tail -12 ;;
+        timeout $(prem) $bin bench --trace --backend both "${bih_args[@]}" --scenes scenes/base.toml --generated 1000000 --out "$out/peer-1m" --repeats 10 2>&1 | tail -12 ;;
     seed)
         timeout $(prem) env STRAHL=$bin LINEAR_FRAMES=16 ci/seed-times.sh > "$out/seed-times.md" 2>&1; cat "$out/seed-times.md" ;;
     bench)
         for s in ${BENCH_SCENES:-base cube monkey spheres1 spheres2 spheres3 spheres4 spheres5}; do
             (( $(prem) > 1 )) || { echo "bench: skipped $s"; continue; }
-            timeout $(prem) $bin bench --out "$out/bench/$s" "${bench_common[@]}" --scenes scenes/$s.toml > /dev/null 2>"$out/bench-$s.err" || tail -2 "$out/bench-$s.err"
+            timeout $(prem) $bin bench --out "$out/bench/$s" "${bench_common[@]}" "${bih_args[@]}" --scenes scenes/$s.toml > /dev/null 2>"$out/bench-$s.err" || tail -2 "$out/bench-$s.err"
         done ;;
     strategies)
         # Every strategy in both kernels on the seed scenes and a 1M-triangle room (issue 3's table),
@@ -91,13 +100,13 @@ for what in "$@"; do
         for s in ${STRATEGY_SCENES:-room spheres5 monkey base cube spheres1 spheres2 spheres3 spheres4}; do
             (( $(prem) > 1 )) || { echo "strategies: skipped $s"; continue; }
             if [[ $s == room ]]; then scene=(--scenes scenes/base.toml --generated 1000000); else scene=(--scenes scenes/$s.toml); fi
-            timeout $(prem) $bin bench --strategies "${scene[@]}" --width 1280 --height 720 --frames 10 --repeats 3 --warmup 3 --out "$out/strategies/$s" > /dev/null 2>"$out/strategies-$s.err" || { echo "strategies: $s cut or failed"; tail -2 "$out/strategies-$s.err"; }
+            timeout $(prem) $bin bench --strategies "${bih_args[@]}" "${scene[@]}" --width 1280 --height 720 --frames 10 --repeats 3 --warmup 3 --out "$out/strategies/$s" > /dev/null 2>"$out/strategies-$s.err" || { echo "strategies: $s cut or failed"; tail -2 "$out/strategies-$s.err"; }
         done ;;
     sweep)
         # One folder per sweep, the quickest first, so a cut keeps the sweeps done.
-        for k in split leaf size depth; do
+        for k in ${SWEEPS:-split leaf size depth}; do
             (( $(prem) > 1 )) || { echo "sweep: skipped $k"; continue; }
-            timeout $(prem) $bin bench --sweep $k --width 960 --height 540 --frames 10 --repeats 3 --warmup 3 --out "$out/sweep-$k" > /dev/null 2>"$out/sweep-$k.err" || tail -3 "$out/sweep-$k.err"
+            timeout $(prem) $bin bench --sweep $k "${bih_args[@]}" --width 960 --height 540 --frames 10 --repeats 3 --warmup 3 --out "$out/sweep-$k" > /dev/null 2>"$out/sweep-$k.err" || tail -3 "$out/sweep-$k.err"
         done ;;
     profile)
         for a in tiles morton; do

@@ -425,7 +425,8 @@ fn check_scene(tris: &[Tri], what: &str, seed: u64) -> RayCheck {
     let mut result = None;
     for split in Split::ALL {
         for max_depth in DEPTHS {
-            for leaf_size in [1, 4] {
+            // 2 is the default leaf size (whose check the caller gets), 1 and 4 its neighbours.
+            for leaf_size in [1, 2, 4] {
                 let params = BihParams { max_depth, leaf_size, split };
                 let bih = bih::build(&prim_boxes, &params);
                 check_structure(&bih, &prim_boxes, &params);
@@ -441,7 +442,7 @@ fn check_scene(tris: &[Tri], what: &str, seed: u64) -> RayCheck {
 
 #[test]
 fn params_and_constants() {
-    assert_eq!(BihParams::default(), BihParams { max_depth: 32, leaf_size: 4, split: Split::Sah });
+    assert_eq!(BihParams::default(), BihParams { max_depth: 32, leaf_size: 2, split: Split::Sah });
     assert_eq!(LEAF, 3);
     assert_eq!(std::mem::size_of::<BihNode>(), 12);
 }

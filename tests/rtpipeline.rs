@@ -73,7 +73,7 @@ fn both_backends_write_the_bih_rows_and_say_the_peer_was_skipped() {
     let json: serde_json::Value = serde_json::from_slice(&std::fs::read(dir.join("trace.json")).unwrap()).unwrap();
     let md = std::fs::read_to_string(dir.join("trace.md")).unwrap();
     assert_eq!((json["bih"]["split"].as_str(), json["bih"]["max_depth"].as_u64()), (Some("sah"), Some(32)));
-    assert!(md.contains("max depth 32, leaf size 4, sah split"), "{md}");
+    assert!(md.contains("max depth 32, leaf size 2, sah split"), "{md}");
     let rows = json["rows"].as_array().unwrap();
     let strahl_rows: Vec<_> = rows.iter().filter(|r| r["backend"] == "strahl").collect();
     assert_eq!(strahl_rows.len(), 3, "camera, diffuse and ao from strahl's BIH: {rows:?}");

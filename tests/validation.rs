@@ -18,9 +18,10 @@ fn render_and_teardown_are_validation_clean() {
     }
     let scene = Scene::load(format!("{}/scenes/spheres2.toml", env!("CARGO_MANIFEST_DIR")).as_ref()).unwrap();
     let camera = scene.camera(None).unwrap();
-    // spheres2's global-heuristic tree (5324 nodes) nearly fills the 64 KiB uniform buffer (5461
-    // nodes; its SAH tree, 5500, does not fit), so the uniform path runs close to its limit.
-    let params = BihParams { split: Split::Global, ..BihParams::default() };
+    // spheres2's global-heuristic tree at leaf size 4 (5324 nodes) nearly fills the 64 KiB uniform
+    // buffer (5461 nodes; its SAH tree, 5500, does not fit), so the uniform path runs close to
+    // its limit.
+    let params = BihParams { split: Split::Global, leaf_size: 4, ..BihParams::default() };
     let data = SceneData::build(&scene, &params).unwrap();
     let mut renderer = Renderer::new(&ctx, data).unwrap();
     for (accel, nodes) in [(Accel::Bih, NodeMemory::Storage), (Accel::Bih, NodeMemory::Uniform), (Accel::Linear, NodeMemory::Storage)] {

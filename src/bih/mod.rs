@@ -39,8 +39,12 @@ pub struct BihParams {
 }
 
 impl Default for BihParams {
+    /// Leaf size 2: on the NVIDIA H100 it rendered monkey and spheres1–5 11–16% faster than
+    /// leaf 4 (and did the least traversal work per ray of 1–16 in every seed scene;
+    /// docs/results/sweep-h100), and `strahl accuracy` renders cube, Duck and spheres1 14–18%
+    /// faster (2CylinderEngine the same).
     fn default() -> Self {
-        BihParams { max_depth: 32, leaf_size: 4, split: Split::Sah }
+        BihParams { max_depth: 32, leaf_size: 2, split: Split::Sah }
     }
 }
 
