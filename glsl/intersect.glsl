@@ -117,15 +117,22 @@ bool intersect_triangle_mt(vec3 origin, vec3 direction, float tmin, float tmax, 
     return t > tmin && t < tmax;
 }
 
+// The triangle tests' answers: TRI_AMBIGUOUS is a t in (tmin, delta_t] with the edge tests
+// passed, which f32 can't tell from a hit at or behind the origin; only with WATERTIGHT_F64 is it
+// returned (for `resolve_triangle_t_f64`), else it is a miss, as in pbrt-v4.
+const int TRI_MISS = 0;
+const int TRI_HIT = 1;
+const int TRI_AMBIGUOUS = 2;
+
 // Watertight test (Woop, Benthin & Wald 2013, in pbrt-v4's form): see src/geometry.rs for the
 // reasoning. `precise` keeps every product and sum rounded separately (no FMA contraction), so the
 // two triangles sharing an edge compute bit-identical edge functions and the CPU agrees.
-bool intersect_triangle_watertight(vec3 origin, vec3 direction, float tmin, float tmax, vec3 p0, vec3 p1, vec3 p2,
-                                   out float t, out float u, out float v) {
-    t = 0.0; u = 0.0; v = 0.0;
+int intersect_triangle_watertight(vec3 origin, vec3 direction, float tmin, float tmax, vec3 p0, vec3 p1, vec3 p2,
+                                  out float t, out float u, out float v, out float bound) {
+    t = 0.0; u = 0.0; v = 0.0; bound = 0.0;
     // Zero area (collinear or repeated vertices): never hit (pbrt-v4).
     if (all(equal(cross(p2 - p0, p1 - p0), vec3(0.0)))) {
-        return false;
+        return TRI_MISS;
     }
     vec3 ad = abs(direction);
     int kz = ad.x > ad.y ? (ad.x > ad.z ? 0 : 2) : (ad.y > ad.z ? 1 : 2);
@@ -162,11 +169,11 @@ bool intersect_triangle_watertight(vec3 origin, vec3 direction, float tmin, floa
     // that rounded to exactly 0 stays 0: the sign test below counts it as on the edge, so both
     // triangles sharing that edge report the hit. A hit can be reported twice, never lost.
     if ((e0 < 0.0 || e1 < 0.0 || e2 < 0.0) && (e0 > 0.0 || e1 > 0.0 || e2 > 0.0)) {
-        return false;
+        return TRI_MISS;
     }
     precise float det = e0 + e1 + e2;
     if (!(abs(det) > 0.0)) {
-        return false;  // zero, or NaN from degenerate or non-finite input
+        return TRI_MISS;  // zero, or NaN from degenerate or non-finite input
     }
     precise float az = a[kz] * sz;
     precise float bz = b[kz] * sz;
@@ -175,7 +182,7 @@ bool intersect_triangle_watertight(vec3 origin, vec3 direction, float tmin, floa
     precise float inv_det = 1.0 / det;
     t = t_scaled * inv_det;
     if (!(t > tmin && t < tmax)) {
-        return false;
+        return TRI_MISS;
     }
     // pbrt-v4's conservative bound on t's rounding error: never report a hit at or behind the origin.
     // (Refined shear term, see src/geometry.rs.)
@@ -189,20 +196,66 @@ bool intersect_triangle_watertight(vec3 origin, vec3 direction, float tmin, floa
     float delta_e = 2.0 * (gamma_n(2.0) * max_xt * max_yt + delta_y * max_xt + delta_x * max_yt);
     float max_e = max(max(abs(e0), abs(e1)), abs(e2));
     float delta_t = 3.0 * (gamma_n(3.0) * max_e * max_zt + delta_e * max_zt + delta_z * max_e) * abs(inv_det);
-    if (!(t > delta_t)) {
-        return false;
-    }
     u = e1 * inv_det;
     v = e2 * inv_det;
-    return true;
+    bound = delta_t;
+    if (t > delta_t) {
+        return TRI_HIT;
+    }
+    // 0 < t <= delta_t: pbrt-v4 rejects it, which is right for the surface a ray leaves (its
+    // offset origin is behind that plane) but loses real crossings of another surface the origin
+    // sits next to (a ray leaving a wall at the floor's seam). With f64 the caller decides it once
+    // per ray, after traversal (`resolve_triangle_t_f64`), so the f64 code runs once per query,
+    // not per triangle test (src/geometry.rs decides it at once: the same answer).
+#ifndef STRAHL_NO_FLOAT64
+    if (WATERTIGHT_F64) {
+        return TRI_AMBIGUOUS;
+    }
+#endif
+    return TRI_MISS;
 }
 
-bool intersect_triangle(vec3 origin, vec3 direction, float tmin, float tmax, vec3 p0, vec3 p1, vec3 p2,
-                        out float t, out float u, out float v) {
+#ifndef STRAHL_NO_FLOAT64
+// Decides a TRI_AMBIGUOUS t in f64: t recomputed from the same f32 inputs (exact in f64) by the
+// same translation, permutation, shear and edge functions, against delta_t at f64's unit
+// roundoff. delta_t's terms are each gamma(n) ~ n u times magnitudes shared by f32 and f64, so the
+// f64 bound is delta_t * 2^-29, doubled for the second-order terms. Mirrors src/geometry.rs.
+bool resolve_triangle_t_f64(vec3 origin, vec3 direction, float tmin, float tmax, vec3 p0, vec3 p1, vec3 p2,
+                            float delta_t, out float t) {
+    vec3 ad = abs(direction);
+    int kz = ad.x > ad.y ? (ad.x > ad.z ? 0 : 2) : (ad.y > ad.z ? 1 : 2);
+    int kx = kz == 2 ? 0 : kz + 1;
+    int ky = kx == 2 ? 0 : kx + 1;
+    precise dvec3 o = dvec3(origin);
+    precise dvec3 d = dvec3(direction);
+    precise double sx = -d[kx] / d[kz];
+    precise double sy = -d[ky] / d[kz];
+    precise double sz = 1.0LF / d[kz];
+    precise dvec3 a = dvec3(p0) - o;
+    precise dvec3 b = dvec3(p1) - o;
+    precise dvec3 c = dvec3(p2) - o;
+    precise double ax = a[kx] + sx * a[kz];
+    precise double ay = a[ky] + sy * a[kz];
+    precise double bx = b[kx] + sx * b[kz];
+    precise double by = b[ky] + sy * b[kz];
+    precise double cx = c[kx] + sx * c[kz];
+    precise double cy = c[ky] + sy * c[kz];
+    precise double e0 = bx * cy - by * cx;
+    precise double e1 = cx * ay - cy * ax;
+    precise double e2 = ax * by - ay * bx;
+    precise double t64 = (e0 * (a[kz] * sz) + e1 * (b[kz] * sz) + e2 * (c[kz] * sz)) / (e0 + e1 + e2);
+    t = float(t64);
+    return t64 > double(delta_t) * (2.0LF / 536870912.0LF) && t > tmin && t < tmax;
+}
+#endif
+
+int intersect_triangle(vec3 origin, vec3 direction, float tmin, float tmax, vec3 p0, vec3 p1, vec3 p2,
+                       out float t, out float u, out float v, out float bound) {
     if (WATERTIGHT) {
-        return intersect_triangle_watertight(origin, direction, tmin, tmax, p0, p1, p2, t, u, v);
+        return intersect_triangle_watertight(origin, direction, tmin, tmax, p0, p1, p2, t, u, v, bound);
     }
-    return intersect_triangle_mt(origin, direction, tmin, tmax, p0, p1, p2, t, u, v);
+    bound = 0.0;
+    return intersect_triangle_mt(origin, direction, tmin, tmax, p0, p1, p2, t, u, v) ? TRI_HIT : TRI_MISS;
 }
 
 // Slab test: the interval [t0, t1] within [tmin, tmax] where the ray is inside the box; with

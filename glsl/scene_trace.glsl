@@ -17,10 +17,19 @@ struct Hit {
     uint work;       // nodes visited + triangles tested
     bool any;        // stop at the first hit (shadow rays)
     bool done;       // set when an any-hit query found a hit
+    // The nearest TRI_AMBIGUOUS candidate (a t within its f32 error bound, in its instance's
+    // object space), decided in f64 once the traversal is done (`resolve_pending`).
+    float pending_t;
+    float pending_bound;
+    float pending_dt;  // its instance's origin shift (trace_instance): world t = t + dt
+    uint pending_triangle;
+    uint pending_instance;
+    float pending_u;
+    float pending_v;
 };
 
 Hit hit_init(float tmax, bool any) {
-    return Hit(tmax, LIMIT_NONE, LIMIT_NONE, 0.0, 0.0, 0u, any, false);
+    return Hit(tmax, LIMIT_NONE, LIMIT_NONE, 0.0, 0.0, 0u, any, false, INFINITY, 0.0, 0.0, LIMIT_NONE, LIMIT_NONE, 0.0, 0.0);
 }
 
 // Tests triangles [first, first + count) of the instance's mesh.
@@ -29,10 +38,11 @@ void visit_faces(uint first, uint count, vec3 origin, vec3 direction, float tmin
     uint base = meshes[instances[instance].mesh].first_triangle;
     for (uint i = first; i < first + count; i++) {
         TrianglePositions tri = triangle_positions[base + i];
-        float t, u, v;
+        float t, u, v, bound;
         hit.work++;
         div_triangle();
-        if (intersect_triangle(origin, direction, tmin, hit.t, tri.p0, tri.p1, tri.p2, t, u, v)) {
+        int found = intersect_triangle(origin, direction, tmin, hit.t, tri.p0, tri.p1, tri.p2, t, u, v, bound);
+        if (found == TRI_HIT) {
             hit.t = t;
             hit.u = u;
             hit.v = v;
@@ -42,6 +52,13 @@ void visit_faces(uint first, uint count, vec3 origin, vec3 direction, float tmin
                 hit.done = true;
                 return;
             }
+        } else if (found == TRI_AMBIGUOUS && t < hit.pending_t) {
+            hit.pending_t = t;
+            hit.pending_bound = bound;
+            hit.pending_triangle = base + i;
+            hit.pending_instance = instance;
+            hit.pending_u = u;
+            hit.pending_v = v;
         }
     }
 }
@@ -60,12 +77,13 @@ vec3 transform_vector(vec4 r0, vec4 r1, vec4 r2, vec3 d) {
     return vec3(dot(r0.xyz, d), dot(r1.xyz, d), dot(r2.xyz, d));
 }
 
-// The ray enters object space unnormalised, so t means the same in both spaces.
-void trace_instance(uint instance, vec3 origin, vec3 direction, float tmin, inout Hit hit) {
+// The ray in the instance's object space. It enters unnormalised, so t means the same in both
+// spaces, less `dt` (below).
+void object_ray(uint instance, vec3 origin, vec3 direction, out vec3 o, out vec3 d, out float dt) {
     GpuInstance inst = instances[instance];
-    vec3 o = transform_point(inst.world_to_object_0, inst.world_to_object_1, inst.world_to_object_2, origin);
-    vec3 d = transform_vector(inst.world_to_object_0, inst.world_to_object_1, inst.world_to_object_2, direction);
-    float dt = 0.0;
+    o = transform_point(inst.world_to_object_0, inst.world_to_object_1, inst.world_to_object_2, origin);
+    d = transform_vector(inst.world_to_object_0, inst.world_to_object_1, inst.world_to_object_2, direction);
+    dt = 0.0;
     if (RAY_OFFSET == RAY_OFFSET_ERROR_BOUND) {
         // pbrt-v4 Transform::ApplyInverse(Ray): the transformed origin carries the transform's
         // rounding error; move it forward along d by dt to the edge of that error box, so a ray
@@ -77,6 +95,12 @@ void trace_instance(uint instance, vec3 origin, vec3 direction, float tmin, inou
             o += d * dt;
         }
     }
+}
+
+void trace_instance(uint instance, vec3 origin, vec3 direction, float tmin, inout Hit hit) {
+    vec3 o, d;
+    float dt;
+    object_ray(instance, origin, direction, o, d, dt);
     // The moved ray's t is the world t less dt: its tmax (hit.t) is shortened by dt, as pbrt
     // shortens tMax, and a hit found here lengthened by dt on the way out. Without this a shadow
     // ray reached dt past its end, and far from the origin (hard case 21) light points were
@@ -84,7 +108,9 @@ void trace_instance(uint instance, vec3 origin, vec3 direction, float tmin, inou
     float world_tmax = hit.t;
     float object_tmax = world_tmax - dt;
     hit.t = object_tmax;
-    GpuMesh mesh = meshes[inst.mesh];
+    uint pending_before = hit.pending_triangle;
+    float pending_t_before = hit.pending_t;
+    GpuMesh mesh = meshes[instances[instance].mesh];
     if (FACE_BIH) {
         traverse_faces(mesh.root_node, mesh.bounds_min, mesh.bounds_max, o, d, tmin, instance, hit);
     } else {
@@ -92,6 +118,31 @@ void trace_instance(uint instance, vec3 origin, vec3 direction, float tmin, inou
     }
     // Hits need t < object_tmax, so an unchanged hit.t means none here: restore it exactly.
     hit.t = hit.t == object_tmax ? world_tmax : hit.t + dt;
+    if (hit.pending_triangle != pending_before || hit.pending_t != pending_t_before) {
+        hit.pending_dt = dt;
+    }
+}
+
+// Decides the pending TRI_AMBIGUOUS candidate in f64, if it is still closer than the hit found.
+void resolve_pending(float tmin, vec3 origin, vec3 direction, inout Hit hit) {
+#ifndef STRAHL_NO_FLOAT64
+    if (!WATERTIGHT || !WATERTIGHT_F64 || hit.pending_triangle == LIMIT_NONE || hit.done || !(hit.pending_t + hit.pending_dt < hit.t)) {
+        return;
+    }
+    vec3 o, d;
+    float dt;
+    object_ray(hit.pending_instance, origin, direction, o, d, dt);
+    TrianglePositions tri = triangle_positions[hit.pending_triangle];
+    float t;
+    if (resolve_triangle_t_f64(o, d, tmin, hit.t - dt, tri.p0, tri.p1, tri.p2, hit.pending_bound, t)) {
+        hit.t = t + dt;
+        hit.u = hit.pending_u;
+        hit.v = hit.pending_v;
+        hit.triangle = hit.pending_triangle;
+        hit.instance = hit.pending_instance;
+        hit.done = hit.any;
+    }
+#endif
 }
 
 void visit_objects(uint first, uint count, vec3 origin, vec3 direction, float tmin, uint unused, inout Hit hit) {
@@ -120,6 +171,7 @@ void trace_scene(vec3 origin, vec3 direction, float tmin, inout Hit hit) {
         } else {
             visit_objects(0u, params.instance_count, origin, direction, tmin, 0u, hit);
         }
+        resolve_pending(tmin, origin, direction, hit);
     }
     div_end_query();
 }

@@ -29,7 +29,11 @@ void main() {
         if (h.triangle == LIMIT_NONE) {
             radiance += escaped_radiance(s);
         } else {
-            Hit hit = Hit(h.t, h.triangle, h.instance, h.u, h.v, 0u, false, false);
+            Hit hit = hit_init(h.t, false);
+            hit.triangle = h.triangle;
+            hit.instance = h.instance;
+            hit.u = h.u;
+            hit.v = h.v;
             Surface surf = surface_at(hit, s.origin, s.direction);
             radiance += emitted_radiance(s, surf, hit);
             if (depth < params.bounces) {

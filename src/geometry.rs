@@ -172,7 +172,8 @@ fn max_component_index(v: Vec3) -> usize {
 /// recomputed in f64 when `f64_fallback` (the products of two floats are exact there); without it
 /// a zero counts as "on the edge", which is conservative: both neighbours report the hit.
 /// The final `t > ΔT` test is pbrt-v4's conservative bound on t's rounding error, so that a hit
-/// behind or at the origin is never reported (this is what lets error-bound ray offsets work).
+/// behind or at the origin is never reported (this is what lets error-bound ray offsets work);
+/// with `f64_fallback` a t within that bound is decided in f64 instead of rejected.
 ///
 /// `glsl/intersect.glsl` mirrors this operation for operation (`precise` forbids contraction).
 pub fn intersect_triangle_watertight(ray: &Ray, p0: Vec3, p1: Vec3, p2: Vec3, tmax: f32, f64_fallback: bool) -> Option<TriangleHit> {
@@ -243,10 +244,49 @@ pub fn intersect_triangle_watertight(ray: &Ray, p0: Vec3, p1: Vec3, p2: Vec3, tm
     let delta_e = 2.0 * (gamma(2) * max_xt * max_yt + delta_y * max_xt + delta_x * max_yt);
     let max_e = e0.abs().max(e1.abs()).max(e2.abs());
     let delta_t = 3.0 * (gamma(3) * max_e * max_zt + delta_e * max_zt + delta_z * max_e) * inv_det.abs();
-    if !(t > delta_t) {
+    if t > delta_t {
+        return Some(TriangleHit { t, u: e1 * inv_det, v: e2 * inv_det });
+    }
+    // 0 < t <= ΔT: f32 can't tell a hit just ahead of the origin from one at or behind it. pbrt-v4
+    // rejects it, which is right for the surface a ray leaves (its offset origin is behind that
+    // plane) but loses real crossings of another surface the origin sits next to: a ray leaving a
+    // wall at the floor's seam, 2.6e-6 above the floor and heading into it, passes through it
+    // (docs/accuracy.md, "Rays that start next to another surface"). With f64, recompute t from the
+    // same f32 inputs and decide against ΔT at f64's unit roundoff instead.
+    if !f64_fallback {
         return None;
     }
-    Some(TriangleHit { t, u: e1 * inv_det, v: e2 * inv_det })
+    let t64 = watertight_t_f64(o, dir, p0, p1, p2, [kx, ky, kz]);
+    if t64 > delta_t as f64 * F64_BOUND_SCALE && (t64 as f32) > ray.tmin && (t64 as f32) < tmax {
+        Some(TriangleHit { t: t64 as f32, u: e1 * inv_det, v: e2 * inv_det })
+    } else {
+        None
+    }
+}
+
+/// ΔT's terms are each a γ(n) ≈ n·u times magnitudes that are the same in f32 and f64, so f64's
+/// bound is ΔT × (u_f64 / u_f32) = ΔT × 2^-29; doubled to cover the terms of second order.
+const F64_BOUND_SCALE: f64 = 2.0 / (1u64 << 29) as f64;
+
+/// The watertight test's t in f64 from its f32 inputs (exact there): the same translation,
+/// permutation, shear and edge functions, rounded at f64's unit roundoff (2^-53) instead of f32's.
+/// `glsl/intersect.glsl` mirrors it.
+fn watertight_t_f64(o: Vec3, dir: Vec3, p0: Vec3, p1: Vec3, p2: Vec3, [kx, ky, kz]: [usize; 3]) -> f64 {
+    let f = |v: Vec3| [v.x as f64, v.y as f64, v.z as f64];
+    let (o, dir) = (f(o), f(dir));
+    let sheared = |p: Vec3| {
+        let p = f(p);
+        let (x, y, z) = (p[kx] - o[kx], p[ky] - o[ky], p[kz] - o[kz]);
+        let (sx, sy, sz) = (-dir[kx] / dir[kz], -dir[ky] / dir[kz], 1.0 / dir[kz]);
+        (x + sx * z, y + sy * z, z * sz)
+    };
+    let (ax, ay, az) = sheared(p0);
+    let (bx, by, bz) = sheared(p1);
+    let (cx, cy, cz) = sheared(p2);
+    let e0 = bx * cy - by * cx;
+    let e1 = cx * ay - cy * ax;
+    let e2 = ax * by - ay * bx;
+    (e0 * az + e1 * bz + e2 * cz) / (e0 + e1 + e2)
 }
 
 /// Möller–Trumbore (1997) ray/triangle test, two-sided, accepting `t` in `(tmin, tmax)`.

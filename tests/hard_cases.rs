@@ -234,3 +234,75 @@ fn forced_f64_free_module_equals_the_f32_fallback() {
     assert!(results[0].1 == results[1].1, "renders differ between the f32 fallback and the f64-free module");
     common::assert_validation_clean(&ctx);
 }
+
+/// Rays of the H100 peer run (`bench --trace`'s diffuse batch in `base`, docs/results/peer-h100)
+/// that start next to a second surface and head into it: the origin sits 9e-7 to 7.7e-6 off the
+/// floor (or a block's face) at a seam, and the true crossing is 3e-6 to 1.4e-5 ahead, inside
+/// pbrt-v4's error bound on t. (origin, direction) as the batch had them.
+const SEAM_RAYS: [([f32; 3], [f32; 3]); 4] = [
+    ([-2.499923, 1.1400009, -0.7984538], [0.7664774, -0.27625194, 0.5798252]),
+    ([-2.499923, 2.6226044e-6, -1.6885574], [0.4752491, -0.6128888, 0.63127303]),
+    ([0.619362, 7.748604e-6, -1.4999237], [-0.43312746, -0.5688651, 0.6991374]),
+    ([1.4491104, 7.748604e-6, -1.4999237], [-0.22255386, -0.6801037, 0.698519]),
+];
+
+/// The CPU watertight test on the floor a seam ray heads into: the crossing 4.28e-6 ahead lies
+/// within the f32 error bound on t, so without f64 pbrt-v4's test rejects it and the ray passes
+/// through the floor; with f64 it is found at the f64 distance. A ray leaving the floor (its
+/// origin above the plane, heading up) still never hits it, nor does one starting on the plane.
+#[test]
+fn cpu_watertight_finds_a_crossing_within_the_error_bound_of_t() {
+    use glam::Vec3;
+    use strahl::geometry::{intersect_triangle_mt, intersect_triangle_watertight, Ray};
+    let floor = [Vec3::new(-2.5, 0.0, -2.5), Vec3::new(-2.5, 0.0, 2.5), Vec3::new(2.5, 0.0, 2.5)];
+    let (o, d) = (Vec3::from(SEAM_RAYS[1].0), Vec3::from(SEAM_RAYS[1].1));
+    let exact = o.y as f64 / -(d.y as f64);
+    let ray = Ray::new(o, d);
+    let hit = intersect_triangle_watertight(&ray, floor[0], floor[1], floor[2], f32::INFINITY, true).expect("the floor 4.28e-6 ahead");
+    assert!(((hit.t as f64 - exact) / exact).abs() < 1e-4, "t {} against {exact}", hit.t);
+    assert!(intersect_triangle_watertight(&ray, floor[0], floor[1], floor[2], f32::INFINITY, false).is_none(), "f32 alone can't decide this t: pbrt-v4's bound rejects it");
+    assert!(intersect_triangle_mt(&ray, floor[0], floor[1], floor[2], f32::INFINITY).is_some());
+    for (origin, what) in [(Vec3::new(o.x, 2.6e-6, o.z), "leaving the floor"), (Vec3::new(o.x, 0.0, o.z), "starting on the floor")] {
+        let up = Ray::new(origin, Vec3::new(d.x, -d.y, d.z));
+        assert!(intersect_triangle_watertight(&up, floor[0], floor[1], floor[2], f32::INFINITY, true).is_none(), "{what}: hit itself");
+    }
+    let on = Ray::new(Vec3::new(o.x, 0.0, o.z), d);
+    assert!(intersect_triangle_watertight(&on, floor[0], floor[1], floor[2], f32::INFINITY, true).is_none(), "a ray starting on the floor reported it at t > 0");
+}
+
+/// The same rays on the GPU in the closed `base` room: with f64 (the default where the device has
+/// shaderFloat64) every one hits the surface next to its origin within 2e-5, as the NVIDIA
+/// driver's own traversal does; the f64-free module keeps pbrt-v4's conservative rejection, and
+/// there they leave the closed room.
+#[test]
+fn gpu_seam_rays_hit_the_surface_next_to_their_origin() {
+    use strahl::bih::BihParams;
+    use strahl::layout::{limits, GpuRay};
+    use strahl::render::{Accel, NodeMemory, Renderer, SceneData};
+    let ctx = common::context();
+    let scene = strahl::scene::Scene::load(common::scene_file("base").as_ref()).unwrap();
+    let data = SceneData::build(&scene, &BihParams::default()).unwrap();
+    let rays: Vec<GpuRay> = SEAM_RAYS.iter().map(|&(o, d)| GpuRay { origin: o, tmin: 0.0, direction: d, tmax: f32::INFINITY }).collect();
+    let mut r = Renderer::new(&ctx, data).unwrap();
+    if ctx.info.shader_float64 {
+        // The kernel decides such a t after traversal (`resolve_pending` in glsl/scene_trace.glsl):
+        // closest-hit and any-hit queries, through the BIH and the linear scan.
+        for accel in [Accel::Bih, Accel::Linear] {
+            let hits = r.trace(&rays, accel, NodeMemory::Storage, false).unwrap();
+            for (i, h) in hits.iter().enumerate() {
+                assert!(h.instance != limits::NONE && h.t > 0.0 && h.t < 2e-5, "{accel:?} ray {i}: {h:?}");
+            }
+            let any = r.trace(&rays, accel, NodeMemory::Storage, true).unwrap();
+            assert!(any.iter().all(|h| h.instance != limits::NONE), "{accel:?} any-hit: {any:?}");
+        }
+    } else {
+        eprintln!("{} has no shaderFloat64: only the f64-free module's behaviour is checked", ctx.info.name);
+    }
+    r.force_float64_free(true);
+    let hits = r.trace(&rays, Accel::Bih, NodeMemory::Storage, false).unwrap();
+    // Rays 1–3 cross only the floor there and escape; ray 0 goes on to a block 0.29 away.
+    println!("f64-free module: {hits:?}");
+    assert!(hits[1..].iter().all(|h| h.instance == limits::NONE), "the f64-free module was expected to reject the crossings within t's bound: {hits:?}");
+    assert!(hits[0].instance != limits::NONE && hits[0].t > 0.1, "{:?}", hits[0]);
+    common::assert_validation_clean(&ctx);
+}
