@@ -220,30 +220,30 @@ int intersect_triangle_watertight(vec3 origin, vec3 direction, float tmin, float
 // same translation, permutation, shear and edge functions, against delta_t at f64's unit
 // roundoff. delta_t's terms are each gamma(n) ~ n u times magnitudes shared by f32 and f64, so the
 // f64 bound is delta_t * 2^-29, doubled for the second-order terms. Mirrors src/geometry.rs.
+// p in the test's frame, in f64: translated by -o, permuted (kx, ky, kz), sheared by s.
+dvec3 shear_f64(vec3 p, dvec3 o, ivec3 k, dvec3 s) {
+    precise dvec3 a = dvec3(p) - o;
+    precise dvec3 r = dvec3(a[k.x] + s.x * a[k.z], a[k.y] + s.y * a[k.z], a[k.z] * s.z);
+    return r;
+}
+
 bool resolve_triangle_t_f64(vec3 origin, vec3 direction, float tmin, float tmax, vec3 p0, vec3 p1, vec3 p2,
                             float delta_t, out float t) {
     vec3 ad = abs(direction);
     int kz = ad.x > ad.y ? (ad.x > ad.z ? 0 : 2) : (ad.y > ad.z ? 1 : 2);
     int kx = kz == 2 ? 0 : kz + 1;
     int ky = kx == 2 ? 0 : kx + 1;
-    precise dvec3 o = dvec3(origin);
-    precise dvec3 d = dvec3(direction);
-    precise double sx = -d[kx] / d[kz];
-    precise double sy = -d[ky] / d[kz];
-    precise double sz = 1.0LF / d[kz];
-    precise dvec3 a = dvec3(p0) - o;
-    precise dvec3 b = dvec3(p1) - o;
-    precise dvec3 c = dvec3(p2) - o;
-    precise double ax = a[kx] + sx * a[kz];
-    precise double ay = a[ky] + sy * a[kz];
-    precise double bx = b[kx] + sx * b[kz];
-    precise double by = b[ky] + sy * b[kz];
-    precise double cx = c[kx] + sx * c[kz];
-    precise double cy = c[ky] + sy * c[kz];
-    precise double e0 = bx * cy - by * cx;
-    precise double e1 = cx * ay - cy * ax;
-    precise double e2 = ax * by - ay * bx;
-    precise double t64 = (e0 * (a[kz] * sz) + e1 * (b[kz] * sz) + e2 * (c[kz] * sz)) / (e0 + e1 + e2);
+    ivec3 k = ivec3(kx, ky, kz);
+    dvec3 d = dvec3(direction);
+    precise dvec3 s = dvec3(-d[kx] / d[kz], -d[ky] / d[kz], 1.0LF / d[kz]);
+    dvec3 o = dvec3(origin);
+    precise dvec3 a = shear_f64(p0, o, k, s);
+    precise dvec3 b = shear_f64(p1, o, k, s);
+    precise dvec3 c = shear_f64(p2, o, k, s);
+    precise double e0 = b.x * c.y - b.y * c.x;
+    precise double e1 = c.x * a.y - c.y * a.x;
+    precise double e2 = a.x * b.y - a.y * b.x;
+    precise double t64 = (e0 * a.z + e1 * b.z + e2 * c.z) / (e0 + e1 + e2);
     t = float(t64);
     return t64 > double(delta_t) * (2.0LF / 536870912.0LF) && t > tmin && t < tmax;
 }
