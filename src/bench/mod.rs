@@ -151,6 +151,11 @@ impl BenchOptions {
         let gpu = BenchOptions::gpu(scene_dir);
         BenchOptions { measure: Measurement { width: 64, height: 48, frames: 4, repeats: 3, warmup_frames: 1, ..gpu.measure }, linear_triangle_limit: 5000, slow_frames: 2, ..gpu }
     }
+
+    /// `scenes`, then `generated` (see [`scene_sources`]).
+    pub fn sources(&self) -> Vec<SceneSource> {
+        scene_sources(&self.scenes, &self.generated, &self.scene_dir)
+    }
 }
 
 /// A scene a bench measures: a scene file, or the generated room (`--generated N`).
@@ -184,13 +189,6 @@ impl SceneSource {
 pub fn scene_sources(scenes: &[PathBuf], generated: &[u32], scene_dir: &Path) -> Vec<SceneSource> {
     let files = scenes.iter().cloned().map(SceneSource::File);
     files.chain(generated.iter().map(|&triangles| SceneSource::Generated { scene_dir: scene_dir.to_path_buf(), triangles })).collect()
-}
-
-impl BenchOptions {
-    /// `scenes`, then `generated` (see [`scene_sources`]).
-    pub fn sources(&self) -> Vec<SceneSource> {
-        scene_sources(&self.scenes, &self.generated, &self.scene_dir)
-    }
 }
 
 /// One (scene, setup) measurement.
