@@ -124,6 +124,16 @@ const int TRI_MISS = 0;
 const int TRI_HIT = 1;
 const int TRI_AMBIGUOUS = 2;
 
+// The watertight test's frame: kz the dominant axis of the direction, kx and ky the next two
+// (pbrt-v4's permutation; ties go to the later axis, as in src/geometry.rs).
+ivec3 watertight_axes(vec3 direction) {
+    vec3 ad = abs(direction);
+    int kz = ad.x > ad.y ? (ad.x > ad.z ? 0 : 2) : (ad.y > ad.z ? 1 : 2);
+    int kx = kz == 2 ? 0 : kz + 1;
+    int ky = kx == 2 ? 0 : kx + 1;
+    return ivec3(kx, ky, kz);
+}
+
 // Watertight test (Woop, Benthin & Wald 2013, in pbrt-v4's form): see src/geometry.rs for the
 // reasoning. `precise` keeps every product and sum rounded separately (no FMA contraction), so the
 // two triangles sharing an edge compute bit-identical edge functions and the CPU agrees.
@@ -134,10 +144,8 @@ int intersect_triangle_watertight(vec3 origin, vec3 direction, float tmin, float
     if (all(equal(cross(p2 - p0, p1 - p0), vec3(0.0)))) {
         return TRI_MISS;
     }
-    vec3 ad = abs(direction);
-    int kz = ad.x > ad.y ? (ad.x > ad.z ? 0 : 2) : (ad.y > ad.z ? 1 : 2);
-    int kx = kz == 2 ? 0 : kz + 1;
-    int ky = kx == 2 ? 0 : kx + 1;
+    ivec3 k = watertight_axes(direction);
+    int kx = k.x, ky = k.y, kz = k.z;
     vec3 d = vec3(direction[kx], direction[ky], direction[kz]);
     precise vec3 a = p0 - origin;
     precise vec3 b = p1 - origin;
@@ -216,26 +224,22 @@ int intersect_triangle_watertight(vec3 origin, vec3 direction, float tmin, float
 }
 
 #ifndef STRAHL_NO_FLOAT64
-// Decides a TRI_AMBIGUOUS t in f64: t recomputed from the same f32 inputs (exact in f64) by the
-// same translation, permutation, shear and edge functions, against delta_t at f64's unit
-// roundoff. delta_t's terms are each gamma(n) ~ n u times magnitudes shared by f32 and f64, so the
-// f64 bound is delta_t * 2^-29, doubled for the second-order terms. Mirrors src/geometry.rs.
-// p in the test's frame, in f64: translated by -o, permuted (kx, ky, kz), sheared by s.
+// p in the test's frame, in f64: translated by -o, permuted (k), sheared by s.
 dvec3 shear_f64(vec3 p, dvec3 o, ivec3 k, dvec3 s) {
     precise dvec3 a = dvec3(p) - o;
     precise dvec3 r = dvec3(a[k.x] + s.x * a[k.z], a[k.y] + s.y * a[k.z], a[k.z] * s.z);
     return r;
 }
 
+// Decides a TRI_AMBIGUOUS t in f64: t recomputed from the same f32 inputs (exact in f64) by the
+// same translation, permutation, shear and edge functions, against delta_t at f64's unit
+// roundoff. delta_t's terms are each gamma(n) ~ n u times magnitudes shared by f32 and f64, so the
+// f64 bound is delta_t * 2^-29, doubled for the second-order terms. Mirrors src/geometry.rs.
 bool resolve_triangle_t_f64(vec3 origin, vec3 direction, float tmin, float tmax, vec3 p0, vec3 p1, vec3 p2,
                             float delta_t, out float t) {
-    vec3 ad = abs(direction);
-    int kz = ad.x > ad.y ? (ad.x > ad.z ? 0 : 2) : (ad.y > ad.z ? 1 : 2);
-    int kx = kz == 2 ? 0 : kz + 1;
-    int ky = kx == 2 ? 0 : kx + 1;
-    ivec3 k = ivec3(kx, ky, kz);
+    ivec3 k = watertight_axes(direction);
     dvec3 d = dvec3(direction);
-    precise dvec3 s = dvec3(-d[kx] / d[kz], -d[ky] / d[kz], 1.0LF / d[kz]);
+    precise dvec3 s = dvec3(-d[k.x] / d[k.z], -d[k.y] / d[k.z], 1.0LF / d[k.z]);
     dvec3 o = dvec3(origin);
     precise dvec3 a = shear_f64(p0, o, k, s);
     precise dvec3 b = shear_f64(p1, o, k, s);

@@ -21,7 +21,6 @@ struct Hit {
     // object space), decided in f64 once the traversal is done (`resolve_pending`).
     float pending_t;
     float pending_bound;
-    float pending_dt;  // its instance's origin shift (trace_instance): world t = t + dt
     uint pending_triangle;
     uint pending_instance;
     float pending_u;
@@ -29,7 +28,7 @@ struct Hit {
 };
 
 Hit hit_init(float tmax, bool any) {
-    return Hit(tmax, LIMIT_NONE, LIMIT_NONE, 0.0, 0.0, 0u, any, false, INFINITY, 0.0, 0.0, LIMIT_NONE, LIMIT_NONE, 0.0, 0.0);
+    return Hit(tmax, LIMIT_NONE, LIMIT_NONE, 0.0, 0.0, 0u, any, false, INFINITY, 0.0, LIMIT_NONE, LIMIT_NONE, 0.0, 0.0);
 }
 
 // Tests triangles [first, first + count) of the instance's mesh.
@@ -108,8 +107,6 @@ void trace_instance(uint instance, vec3 origin, vec3 direction, float tmin, inou
     float world_tmax = hit.t;
     float object_tmax = world_tmax - dt;
     hit.t = object_tmax;
-    uint pending_before = hit.pending_triangle;
-    float pending_t_before = hit.pending_t;
     GpuMesh mesh = meshes[instances[instance].mesh];
     if (FACE_BIH) {
         traverse_faces(mesh.root_node, mesh.bounds_min, mesh.bounds_max, o, d, tmin, instance, hit);
@@ -118,20 +115,21 @@ void trace_instance(uint instance, vec3 origin, vec3 direction, float tmin, inou
     }
     // Hits need t < object_tmax, so an unchanged hit.t means none here: restore it exactly.
     hit.t = hit.t == object_tmax ? world_tmax : hit.t + dt;
-    if (hit.pending_triangle != pending_before || hit.pending_t != pending_t_before) {
-        hit.pending_dt = dt;
-    }
 }
 
 // Decides the pending TRI_AMBIGUOUS candidate in f64, if it is still closer than the hit found.
 void resolve_pending(float tmin, vec3 origin, vec3 direction, inout Hit hit) {
 #ifndef STRAHL_NO_FLOAT64
-    if (!WATERTIGHT || !WATERTIGHT_F64 || hit.pending_triangle == LIMIT_NONE || hit.done || !(hit.pending_t + hit.pending_dt < hit.t)) {
+    if (!WATERTIGHT || !WATERTIGHT_F64 || hit.pending_triangle == LIMIT_NONE || hit.done) {
         return;
     }
+    // Its instance's object-space ray again (rarely needed, so not kept): t there is world t - dt.
     vec3 o, d;
     float dt;
     object_ray(hit.pending_instance, origin, direction, o, d, dt);
+    if (!(hit.pending_t + dt < hit.t)) {
+        return;
+    }
     TrianglePositions tri = triangle_positions[hit.pending_triangle];
     float t;
     if (resolve_triangle_t_f64(o, d, tmin, hit.t - dt, tri.p0, tri.p1, tri.p2, hit.pending_bound, t)) {

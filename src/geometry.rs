@@ -274,10 +274,10 @@ const F64_BOUND_SCALE: f64 = 2.0 / (1u64 << 29) as f64;
 fn watertight_t_f64(o: Vec3, dir: Vec3, p0: Vec3, p1: Vec3, p2: Vec3, [kx, ky, kz]: [usize; 3]) -> f64 {
     let f = |v: Vec3| [v.x as f64, v.y as f64, v.z as f64];
     let (o, dir) = (f(o), f(dir));
+    let (sx, sy, sz) = (-dir[kx] / dir[kz], -dir[ky] / dir[kz], 1.0 / dir[kz]);
     let sheared = |p: Vec3| {
         let p = f(p);
         let (x, y, z) = (p[kx] - o[kx], p[ky] - o[ky], p[kz] - o[kz]);
-        let (sx, sy, sz) = (-dir[kx] / dir[kz], -dir[ky] / dir[kz], 1.0 / dir[kz]);
         (x + sx * z, y + sy * z, z * sz)
     };
     let (ax, ay, az) = sheared(p0);
