@@ -14,8 +14,9 @@
 #   ACCURACY_SCENES=scenes/monkey.toml BENCH_SCENES=spheres3 BUDGET=400 ci/device-run.sh peer1m accuracy bench
 #   SWEEPS=depth CAP_sweep=500 BUDGET=480 ci/device-run.sh sweep
 # Those results were made with leaf size 4, the default until that day (now 2): BIH_ARGS="--leaf-size 4"
-# passes it to every bench, trace and sweep command for rows that must match them (`strahl
-# accuracy` always builds the default tree and sweeps leaf sizes as one of its knobs). Lower BUDGET to
+# passes it to every bench, trace and sweep command for rows that must match them, BIH_ARGS_bench
+# (say) to one part only (`strahl accuracy` always builds the default tree and sweeps leaf sizes
+# as one of its knobs). Lower BUDGET to
 # what is left minus the machine's start (30 s to a minute and more).
 # The glTF sample models come from ../shared/models, or from an ignored copy in .models/ carried
 # along (the device machine has no ../shared).
@@ -53,8 +54,9 @@ left() { (( SECONDS - start < budget )); }
 # budget, whichever is less. A part that overruns is cut, so the archive is always written; the
 # multi-scene parts write one folder per scene, so a cut keeps the scenes done.
 declare -A caps=([verify]=30 [trace]=35 [peer]=50 [peer1m]=60 [bench]=200 [strategies]=180 [effects]=60 [profile]=25 [sweep]=150 [accuracy]=150 [seed]=40)
-# Extra BIH options for every bench, trace, sweep and accuracy command (e.g. "--leaf-size 4").
-read -r -a bih_args <<< "${BIH_ARGS:-}"
+# Extra BIH options for every bench, trace and sweep command (e.g. "--leaf-size 4"): BIH_ARGS,
+# or BIH_ARGS_<part> for one part (so one call can measure rows at two leaf sizes).
+part_bih_args() { local v; v=$(printenv "BIH_ARGS_$1" || echo "${BIH_ARGS:-}"); read -r -a bih_args <<< "$v"; }
 rem() { echo $(( budget + 30 - (SECONDS - start) )); }
 cap() { local c; c=$(printenv "CAP_$1" || echo "${caps[$1]:-600}"); local r; r=$(rem); echo $(( c < r ? c : r )); }
 # The seed table at 1920x1080: FRAMES frames per render (default 50), scaled to 200 in the tables.
@@ -63,6 +65,7 @@ for what in "$@"; do
     left || { echo "skipped $what: out of time"; continue; }
     echo "== $what at $((SECONDS - start)) s"
     part_end=$(( SECONDS + $(cap "$what") ))
+    part_bih_args "$what"
     # Seconds this part may still run (for parts of several commands).
     prem() { local r=$(( part_end - SECONDS )); (( r > 1 )) && echo $r || echo 1; }
     case $what in
