@@ -49,6 +49,10 @@ fi
 echo "ICD: $found"
 nvidia-smi --query-gpu=name,driver_version,clocks.sm,clocks.max.sm,temperature.gpu --format=csv >> "$out/info.txt" 2>&1
 head -3 "$out/info.txt"
+# The GPU's clocks, power and utilisation once a second through the whole call (on this shared
+# machine throughput stepped 2–3× between runs seconds apart; the log tells clocks from contention).
+gpu_log() { nvidia-smi --query-gpu=timestamp,clocks.sm,clocks.mem,power.draw,temperature.gpu,utilization.gpu,"$1" --format=csv -lms 1000 > "$out/gpu-log.csv" 2>&1; }
+(gpu_log clocks_event_reasons.active || gpu_log clocks_throttle_reasons.active) &
 left() { (( SECONDS - start < budget )); }
 # Seconds a part may still run: its own cap (CAP_<part>, defaults below) or what is left of the
 # budget, whichever is less. A part that overruns is cut, so the archive is always written; the
@@ -127,6 +131,7 @@ for what in "$@"; do
         done ;;
     esac
 done
+pkill -f 'nvidia-smi --query-gpu=timestamp' 2>/dev/null
 rm -rf "$out/cache"
 # Everything travels back in one archive (the device tool returns at most 8 files).
 (cd "$out" && tar czf /tmp/results.tar.gz . && find . -mindepth 1 -not -name info.txt -delete && mv /tmp/results.tar.gz .)

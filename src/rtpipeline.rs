@@ -42,6 +42,7 @@ use crate::gpu::context::RayTracing;
 use crate::gpu::pipeline::spirv;
 use crate::gpu::{Buffer, Context};
 use crate::layout::{limits, GpuHit, GpuRay, TrianglePositions};
+use crate::reference::ExactHit;
 use crate::render::SceneData;
 
 /// Triangle and instance of an any-hit query's hit (`RT_UNKNOWN` in layout.glsl): the
@@ -809,6 +810,11 @@ pub struct CrossCheck {
     pub agreement: f64,
     /// The first [`CrossCheck::MAX_LISTED`] rays that disagree.
     pub mismatches: Vec<Mismatch>,
+    /// Of the listed mismatches judged by the exact answer ([`CrossCheck::judge`]): how many,
+    /// and how many each side got right.
+    pub judged: u64,
+    pub strahl_right: u64,
+    pub driver_right: u64,
 }
 
 /// One ray on which the two disagree.
@@ -817,6 +823,11 @@ pub struct Mismatch {
     pub ray: u64,
     pub strahl: (f32, u32, u32),
     pub driver: (f32, u32, u32),
+    /// The exact (f64 brute-force) closest hit, once judged; `None` also for a true miss.
+    pub exact: Option<ExactHit>,
+    /// Who agrees with the exact answer: "strahl", "driver", "both" or "neither"; empty
+    /// until judged.
+    pub right: &'static str,
 }
 
 impl CrossCheck {
@@ -850,11 +861,38 @@ impl CrossCheck {
             if ok {
                 c.agree += 1;
             } else if c.mismatches.len() < Self::MAX_LISTED {
-                c.mismatches.push(Mismatch { ray: i as u64, strahl: (s.t, s.triangle, s.instance), driver: (d.t, d.triangle, d.instance) });
+                c.mismatches.push(Mismatch { ray: i as u64, strahl: (s.t, s.triangle, s.instance), driver: (d.t, d.triangle, d.instance), exact: None, right: "" });
             }
         }
         c.agreement = if c.rays == 0 { 1.0 } else { c.agree as f64 / c.rays as f64 };
         c
+    }
+
+    /// Judges every listed mismatch by the exact answer, `exact(ray)` (the f64 brute force,
+    /// [`crate::reference::exact_closest_hit`]): a closest-hit answer is right when it names
+    /// the exact triangle or its t (within [`Self::T_TOLERANCE`]), or misses where the exact
+    /// answer does; an any-hit answer when its hit or miss is the exact one's.
+    pub fn judge(&mut self, any: bool, exact: impl Fn(u64) -> Option<ExactHit> + Sync) {
+        use rayon::prelude::*;
+        self.mismatches.par_iter_mut().for_each(|m| {
+            let e = exact(m.ray);
+            let right = |(t, triangle, instance): (f32, u32, u32)| match e {
+                None => instance == limits::NONE,
+                Some(_) if instance == limits::NONE => false,
+                Some(_) if any => true,
+                Some(e) => triangle == e.triangle || (t as f64 - e.t).abs() <= Self::T_TOLERANCE as f64 * e.t.abs(),
+            };
+            m.right = match (right(m.strahl), right(m.driver)) {
+                (true, true) => "both",
+                (true, false) => "strahl",
+                (false, true) => "driver",
+                (false, false) => "neither",
+            };
+            m.exact = e;
+        });
+        self.judged = self.mismatches.len() as u64;
+        self.strahl_right = self.mismatches.iter().filter(|m| matches!(m.right, "strahl" | "both")).count() as u64;
+        self.driver_right = self.mismatches.iter().filter(|m| matches!(m.right, "driver" | "both")).count() as u64;
     }
 
     /// Rays that disagree (all of them, listed or not).

@@ -18,6 +18,7 @@ use strahl::gpu::context::{ContextFeatures, RayTracing};
 use strahl::gpu::{Context, ContextExtensions, ContextOptions};
 use strahl::layout::{limits, GpuHit, GpuRay, TrianglePositions};
 use strahl::render::{Accel, NodeMemory, Renderer, SceneData};
+use strahl::reference::{exact_closest_hit, trace_scene, ExactHit};
 use strahl::rtpipeline::{self, CrossCheck, RtPipeline, SbtLayout};
 use strahl::scene::{Camera, Instance, Material, MaterialKind, Scene};
 
@@ -459,6 +460,60 @@ fn cross_check_counts_agreement_and_lists_every_kind_of_mismatch() {
     assert_eq!((c.hit_miss_agree, c.both_hit, c.agree), (4, 3, 4));
     assert_eq!(c.mismatches.iter().map(|m| m.ray).collect::<Vec<_>>(), vec![3, 4]);
     assert_eq!(CrossCheck::new(&[], &[], false).agreement, 1.0);
+}
+
+#[test]
+fn cross_check_judges_each_mismatch_by_the_exact_answer() {
+    let none = limits::NONE;
+    let hit = |t: f32, triangle: u32, instance: u32| GpuHit { t, triangle, instance, work: 0 };
+    let exact = |t: f64, triangle: u32| Some(ExactHit { t, triangle, instance: 0, min_barycentric: 1e-6 });
+    let strahl = [hit(3.0, 7, 0), hit(4.0, none, none), hit(5.0, 9, 0), hit(6.0, 3, 0), hit(7.0, 4, 0)];
+    let driver = [hit(3.1, 8, 0), hit(4.0, 2, 0), hit(5.0, none, none), hit(6.5, 5, 0), hit(7.5, 6, 0)];
+    let mut c = CrossCheck::new(&strahl, &driver, false);
+    assert_eq!(c.mismatch_count(), 5);
+    // Ray 0: strahl names the exact triangle; 1: strahl missed a true hit; 2: strahl hit where
+    // nothing is; 3: both wrong (a third triangle is nearer); 4: strahl's t is the exact t.
+    let answers = [exact(3.0, 7), exact(4.0, 2), None, exact(1.0, 11), exact(7.0, 10)];
+    c.judge(false, |ray| answers[ray as usize]);
+    let right: Vec<&str> = c.mismatches.iter().map(|m| m.right).collect();
+    assert_eq!(right, ["strahl", "driver", "driver", "neither", "strahl"]);
+    assert_eq!((c.judged, c.strahl_right, c.driver_right), (5, 2, 2));
+    assert_eq!(c.mismatches[1].exact.map(|e| e.triangle), Some(2));
+    // Any-hit: only whether something lies within the ray's interval counts.
+    let unknown = rtpipeline::UNKNOWN;
+    let mut c = CrossCheck::new(&[hit(1.0, 7, 0), hit(f32::INFINITY, none, none)], &[hit(1.0, none, none), hit(-1.0, unknown, unknown)], true);
+    c.judge(true, |ray| [exact(1.0, 7), exact(2.0, 3)][ray as usize]);
+    assert_eq!(c.mismatches.iter().map(|m| m.right).collect::<Vec<_>>(), ["strahl", "driver"]);
+}
+
+/// The judge's oracle: the f64 brute force names the triangle the CPU traversal finds (the
+/// same hit, at the f32 tests' error), lies inside it, and honours `tmax`.
+#[test]
+fn exact_answer_agrees_with_the_traversal_and_honours_tmax() {
+    let scene = in_code_scene();
+    let data = SceneData::build(&scene, &strahl::bih::BihParams::default()).unwrap();
+    let origin = Vec3::new(0.3, 0.5, 3.5);
+    let n = 600;
+    let mut same = 0;
+    for i in 0..n {
+        // A spherical Fibonacci set of directions from inside the closed room: every ray hits.
+        let z = 1.0 - 2.0 * (i as f32 + 0.5) / n as f32;
+        let phi = i as f32 * 2.399_963;
+        let d = Vec3::new((1.0 - z * z).sqrt() * phi.cos(), (1.0 - z * z).sqrt() * phi.sin(), z);
+        let ray = Ray::new(origin, d);
+        let exact = exact_closest_hit(&data, &ray).expect("inside a closed room every ray hits");
+        assert!((0.0..=1.0 / 3.0 + 1e-12).contains(&exact.min_barycentric), "ray {i}: {exact:?}");
+        let hit = trace_scene(&data, &ray, Accel::Bih, false).0.expect("the traversal hits too");
+        if hit.triangle == exact.triangle {
+            same += 1;
+            assert!((hit.t as f64 - exact.t).abs() <= 1e-5 * exact.t, "ray {i}: t {} against {}", hit.t, exact.t);
+            assert_eq!(hit.instance, exact.instance, "ray {i}");
+        }
+        let short = Ray { tmax: (exact.t * 0.999) as f32, ..ray };
+        assert_eq!(exact_closest_hit(&data, &short), None, "ray {i}: nothing is nearer than the closest hit");
+    }
+    // Rays through a shared edge may name either triangle; no more than a few do.
+    assert!(same >= n - 6, "{same} of {n} rays name the same triangle");
 }
 
 #[test]

@@ -425,9 +425,10 @@ impl Report {
     }
 
     /// Writes `accuracy.csv`, `accuracy.md` and `accuracy.png` (log–log relMSE against time, one
-    /// curve per knob) into `dir`. The plot is skipped, with a warning, where no font is found.
-    pub fn write(&self, dir: &Path, command: &str) -> Result<()> {
-        crate::bench::write_text_files(dir, vec![("accuracy.csv", self.csv()), ("accuracy.md", self.markdown(command))])?;
+    /// curve per knob) into `dir`; the paths written. The plot is skipped, with a warning, where
+    /// no font is found.
+    pub fn write(&self, dir: &Path, command: &str) -> Result<Vec<std::path::PathBuf>> {
+        let mut written = crate::bench::write_text_files(dir, vec![("accuracy.csv", self.csv()), ("accuracy.md", self.markdown(command))])?;
         let mut series: Vec<(String, Vec<(f64, f64)>)> = Vec::new();
         for r in &self.rows {
             let label = r.knob.to_string();
@@ -441,9 +442,11 @@ impl Report {
             s.1.sort_by(|a, b| a.0.total_cmp(&b.0));
         }
         let title = format!("{}: relMSE against GPU time ({})", self.scene, self.provenance.device);
-        if let Err(e) = crate::plot::lines(&dir.join("accuracy.png"), &title, "GPU seconds", "relMSE", &series, true, true) {
-            log::warn!("accuracy plot skipped: {e}");
+        let png = dir.join("accuracy.png");
+        match crate::plot::lines(&png, &title, "GPU seconds", "relMSE", &series, true, true) {
+            Ok(()) => written.push(png),
+            Err(e) => log::warn!("accuracy plot skipped: {e}"),
         }
-        Ok(())
+        Ok(written)
     }
 }

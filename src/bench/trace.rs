@@ -4,7 +4,8 @@
 //! Batches, per scene at W×H: one pinhole camera ray per pixel centre (closest hit); from every
 //! camera hit one cosine-distributed direction about the facing normal, traced as a diffuse
 //! bounce (closest hit) and as an ambient-occlusion/shadow ray (any hit, t ≤ 10% of the scene
-//! diagonal). Only the dispatch is timed (GPU timestamps), median of repeats after a warm-up.
+//! diagonal). Only the dispatch is timed (GPU timestamps), median of repeats after a warm-up;
+//! with two backends their repeats alternate.
 //!
 //! With `--backend rtpipeline` the same batches go through the driver's own acceleration
 //! structure and ray tracing pipeline instead (`crate::rtpipeline`); with `--backend both`
@@ -19,7 +20,9 @@ use super::{Provenance, SceneSource};
 use crate::bih::BihParams;
 use crate::error::Result;
 use crate::gpu::Context;
+use crate::geometry::Ray;
 use crate::layout::{limits, GpuHit, GpuRay};
+use crate::reference::exact_closest_hit;
 use crate::reference::sampling::{pcg_hash, sample_cosine};
 use crate::render::{Accel, NodeMemory, Renderer, SceneData};
 use crate::rtpipeline::{CrossCheck, RtPipeline};
@@ -229,19 +232,40 @@ pub fn run(
         batches.push(("ao", secondary_rays(&data, &cam, &cam_hits, ao_tmax), true));
         batches.insert(0, ("camera", cam, false));
         for (batch, rays, any) in batches {
-            // One untimed pass warms caches and clocks; then the timed repeats.
-            let mut strahl = None;
-            if let Some(r) = &mut renderer {
-                let (hits, mut times) = r.trace_timed(&rays, accel, NodeMemory::Storage, any, repeats + 1)?;
-                times.remove(0);
-                report.rows.push(row(&name, triangles, "strahl", accel.name(), batch, any, rays.len(), &hits, &times));
-                strahl = Some(hits);
+            // Rounds alternate the backends, one timed dispatch each, so that both see the same
+            // state of the machine: on the shared H100 throughput stepped by up to 2–3× between
+            // runs seconds apart while repeats within a run agreed to 1% (docs/results/peer-h100).
+            // Round 0 warms caches and clocks and is not timed.
+            let (mut strahl, mut driver): (Option<(Vec<GpuHit>, Vec<f64>)>, Option<(Vec<GpuHit>, Vec<f64>)>) = (None, None);
+            for round in 0..=repeats {
+                if let Some(r) = &mut renderer {
+                    let (hits, times) = r.trace_timed(&rays, accel, NodeMemory::Storage, any, 1)?;
+                    let entry = strahl.get_or_insert_with(|| (hits, Vec::new()));
+                    if round > 0 {
+                        entry.1.extend(times);
+                    }
+                }
+                if let Some(p) = &mut peer {
+                    let (hits, times) = p.trace_timed(&rays, any, 1)?;
+                    let entry = driver.get_or_insert_with(|| (hits, Vec::new()));
+                    if round > 0 {
+                        entry.1.extend(times);
+                    }
+                }
             }
-            if let Some(p) = &mut peer {
-                let (hits, mut times) = p.trace_timed(&rays, any, repeats + 1)?;
-                times.remove(0);
-                report.rows.push(row(&name, triangles, "rtpipeline", "driver", batch, any, rays.len(), &hits, &times));
-                if let Some(strahl) = &strahl {
+            if let Some((hits, times)) = &strahl {
+                report.rows.push(row(&name, triangles, "strahl", accel.name(), batch, any, rays.len(), hits, times));
+            }
+            if let Some((hits, times)) = &driver {
+                report.rows.push(row(&name, triangles, "rtpipeline", "driver", batch, any, rays.len(), hits, times));
+                if let Some((strahl, _)) = &strahl {
+                    // Whoever disagrees is judged by the f64 brute force over the whole scene.
+                    let mut check = CrossCheck::new(strahl, hits, any);
+                    check.judge(any, |i| {
+                        let r = &rays[i as usize];
+                        let ray = Ray { origin: r.origin.into(), direction: r.direction.into(), tmin: r.tmin, tmax: r.tmax };
+                        exact_closest_hit(&data, &ray)
+                    });
                     let n = report.rows.len();
                     let (s, d) = (&report.rows[n - 2], &report.rows[n - 1]);
                     report.peer.push(PeerRow {
@@ -252,7 +276,7 @@ pub fn run(
                         strahl_mrays_per_second: s.mrays_per_second,
                         driver_mrays_per_second: d.mrays_per_second,
                         ratio: s.mrays_per_second / d.mrays_per_second,
-                        check: CrossCheck::new(strahl, &hits, any),
+                        check,
                     });
                 }
             }
@@ -328,27 +352,32 @@ pub fn report_markdown(report: &TraceReport) -> String {
     }
     if !report.peer.is_empty() {
         s += &format!(
-            "\n## strahl against the driver, same rays\n\nRatio: strahl's Mrays/s ÷ the driver's. Agreement: rays whose hit/miss agree and, where both hit a closest-hit query, whose triangle or t (within {} relative) agree; any-hit queries compare hit/miss only.\n\n| scene | batch | query | rays | strahl Mrays/s | driver Mrays/s | strahl ÷ driver | hit/miss agree | both hit | same triangle | triangle or t | agreement | mismatches |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
-            CrossCheck::T_TOLERANCE
+            "\n## strahl against the driver, same rays\n\nRatio: strahl's Mrays/s ÷ the driver's. Agreement: rays whose hit/miss agree and, where both hit a closest-hit query, whose triangle or t (within {} relative) agree; any-hit queries compare hit/miss only. Judged: the listed mismatches (up to {}) decided by the exact answer, the f64 brute force over every triangle: how many each side got right.\n\n| scene | batch | query | rays | strahl Mrays/s | driver Mrays/s | strahl ÷ driver | hit/miss agree | both hit | same triangle | triangle or t | agreement | mismatches | judged | strahl right | driver right |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
+            CrossCheck::T_TOLERANCE,
+            CrossCheck::MAX_LISTED
         );
         for p in &report.peer {
             let c = &p.check;
             let closest = |v: u64| if p.query == "any" { "-".to_string() } else { v.to_string() };
             s += &format!(
-                "| {} | {} | {} | {} | {:.1} | {:.1} | {:.3} | {} | {} | {} | {} | {:.5} | {} |\n",
+                "| {} | {} | {} | {} | {:.1} | {:.1} | {:.3} | {} | {} | {} | {} | {:.5} | {} | {} | {} | {} |\n",
                 p.scene, p.batch, p.query, p.rays, p.strahl_mrays_per_second, p.driver_mrays_per_second, p.ratio, c.hit_miss_agree, c.both_hit,
-                closest(c.same_triangle), closest(c.hits_agree), c.agreement, c.mismatch_count()
+                closest(c.same_triangle), closest(c.hits_agree), c.agreement, c.mismatch_count(), c.judged, c.strahl_right, c.driver_right
             );
         }
         let listed: Vec<&PeerRow> = report.peer.iter().filter(|p| !p.check.mismatches.is_empty()).collect();
         if !listed.is_empty() {
-            s += "\n### Mismatches\n\n(t, triangle, instance) of each; 4294967295 is a miss, 4294967294 an any-hit query's unknown triangle.\n\n| scene | batch | ray | strahl | driver |\n|---|---|---|---|---|\n";
+            s += "\n### Mismatches\n\n(t, triangle, instance) of each; 4294967295 is a miss, 4294967294 an any-hit query's unknown triangle. Exact: the f64 brute force's closest hit and its smallest barycentric (near 0: the ray grazes an edge, where f32 rounding decides).\n\n| scene | batch | ray | strahl | driver | exact | smallest barycentric | right |\n|---|---|---|---|---|---|---|---|\n";
             for p in listed {
                 for m in p.check.mismatches.iter().take(MARKDOWN_MISMATCHES) {
-                    s += &format!("| {} | {} | {} | {:?} | {:?} |\n", p.scene, p.batch, m.ray, m.strahl, m.driver);
+                    let (exact, margin) = match m.exact {
+                        Some(e) => (format!("({:.7}, {}, {})", e.t, e.triangle, e.instance), format!("{:.2e}", e.min_barycentric)),
+                        None => ("miss".into(), "-".into()),
+                    };
+                    s += &format!("| {} | {} | {} | {:?} | {:?} | {exact} | {margin} | {} |\n", p.scene, p.batch, m.ray, m.strahl, m.driver, m.right);
                 }
                 if p.check.mismatch_count() > MARKDOWN_MISMATCHES as u64 {
-                    s += &format!("| {} | {} | ... | {} more | |\n", p.scene, p.batch, p.check.mismatch_count() - MARKDOWN_MISMATCHES as u64);
+                    s += &format!("| {} | {} | ... | {} more | | | | |\n", p.scene, p.batch, p.check.mismatch_count() - MARKDOWN_MISMATCHES as u64);
                 }
             }
         }

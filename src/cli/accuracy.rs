@@ -69,7 +69,8 @@ pub fn run(a: AccuracyArgs) -> Result<(), Error> {
     })?;
     bar.finish_and_clear();
     let command = super::command_line();
-    report.write(&a.out, &command)?;
-    eprintln!("{}: {} renders on {}; wrote {}/accuracy.{{csv,md,png}}", name, report.rows.len() + 1, report.provenance.device, a.out.display());
+    let written = report.write(&a.out, &command)?;
+    let files: Vec<String> = written.iter().map(|p| p.display().to_string()).collect();
+    eprintln!("{}: {} renders on {}; wrote {}", name, report.rows.len() + 1, report.provenance.device, files.join(", "));
     Ok(())
 }

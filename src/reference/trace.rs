@@ -1,6 +1,6 @@
 //! Two-level closest-hit and any-hit queries, mirroring `glsl/scene_trace.glsl`.
 
-use glam::{Vec3, Vec4};
+use glam::{DVec3, Vec3, Vec4};
 
 use crate::bih;
 use crate::geometry::{intersect_triangle_with, Aabb, Ray};
@@ -17,6 +17,58 @@ pub struct RefHit {
     pub instance: u32,
     pub u: f32,
     pub v: f32,
+}
+
+/// The exact answer to a closest-hit query: what [`exact_closest_hit`] finds.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+pub struct ExactHit {
+    pub t: f64,
+    /// Global triangle index (BIH order).
+    pub triangle: u32,
+    /// Instance index (object-BIH order).
+    pub instance: u32,
+    /// The hit's smallest barycentric coordinate: how far inside its triangle, in fractions of
+    /// it, the ray passes (rounding decides hits near 0).
+    pub min_barycentric: f64,
+}
+
+/// Closest hit in `[ray.tmin, ray.tmax]` over every triangle of every instance, brute force in
+/// f64 (world space, each f32 vertex through its instance's f32 object-to-world rows in f64):
+/// the oracle the hard-case suite (case 24) and the peer cross-check judge traversals by. Its
+/// own error is ~2^-50 relative, far below the f32 tests it judges.
+pub fn exact_closest_hit(data: &SceneData, ray: &Ray) -> Option<ExactHit> {
+    let mut best: Option<ExactHit> = None;
+    let (o, d) = (ray.origin.as_dvec3(), ray.direction.as_dvec3());
+    for (instance, inst) in data.instances.iter().enumerate() {
+        let rows = [inst.object_to_world_0, inst.object_to_world_1, inst.object_to_world_2].map(|r| Vec4::from(r).as_dvec4());
+        let xf = |p: [f32; 3]| {
+            let p = Vec3::from(p).as_dvec3().extend(1.0);
+            DVec3::new(rows[0].dot(p), rows[1].dot(p), rows[2].dot(p))
+        };
+        let mesh = &data.meshes[inst.mesh as usize];
+        for i in mesh.first_triangle..mesh.first_triangle + mesh.triangle_count {
+            let tp = &data.triangle_positions[i as usize];
+            let (p0, p1, p2) = (xf(tp.p0), xf(tp.p1), xf(tp.p2));
+            let e1 = p1 - p0;
+            let e2 = p2 - p0;
+            let pv = d.cross(e2);
+            let det = e1.dot(pv);
+            if det == 0.0 {
+                continue;
+            }
+            let s = o - p0;
+            let u = s.dot(pv) / det;
+            let q = s.cross(e1);
+            let v = d.dot(q) / det;
+            let t = e2.dot(q) / det;
+            let min_barycentric = u.min(v).min(1.0 - u - v);
+            let in_range = t >= ray.tmin as f64 && t <= ray.tmax as f64;
+            if min_barycentric >= 0.0 && in_range && best.map_or(true, |b| t < b.t) {
+                best = Some(ExactHit { t, triangle: i, instance: instance as u32, min_barycentric });
+            }
+        }
+    }
+    best
 }
 
 fn transform_point(r: &[[f32; 4]; 3], p: Vec3) -> Vec3 {

@@ -23,7 +23,7 @@ use crate::bih::BihParams;
 use crate::geometry::Ray;
 use crate::gpu::Context;
 use crate::layout::{limits, GpuRay};
-use crate::reference::{trace_scene_with, PathTracer};
+use crate::reference::{exact_closest_hit, trace_scene_with, PathTracer};
 use crate::render::{Accel, NodeMemory, RenderSettings, Renderer, SceneData};
 use crate::scene::{Camera, Instance, Material, MaterialKind, Mesh, Scene};
 use crate::Result;
@@ -1078,40 +1078,6 @@ fn case_regression(b: Backend, variant: &str, r: &Robustness, size: Size) -> Res
     Ok(outcome(23, b, variant, failed as f64 / a.len() as f64, 0.01, format!("fraction of pixels off by > 0.016, {what}, {w}x{w} x {frames} spp")))
 }
 
-/// Closest hit over all triangles in f64 (world space, through each instance's transform).
-fn oracle(data: &SceneData, ray: &Ray) -> Option<(f64, u32)> {
-    let mut best: Option<(f64, u32)> = None;
-    let (o, d) = (ray.origin.as_dvec3(), ray.direction.as_dvec3());
-    for inst in &data.instances {
-        let rows = [inst.object_to_world_0, inst.object_to_world_1, inst.object_to_world_2].map(|r| glam::DVec4::from(glam::Vec4::from(r)));
-        let xf = |p: Vec3| {
-            let p = p.as_dvec3();
-            DVec3::new(rows[0].truncate().dot(p) + rows[0].w, rows[1].truncate().dot(p) + rows[1].w, rows[2].truncate().dot(p) + rows[2].w)
-        };
-        let mesh = &data.meshes[inst.mesh as usize];
-        for i in mesh.first_triangle..mesh.first_triangle + mesh.triangle_count {
-            let tp = &data.triangle_positions[i as usize];
-            let (p0, p1, p2) = (xf(tp.p0.into()), xf(tp.p1.into()), xf(tp.p2.into()));
-            let e1 = p1 - p0;
-            let e2 = p2 - p0;
-            let pv = d.cross(e2);
-            let det = e1.dot(pv);
-            if det == 0.0 {
-                continue;
-            }
-            let s = o - p0;
-            let u = s.dot(pv) / det;
-            let q = s.cross(e1);
-            let v = d.dot(q) / det;
-            let t = e2.dot(q) / det;
-            if u >= 0.0 && v >= 0.0 && u + v <= 1.0 && t > 0.0 && best.map_or(true, |b| t < b.0) {
-                best = Some((t, i));
-            }
-        }
-    }
-    best
-}
-
 fn case_oracle(b: Backend, variant: &str, r: &Robustness, size: Size) -> Result<Outcome> {
     // A cluster of spheres and a room (the seed scenes' kind of geometry), random rays inside.
     let mut scene = Scene { materials: vec![diffuse(0.5, 0.0)], ..Default::default() };
@@ -1132,10 +1098,9 @@ fn case_oracle(b: Backend, variant: &str, r: &Robustness, size: Size) -> Result<
         .par_iter()
         .zip(hits.par_iter())
         .filter(|(ray, h)| {
-            let o = oracle(data, ray);
-            match (h, o) {
+            match (h, exact_closest_hit(data, ray)) {
                 (None, None) => false,
-                (Some(h), Some((t64, tri))) => h.triangle != tri && (h.t as f64 - t64).abs() > 1e-5 * t64.max(1.0),
+                (Some(h), Some(e)) => h.triangle != e.triangle && (h.t as f64 - e.t).abs() > 1e-5 * e.t.max(1.0),
                 // Inside a closed room every ray hits; a miss (or a hit the oracle lacks) is an error.
                 _ => true,
             }
