@@ -5,7 +5,8 @@
 # $BUDGET seconds (default 540) are skipped and each part is cut at its own cap (CAP_<part>
 # seconds, defaults in `caps` below), so a call always returns its results. FRAMES sets the seed
 # table's frames per render, BENCH_SCENES its scenes, ACCURACY_SCENES the accuracy step's
-# scenes, STRATEGY_SCENES the strategies', SWEEPS the sweeps (split leaf size depth),
+# scenes, STRATEGY_SCENES the strategies', SWEEPS the sweeps (split leaf size depth) and
+# SWEEP_ARGS their size, frames and scenes (default 960x540, 10 frames, the seed scenes),
 # EFFECTS_FRAMES and EFFECTS_REPEATS the effects bench's frames per render and repeats (defaults
 # 50 and 5).
 #   ci/device-run.sh verify trace peer peer1m seed bench strategies effects sweep profile accuracy
@@ -113,7 +114,8 @@ for what in "$@"; do
         # One folder per sweep, the quickest first, so a cut keeps the sweeps done.
         for k in ${SWEEPS:-split leaf size depth}; do
             (( $(prem) > 1 )) || { echo "sweep: skipped $k"; continue; }
-            timeout $(prem) $bin bench --sweep $k "${bih_args[@]}" --width 960 --height 540 --frames 10 --repeats 3 --warmup 3 --out "$out/sweep-$k" > /dev/null 2>"$out/sweep-$k.err" || tail -3 "$out/sweep-$k.err"
+            read -r -a sweep_args <<< "${SWEEP_ARGS:---width 960 --height 540 --frames 10 --repeats 3 --warmup 3}"
+            timeout $(prem) $bin bench --sweep $k "${bih_args[@]}" "${sweep_args[@]}" --out "$out/sweep-$k" > /dev/null 2>"$out/sweep-$k.err" || tail -3 "$out/sweep-$k.err"
         done ;;
     profile)
         for a in tiles morton; do
