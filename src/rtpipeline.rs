@@ -38,7 +38,7 @@ use ash::vk;
 use gpu_allocator::MemoryLocation;
 
 use crate::error::{Error, Result, VkContext};
-use crate::gpu::context::RayTracing;
+use crate::gpu::context::{time_at_sustained_clock, RayTracing};
 use crate::gpu::pipeline::spirv;
 use crate::gpu::{Buffer, Context};
 use crate::layout::{limits, GpuHit, GpuRay, TrianglePositions};
@@ -733,6 +733,31 @@ impl<'a> RtPipeline<'a> {
         Ok(bytemuck::cast_slice(&bytes[..hit_bytes as usize]).to_vec())
     }
 
+    /// GPU seconds of one `vkCmdTraceRaysKHR` over the uploaded batch, recorded after `lead`
+    /// untimed ones in the same command buffer (they keep the clocks up:
+    /// `time_at_sustained_clock`).
+    fn time_trace(&self, any_hit: bool, lead: u32) -> Result<f64> {
+        let ts = self.timestamps;
+        let d = &self.ctx.device;
+        // The previous trace's writes (and, by the execution dependency, its copy's reads) of
+        // the hits before the next one's writes.
+        let order = [vk::MemoryBarrier::default().src_access_mask(vk::AccessFlags::SHADER_WRITE).dst_access_mask(vk::AccessFlags::SHADER_WRITE)];
+        let stages = vk::PipelineStageFlags::RAY_TRACING_SHADER_KHR;
+        self.ctx.submit_and_wait("rtpipeline trace rays (timed)", |cmd| unsafe {
+            d.cmd_pipeline_barrier(cmd, stages | vk::PipelineStageFlags::TRANSFER, stages, vk::DependencyFlags::empty(), &order, &[], &[]);
+            d.cmd_reset_query_pool(cmd, ts, 0, 2);
+            for _ in 0..lead {
+                self.record_trace(cmd, any_hit);
+                d.cmd_pipeline_barrier(cmd, stages, stages, vk::DependencyFlags::empty(), &order, &[], &[]);
+            }
+            // Written once the lead traces have finished their ray tracing stages.
+            d.cmd_write_timestamp(cmd, stages, ts, 0);
+            self.record_trace(cmd, any_hit);
+            d.cmd_write_timestamp(cmd, vk::PipelineStageFlags::BOTTOM_OF_PIPE, ts, 1);
+        })?;
+        self.elapsed_seconds()
+    }
+
     /// Traces the same batch `repeats` times after [`RtPipeline::trace`] and returns its hits
     /// and the GPU seconds of each repeat's `vkCmdTraceRaysKHR` alone (as `Renderer::trace_timed`).
     pub fn trace_timed(&mut self, rays: &[GpuRay], any_hit: bool, repeats: u32) -> Result<(Vec<GpuHit>, Vec<f64>)> {
@@ -740,28 +765,10 @@ impl<'a> RtPipeline<'a> {
             return Err(Error::NoDevice(format!("{} has no timestamp queries on its compute queue", self.ctx.info.name)));
         }
         let hits = self.trace(rays, any_hit)?;
-        let mut times = Vec::new();
         if rays.is_empty() {
-            return Ok((hits, times));
+            return Ok((hits, Vec::new()));
         }
-        let ts = self.timestamps;
-        let d = &self.ctx.device;
-        for _ in 0..repeats {
-            self.ctx.submit_and_wait("rtpipeline trace rays (timed)", |cmd| unsafe {
-                // The previous submission's writes (and, by the execution dependency, its copy's
-                // reads) of the hits before these writes.
-                let before = [vk::MemoryBarrier::default()
-                    .src_access_mask(vk::AccessFlags::SHADER_WRITE)
-                    .dst_access_mask(vk::AccessFlags::SHADER_WRITE)];
-                d.cmd_pipeline_barrier(cmd, vk::PipelineStageFlags::RAY_TRACING_SHADER_KHR | vk::PipelineStageFlags::TRANSFER, vk::PipelineStageFlags::RAY_TRACING_SHADER_KHR,
-                    vk::DependencyFlags::empty(), &before, &[], &[]);
-                d.cmd_reset_query_pool(cmd, ts, 0, 2);
-                d.cmd_write_timestamp(cmd, vk::PipelineStageFlags::TOP_OF_PIPE, ts, 0);
-                self.record_trace(cmd, any_hit);
-                d.cmd_write_timestamp(cmd, vk::PipelineStageFlags::BOTTOM_OF_PIPE, ts, 1);
-            })?;
-            times.push(self.elapsed_seconds()?);
-        }
+        let times = time_at_sustained_clock(self.ctx.info.clock_lead_seconds(), repeats, |lead| self.time_trace(any_hit, lead))?;
         Ok((hits, times))
     }
 }

@@ -4,8 +4,9 @@
 //! Batches, per scene at W×H: one pinhole camera ray per pixel centre (closest hit); from every
 //! camera hit one cosine-distributed direction about the facing normal, traced as a diffuse
 //! bounce (closest hit) and as an ambient-occlusion/shadow ray (any hit, t ≤ 10% of the scene
-//! diagonal). Only the dispatch is timed (GPU timestamps), median of repeats after a warm-up;
-//! with two backends their repeats alternate.
+//! diagonal). Only the dispatch is timed (GPU timestamps), median of repeats after a warm-up
+//! that brings the GPU to its sustained clock (`gpu::context::time_at_sustained_clock`); with
+//! two backends their repeats alternate in two rounds.
 //!
 //! With `--backend rtpipeline` the same batches go through the driver's own acceleration
 //! structure and ray tracing pipeline instead (`crate::rtpipeline`); with `--backend both`
@@ -232,25 +233,19 @@ pub fn run(
         batches.push(("ao", secondary_rays(&data, &cam, &cam_hits, ao_tmax), true));
         batches.insert(0, ("camera", cam, false));
         for (batch, rays, any) in batches {
-            // Rounds alternate the backends, one timed dispatch each, so that both see the same
-            // state of the machine: on the shared H100 throughput stepped by up to 2–3× between
-            // runs seconds apart while repeats within a run agreed to 1% (docs/results/peer-h100).
-            // Round 0 warms caches and clocks and is not timed.
+            // Two rounds alternate the backends, half the repeats each, so that both see the
+            // same state of the machine: on the shared H100 throughput stepped by up to 5× between
+            // runs seconds apart (the SM clock idling down between short submissions; each
+            // backend's `trace_timed` now holds it up, and the alternation guards the ratio).
             let (mut strahl, mut driver): (Option<(Vec<GpuHit>, Vec<f64>)>, Option<(Vec<GpuHit>, Vec<f64>)>) = (None, None);
-            for round in 0..=repeats {
+            for half in [repeats.div_ceil(2), repeats / 2].into_iter().filter(|&h| h > 0) {
                 if let Some(r) = &mut renderer {
-                    let (hits, times) = r.trace_timed(&rays, accel, NodeMemory::Storage, any, 1)?;
-                    let entry = strahl.get_or_insert_with(|| (hits, Vec::new()));
-                    if round > 0 {
-                        entry.1.extend(times);
-                    }
+                    let (hits, times) = r.trace_timed(&rays, accel, NodeMemory::Storage, any, half)?;
+                    strahl.get_or_insert_with(|| (hits, Vec::new())).1.extend(times);
                 }
                 if let Some(p) = &mut peer {
-                    let (hits, times) = p.trace_timed(&rays, any, 1)?;
-                    let entry = driver.get_or_insert_with(|| (hits, Vec::new()));
-                    if round > 0 {
-                        entry.1.extend(times);
-                    }
+                    let (hits, times) = p.trace_timed(&rays, any, half)?;
+                    driver.get_or_insert_with(|| (hits, Vec::new())).1.extend(times);
                 }
             }
             if let Some((hits, times)) = &strahl {
@@ -315,7 +310,7 @@ impl TraceReport {
     pub fn write(&self, dir: &std::path::Path, provenance: &Provenance, settings: TraceSettings, command: &str) -> Result<Vec<std::path::PathBuf>> {
         let backend = settings.backend.name();
         let md = format!(
-            "# strahl bench --trace\n\n{}\n\n{}×{} rays per batch, median of {} timed dispatches after one warm-up; backend {backend}; strahl's BIH: max depth {}, leaf size {}, {} split.\n\nReproduce: `{command}`\n\n{}",
+            "# strahl bench --trace\n\n{}\n\n{}×{} rays per batch, median of {} timed dispatches, each recorded after untimed ones that hold a GPU at its sustained clock (50 ms of them, a second before the first; none on a CPU device); backend {backend}, whose repeats alternate with the other's in two rounds when both run; strahl's BIH: max depth {}, leaf size {}, {} split.\n\nReproduce: `{command}`\n\n{}",
             provenance.line(), settings.width, settings.height, settings.repeats, settings.bih.max_depth, settings.bih.leaf_size, settings.bih.split.name(), report_markdown(self)
         );
         #[derive(Serialize)]

@@ -206,6 +206,52 @@ impl DeviceInfo {
     pub fn timestamp_seconds(&self, start: u64, end: u64) -> f64 {
         timestamp_ticks(start, end, self.timestamp_valid_bits) as f64 * self.timestamp_period_ns as f64 * 1e-9
     }
+
+    /// GPU seconds of untimed work to record before a short timed dispatch, so that it runs at
+    /// the clock a sustained load gets ([`time_at_sustained_clock`]). On the H100, between the
+    /// trace bench's millisecond submissions the SM clock fell from 1980 to 345 MHz
+    /// (`nvidia-smi`, reason "idle") and the measured throughput with it, by up to 5.5×
+    /// (docs/results/clocks-h100). A CPU device has no such governor.
+    pub fn clock_lead_seconds(&self) -> f64 {
+        if self.device_type == vk::PhysicalDeviceType::CPU {
+            0.0
+        } else {
+            0.05
+        }
+    }
+}
+
+/// The untimed load before the first timed dispatch, in multiples of the lead before each:
+/// the H100's governor took about a second of sustained load to climb back to 1980 MHz.
+pub const CLOCK_RAMP: f64 = 20.0;
+
+/// Times `repeats` dispatches with `time(n)`, which records `n` untimed dispatches and then
+/// the timed one in one command buffer and returns the timed one's GPU seconds. With a clock
+/// lead of `lead` seconds ([`DeviceInfo::clock_lead_seconds`]; 0: none), a ramp of such
+/// submissions ([`CLOCK_RAMP`] leads) comes first and every timed dispatch follows a lead's
+/// worth of untimed ones, counted by the fastest dispatch seen so far.
+pub fn time_at_sustained_clock(lead: f64, repeats: u32, mut time: impl FnMut(u32) -> crate::Result<f64>) -> crate::Result<Vec<f64>> {
+    let mut estimate = if lead > 0.0 { time(0)? } else { 0.0 };
+    let dispatches = |estimate: f64| if estimate > 0.0 { (lead / estimate).ceil().min(100_000.0) as u32 } else { 0 };
+    if estimate > 0.0 {
+        let mut ramped = 0.0;
+        for _ in 0..1000 {
+            if ramped >= CLOCK_RAMP * lead {
+                break;
+            }
+            let n = dispatches(estimate);
+            let t = time(n)?;
+            ramped += (n + 1) as f64 * t;
+            estimate = estimate.min(t);
+        }
+    }
+    (0..repeats)
+        .map(|_| {
+            let t = time(dispatches(estimate))?;
+            estimate = estimate.min(t);
+            Ok(t)
+        })
+        .collect()
 }
 
 /// Ticks from `start` to `end` of a counter with `bits` valid bits.
@@ -226,6 +272,48 @@ mod timestamp_tests {
         // The counter wrapped between the two reads.
         assert_eq!(timestamp_ticks((1 << 36) - 5, 7, 36), 12);
         assert_eq!(timestamp_ticks(u64::MAX - 1, 3, 64), 5);
+    }
+}
+
+#[cfg(test)]
+mod clock_tests {
+    use super::{time_at_sustained_clock, CLOCK_RAMP};
+
+    /// A governor like the H100's: a dispatch takes 1 ms at the sustained clock and 5.7 ms (345
+    /// against 1980 MHz) until 0.8 s of load have run.
+    struct Governor {
+        busy: f64,
+        dispatches: u32,
+        submissions: u32,
+    }
+
+    impl Governor {
+        fn submit(&mut self, lead: u32) -> crate::Result<f64> {
+            self.submissions += 1;
+            let mut timed = 0.0;
+            for i in 0..=lead {
+                let t = if self.busy >= 0.8 { 1e-3 } else { 5.7e-3 };
+                self.busy += t;
+                self.dispatches += 1;
+                timed = if i == lead { t } else { timed };
+            }
+            Ok(timed)
+        }
+    }
+
+    #[test]
+    fn timed_dispatches_run_at_the_sustained_clock() {
+        let mut g = Governor { busy: 0.0, dispatches: 0, submissions: 0 };
+        let times = time_at_sustained_clock(0.05, 10, |lead| g.submit(lead)).unwrap();
+        assert_eq!(times.len(), 10);
+        assert!(times.iter().all(|&t| t == 1e-3), "every timed dispatch after the ramp is at the sustained clock: {times:?}");
+        // The ramp ran at least CLOCK_RAMP leads of load; each timed dispatch follows 50 of 1 ms.
+        assert!(g.busy >= CLOCK_RAMP * 0.05 + 10.0 * 0.05, "{} s of load", g.busy);
+        assert!(g.busy < 3.0, "no more than a few seconds of load: {}", g.busy);
+        // Without a lead (a CPU device) each repeat is one bare dispatch: the idle clock shows.
+        let mut g = Governor { busy: 0.0, dispatches: 0, submissions: 0 };
+        let times = time_at_sustained_clock(0.0, 4, |lead| g.submit(lead)).unwrap();
+        assert_eq!((times, g.dispatches, g.submissions), (vec![5.7e-3; 4], 4, 4));
     }
 }
 

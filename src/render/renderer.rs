@@ -9,6 +9,7 @@ use super::image::Image;
 use super::scene_data::{Accel, SceneData};
 use crate::error::{Error, Result, VkContext};
 use crate::gpu::pipeline::{self, check_subgroup_size, compute_pipeline_sized, descriptor_type, spirv, subgroup_request, Layouts, SubgroupRequest, BINDING_COUNT};
+use crate::gpu::context::time_at_sustained_clock;
 use crate::gpu::{Buffer, Context};
 use crate::layout::*;
 use crate::gpu::pipeline_cache::PipelineCache;
@@ -1009,21 +1010,32 @@ impl<'c> Renderer<'c> {
         let hits = self.trace(rays, accel, nodes, any_hit)?;
         let pipeline = self.pipeline(PipelineKey { kernel: Kernel::Trace, variant: Variant { accel, nodes, tile: (1, 1), ..Variant::default() } })?;
         let groups = (rays.len() as u32).div_ceil(limits::GROUP_1D);
-        let ts = self.timestamps;
-        let mut times = Vec::new();
-        for _ in 0..repeats {
-            self.ctx.submit_and_wait("trace rays (timed)", |cmd| unsafe {
-                let d = &self.ctx.device;
-                d.cmd_reset_query_pool(cmd, ts, 0, 2);
-                self.bind(cmd, pipeline);
-                self.push(cmd, &[rays.len() as u32, any_hit as u32]);
-                d.cmd_write_timestamp(cmd, vk::PipelineStageFlags::TOP_OF_PIPE, ts, 0);
-                d.cmd_dispatch(cmd, groups, 1, 1);
-                d.cmd_write_timestamp(cmd, vk::PipelineStageFlags::BOTTOM_OF_PIPE, ts, 1);
-            })?;
-            times.push(self.elapsed_gpu_seconds().ok_or(Error::Vulkan { what: "vkGetQueryPoolResults", result: vk::Result::NOT_READY })?);
-        }
+        let count = rays.len() as u32;
+        let times = time_at_sustained_clock(self.ctx.info.clock_lead_seconds(), repeats, |lead| self.time_trace_dispatch(pipeline, groups, count, any_hit, lead))?;
         Ok((hits, times))
+    }
+
+    /// GPU seconds of one trace dispatch over the uploaded batch, recorded after `lead` untimed
+    /// ones in the same command buffer (they keep the clocks up: `time_at_sustained_clock`).
+    fn time_trace_dispatch(&self, pipeline: vk::Pipeline, groups: u32, count: u32, any_hit: bool, lead: u32) -> Result<f64> {
+        let ts = self.timestamps;
+        self.ctx.submit_and_wait("trace rays (timed)", |cmd| unsafe {
+            let d = &self.ctx.device;
+            d.cmd_reset_query_pool(cmd, ts, 0, 2);
+            self.bind(cmd, pipeline);
+            self.push(cmd, &[count, any_hit as u32]);
+            // Each dispatch rewrites the hits: write-after-write between them.
+            let order = [vk::MemoryBarrier::default().src_access_mask(vk::AccessFlags::SHADER_WRITE).dst_access_mask(vk::AccessFlags::SHADER_WRITE)];
+            for _ in 0..lead {
+                d.cmd_dispatch(cmd, groups, 1, 1);
+                d.cmd_pipeline_barrier(cmd, vk::PipelineStageFlags::COMPUTE_SHADER, vk::PipelineStageFlags::COMPUTE_SHADER, vk::DependencyFlags::empty(), &order, &[], &[]);
+            }
+            // Written once the lead dispatches have finished their compute stage.
+            d.cmd_write_timestamp(cmd, vk::PipelineStageFlags::COMPUTE_SHADER, ts, 0);
+            d.cmd_dispatch(cmd, groups, 1, 1);
+            d.cmd_write_timestamp(cmd, vk::PipelineStageFlags::BOTTOM_OF_PIPE, ts, 1);
+        })?;
+        self.elapsed_gpu_seconds().ok_or(Error::Vulkan { what: "vkGetQueryPoolResults", result: vk::Result::NOT_READY })
     }
 
     /// Runs the generated layout probe and returns the bytes it wrote (every shared struct in
