@@ -88,9 +88,9 @@ for what in "$@"; do
     peer)
         # strahl's BIH against the driver's own acceleration structure and ray tracing pipeline
         # (src/rtpipeline.rs): same batches, Mrays/s ratio and hit cross-check in trace.md; with
-        # the default (SAH) tree, then with the global heuristic's (the seed's).
+        # the default (SAH) tree, then (unless PEER_GLOBAL=0) with the global heuristic's (the seed's).
         timeout $(prem) $bin bench --trace --backend both "${bih_args[@]}" --out "$out/peer" --repeats 10 2>&1 | tail -45
-        timeout $(prem) $bin bench --trace --backend both "${bih_args[@]}" --bih-split global --out "$out/peer-global" --repeats 10 2>&1 | tail -20 ;;
+        [[ ${PEER_GLOBAL:-1} == 0 ]] || timeout $(prem) $bin bench --trace --backend both "${bih_args[@]}" --bih-split global --out "$out/peer-global" --repeats 10 2>&1 | tail -20 ;;
     peer1m)
         # The room with 1M random triangles (`--generated`), both backends: the ≥1M-triangle peer.
         timeout $(prem) $bin bench --trace --backend both "${bih_args[@]}" --scenes scenes/base.toml --generated 1000000 --out "$out/peer-1m" --repeats 10 2>&1 | tail -12 ;;
