@@ -33,9 +33,13 @@ fn main() {
     println!("cargo:rerun-if-changed=glsl");
     println!("cargo:rerun-if-changed=src/layout.rs");
 
-    // The revision `strahl bench` records; "-dirty" when the working tree had changes.
+    // The revision `strahl bench` records; "-dirty" when the working tree had changes. Any
+    // change under src/ reruns this too, or an edit after the last commit would leave the
+    // binary naming that commit clean (as a 2026-12-21 H100 run's files did).
     println!("cargo:rerun-if-changed=.git/HEAD");
     println!("cargo:rerun-if-changed=.git/index");
+    println!("cargo:rerun-if-changed=src");
+    println!("cargo:rerun-if-changed=Cargo.toml");
     let git = |args: &[&str]| std::process::Command::new("git").args(args).output().ok().filter(|o| o.status.success()).map(|o| String::from_utf8_lossy(&o.stdout).trim().to_string());
     let revision = git(&["rev-parse", "--short=12", "HEAD"]).unwrap_or_else(|| "unknown".into());
     let dirty = git(&["status", "--porcelain", "--untracked-files=no"]).is_some_and(|s| !s.is_empty());
