@@ -405,10 +405,18 @@ struct Timed {
 
 /// Warms up (pipeline creation, caches, clocks), times `repeats` renders of `settings`, then
 /// renders once more with the divergence counters compiled in (untimed: counting perturbs the
-/// time it measures) if `divergence`.
+/// time it measures) if `divergence`. On a GPU the warm-up renders `warmup_frames` at a time
+/// until a second of GPU time has passed at least, so that the timed renders start at the
+/// sustained clock (`gpu::context::time_at_sustained_clock` says why).
 fn time_setup(renderer: &mut Renderer, settings: &RenderSettings, warmup_frames: u32, repeats: u32, divergence: bool) -> Result<Timed> {
-    if warmup_frames > 0 {
-        renderer.render(&RenderSettings { frames: warmup_frames, ..settings.clone() }, |_| {})?;
+    let ramp = crate::gpu::context::CLOCK_RAMP * renderer.device_info().clock_lead_seconds();
+    let mut warmed = 0.0;
+    for pass in 0..10_000 {
+        if warmup_frames == 0 || (pass > 0 && warmed >= ramp) {
+            break;
+        }
+        let (_, s) = renderer.render(&RenderSettings { frames: warmup_frames, ..settings.clone() }, |_| {})?;
+        warmed += s.gpu_seconds.unwrap_or(s.seconds);
     }
     let mut t = Timed { times: Vec::new(), render_times: Vec::new(), sort_times: Vec::new(), rays: RayTotals::default(), divergence: None };
     for _ in 0..repeats {

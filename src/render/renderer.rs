@@ -955,6 +955,11 @@ impl<'c> Renderer<'c> {
         Some(self.ctx.info.timestamp_seconds(ticks[0], ticks[1]))
     }
 
+    /// The device this renderer runs on.
+    pub fn device_info(&self) -> &crate::gpu::DeviceInfo {
+        &self.ctx.info
+    }
+
     /// Closest (or, with `any_hit`, any) hits of a batch of world-space rays.
     pub fn trace(&mut self, rays: &[GpuRay], accel: Accel, nodes: NodeMemory, any_hit: bool) -> Result<Vec<GpuHit>> {
         if rays.is_empty() {
