@@ -835,6 +835,11 @@ pub struct Mismatch {
     /// Who agrees with the exact answer: "strahl", "driver", "both" or "neither"; empty
     /// until judged.
     pub right: &'static str,
+    /// Each side's hit triangle in f64 ([`crate::reference::exact_triangle`]): its smallest
+    /// barycentric where the ray crosses it, negative for a hit outside it (`None`: a miss, or
+    /// the driver's any-hit answer, which names no triangle).
+    pub strahl_margin: Option<f64>,
+    pub driver_margin: Option<f64>,
 }
 
 impl CrossCheck {
@@ -868,7 +873,7 @@ impl CrossCheck {
             if ok {
                 c.agree += 1;
             } else if c.mismatches.len() < Self::MAX_LISTED {
-                c.mismatches.push(Mismatch { ray: i as u64, strahl: (s.t, s.triangle, s.instance), driver: (d.t, d.triangle, d.instance), exact: None, right: "" });
+                c.mismatches.push(Mismatch { ray: i as u64, strahl: (s.t, s.triangle, s.instance), driver: (d.t, d.triangle, d.instance), exact: None, right: "", strahl_margin: None, driver_margin: None });
             }
         }
         c.agreement = if c.rays == 0 { 1.0 } else { c.agree as f64 / c.rays as f64 };
@@ -878,8 +883,10 @@ impl CrossCheck {
     /// Judges every listed mismatch by the exact answer, `exact(ray)` (the f64 brute force,
     /// [`crate::reference::exact_closest_hit`]): a closest-hit answer is right when it names
     /// the exact triangle or its t (within [`Self::T_TOLERANCE`]), or misses where the exact
-    /// answer does; an any-hit answer when its hit or miss is the exact one's.
-    pub fn judge(&mut self, any: bool, exact: impl Fn(u64) -> Option<ExactHit> + Sync) {
+    /// answer does; an any-hit answer when its hit or miss is the exact one's. `margin(ray,
+    /// triangle, instance)` gives each side's hit triangle's smallest barycentric in f64
+    /// ([`crate::reference::exact_triangle`]).
+    pub fn judge(&mut self, any: bool, exact: impl Fn(u64) -> Option<ExactHit> + Sync, margin: impl Fn(u64, u32, u32) -> Option<f64> + Sync) {
         use rayon::prelude::*;
         self.mismatches.par_iter_mut().for_each(|m| {
             let e = exact(m.ray);
@@ -896,6 +903,9 @@ impl CrossCheck {
                 (false, false) => "neither",
             };
             m.exact = e;
+            let side = |(_, triangle, instance): (f32, u32, u32)| if instance == limits::NONE || triangle == UNKNOWN { None } else { margin(m.ray, triangle, instance) };
+            m.strahl_margin = side(m.strahl);
+            m.driver_margin = side(m.driver);
         });
         self.judged = self.mismatches.len() as u64;
         self.strahl_right = self.mismatches.iter().filter(|m| matches!(m.right, "strahl" | "both")).count() as u64;

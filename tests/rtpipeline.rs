@@ -18,7 +18,7 @@ use strahl::gpu::context::{ContextFeatures, RayTracing};
 use strahl::gpu::{Context, ContextExtensions, ContextOptions};
 use strahl::layout::{limits, GpuHit, GpuRay, TrianglePositions};
 use strahl::render::{Accel, NodeMemory, Renderer, SceneData};
-use strahl::reference::{exact_closest_hit, trace_scene, ExactHit};
+use strahl::reference::{exact_closest_hit, exact_triangle, trace_scene, ExactHit};
 use strahl::rtpipeline::{self, CrossCheck, RtPipeline, SbtLayout};
 use strahl::scene::{Camera, Instance, Material, MaterialKind, Scene};
 
@@ -474,16 +474,20 @@ fn cross_check_judges_each_mismatch_by_the_exact_answer() {
     // Ray 0: strahl names the exact triangle; 1: strahl missed a true hit; 2: strahl hit where
     // nothing is; 3: both wrong (a third triangle is nearer); 4: strahl's t is the exact t.
     let answers = [exact(3.0, 7), exact(4.0, 2), None, exact(1.0, 11), exact(7.0, 10)];
-    c.judge(false, |ray| answers[ray as usize]);
+    c.judge(false, |ray| answers[ray as usize], |ray, triangle, _| Some(ray as f64 + triangle as f64 * 1e-3));
     let right: Vec<&str> = c.mismatches.iter().map(|m| m.right).collect();
     assert_eq!(right, ["strahl", "driver", "driver", "neither", "strahl"]);
     assert_eq!((c.judged, c.strahl_right, c.driver_right), (5, 2, 2));
     assert_eq!(c.mismatches[1].exact.map(|e| e.triangle), Some(2));
+    // Margins are asked for each side's own triangle, and not for a miss.
+    assert_eq!((c.mismatches[0].strahl_margin, c.mismatches[0].driver_margin), (Some(0.007), Some(0.008)));
+    assert_eq!((c.mismatches[1].strahl_margin, c.mismatches[2].driver_margin), (None, None));
     // Any-hit: only whether something lies within the ray's interval counts.
     let unknown = rtpipeline::UNKNOWN;
     let mut c = CrossCheck::new(&[hit(1.0, 7, 0), hit(f32::INFINITY, none, none)], &[hit(1.0, none, none), hit(-1.0, unknown, unknown)], true);
-    c.judge(true, |ray| [exact(1.0, 7), exact(2.0, 3)][ray as usize]);
+    c.judge(true, |ray| [exact(1.0, 7), exact(2.0, 3)][ray as usize], |_, _, _| Some(0.5));
     assert_eq!(c.mismatches.iter().map(|m| m.right).collect::<Vec<_>>(), ["strahl", "driver"]);
+    assert_eq!(c.mismatches[1].driver_margin, None, "the driver's any-hit answer names no triangle");
 }
 
 /// The judge's oracle: the f64 brute force names the triangle the CPU traversal finds (the
@@ -503,6 +507,13 @@ fn exact_answer_agrees_with_the_traversal_and_honours_tmax() {
         let ray = Ray::new(origin, d);
         let exact = exact_closest_hit(&data, &ray).expect("inside a closed room every ray hits");
         assert!((0.0..=1.0 / 3.0 + 1e-12).contains(&exact.min_barycentric), "ray {i}: {exact:?}");
+        assert_eq!(exact_triangle(&data, &ray, exact.triangle, exact.instance), Some((exact.t, exact.min_barycentric)));
+        // The next triangle of the same placed mesh: outside it, or not nearer than the hit.
+        let mesh = &data.meshes[data.instances[exact.instance as usize].mesh as usize];
+        let other = mesh.first_triangle + (exact.triangle - mesh.first_triangle + 1) % mesh.triangle_count;
+        if let Some((t, margin)) = exact_triangle(&data, &ray, other, exact.instance) {
+            assert!(margin < 0.0 || t < 0.0 || t >= exact.t * (1.0 - 1e-9), "ray {i}: triangle {other} at {t}, margin {margin}");
+        }
         let hit = trace_scene(&data, &ray, Accel::Bih, false).0.expect("the traversal hits too");
         if hit.triangle == exact.triangle {
             same += 1;

@@ -23,7 +23,7 @@ use crate::error::Result;
 use crate::gpu::Context;
 use crate::geometry::Ray;
 use crate::layout::{limits, GpuHit, GpuRay};
-use crate::reference::exact_closest_hit;
+use crate::reference::{exact_closest_hit, exact_triangle};
 use crate::reference::sampling::{pcg_hash, sample_cosine};
 use crate::render::{Accel, NodeMemory, Renderer, SceneData};
 use crate::rtpipeline::{CrossCheck, RtPipeline};
@@ -256,11 +256,11 @@ pub fn run(
                 if let Some((strahl, _)) = &strahl {
                     // Whoever disagrees is judged by the f64 brute force over the whole scene.
                     let mut check = CrossCheck::new(strahl, hits, any);
-                    check.judge(any, |i| {
+                    let ray = |i: u64| {
                         let r = &rays[i as usize];
-                        let ray = Ray { origin: r.origin.into(), direction: r.direction.into(), tmin: r.tmin, tmax: r.tmax };
-                        exact_closest_hit(&data, &ray)
-                    });
+                        Ray { origin: r.origin.into(), direction: r.direction.into(), tmin: r.tmin, tmax: r.tmax }
+                    };
+                    check.judge(any, |i| exact_closest_hit(&data, &ray(i)), |i, triangle, instance| exact_triangle(&data, &ray(i), triangle, instance).map(|(_, m)| m));
                     let n = report.rows.len();
                     let (s, d) = (&report.rows[n - 2], &report.rows[n - 1]);
                     report.peer.push(PeerRow {
@@ -362,17 +362,18 @@ pub fn report_markdown(report: &TraceReport) -> String {
         }
         let listed: Vec<&PeerRow> = report.peer.iter().filter(|p| !p.check.mismatches.is_empty()).collect();
         if !listed.is_empty() {
-            s += "\n### Mismatches\n\n(t, triangle, instance) of each; 4294967295 is a miss, 4294967294 an any-hit query's unknown triangle. Exact: the f64 brute force's closest hit and its smallest barycentric (near 0: the ray grazes an edge, where f32 rounding decides).\n\n| scene | batch | ray | strahl | driver | exact | smallest barycentric | right |\n|---|---|---|---|---|---|---|---|\n";
+            s += "\n### Mismatches\n\n(t, triangle, instance) of each; 4294967295 is a miss, 4294967294 an any-hit query's unknown triangle. Exact: the f64 brute force's closest hit. Margins: the smallest barycentric, in f64, of each side's hit on its own triangle (negative: outside it; near 0 either way: the ray grazes an edge, where f32 rounding decides).\n\n| scene | batch | ray | strahl | driver | exact | strahl's margin | driver's margin | right |\n|---|---|---|---|---|---|---|---|---|\n";
             for p in listed {
                 for m in p.check.mismatches.iter().take(MARKDOWN_MISMATCHES) {
-                    let (exact, margin) = match m.exact {
-                        Some(e) => (format!("({:.7}, {}, {})", e.t, e.triangle, e.instance), format!("{:.2e}", e.min_barycentric)),
-                        None => ("miss".into(), "-".into()),
-                    };
-                    s += &format!("| {} | {} | {} | {:?} | {:?} | {exact} | {margin} | {} |\n", p.scene, p.batch, m.ray, m.strahl, m.driver, m.right);
+                    let exact = m.exact.map_or("miss".into(), |e| format!("({:.7}, {}, {})", e.t, e.triangle, e.instance));
+                    let margin = |v: Option<f64>| v.map_or("-".into(), |v| format!("{v:.2e}"));
+                    s += &format!(
+                        "| {} | {} | {} | {:?} | {:?} | {exact} | {} | {} | {} |\n",
+                        p.scene, p.batch, m.ray, m.strahl, m.driver, margin(m.strahl_margin), margin(m.driver_margin), m.right
+                    );
                 }
                 if p.check.mismatch_count() > MARKDOWN_MISMATCHES as u64 {
-                    s += &format!("| {} | {} | ... | {} more | | | | |\n", p.scene, p.batch, p.check.mismatch_count() - MARKDOWN_MISMATCHES as u64);
+                    s += &format!("| {} | {} | ... | {} more | | | | | |\n", p.scene, p.batch, p.check.mismatch_count() - MARKDOWN_MISMATCHES as u64);
                 }
             }
         }

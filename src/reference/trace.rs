@@ -38,37 +38,45 @@ pub struct ExactHit {
 /// own error is ~2^-50 relative, far below the f32 tests it judges.
 pub fn exact_closest_hit(data: &SceneData, ray: &Ray) -> Option<ExactHit> {
     let mut best: Option<ExactHit> = None;
-    let (o, d) = (ray.origin.as_dvec3(), ray.direction.as_dvec3());
     for (instance, inst) in data.instances.iter().enumerate() {
-        let rows = [inst.object_to_world_0, inst.object_to_world_1, inst.object_to_world_2].map(|r| Vec4::from(r).as_dvec4());
-        let xf = |p: [f32; 3]| {
-            let p = Vec3::from(p).as_dvec3().extend(1.0);
-            DVec3::new(rows[0].dot(p), rows[1].dot(p), rows[2].dot(p))
-        };
         let mesh = &data.meshes[inst.mesh as usize];
-        for i in mesh.first_triangle..mesh.first_triangle + mesh.triangle_count {
-            let tp = &data.triangle_positions[i as usize];
-            let (p0, p1, p2) = (xf(tp.p0), xf(tp.p1), xf(tp.p2));
-            let e1 = p1 - p0;
-            let e2 = p2 - p0;
-            let pv = d.cross(e2);
-            let det = e1.dot(pv);
-            if det == 0.0 {
-                continue;
-            }
-            let s = o - p0;
-            let u = s.dot(pv) / det;
-            let q = s.cross(e1);
-            let v = d.dot(q) / det;
-            let t = e2.dot(q) / det;
-            let min_barycentric = u.min(v).min(1.0 - u - v);
+        for triangle in mesh.first_triangle..mesh.first_triangle + mesh.triangle_count {
+            let Some((t, min_barycentric)) = exact_triangle(data, ray, triangle, instance as u32) else { continue };
             let in_range = t >= ray.tmin as f64 && t <= ray.tmax as f64;
             if min_barycentric >= 0.0 && in_range && best.map_or(true, |b| t < b.t) {
-                best = Some(ExactHit { t, triangle: i, instance: instance as u32, min_barycentric });
+                best = Some(ExactHit { t, triangle, instance: instance as u32, min_barycentric });
             }
         }
     }
     best
+}
+
+/// The ray against one triangle of one instance, in f64 as [`exact_closest_hit`] does: the t
+/// of the ray's crossing with the triangle's plane and the crossing's smallest barycentric
+/// (negative outside the triangle: by how much, in fractions of it, a hit there misses). `None`
+/// for a ray parallel to the plane or indices the scene lacks.
+pub fn exact_triangle(data: &SceneData, ray: &Ray, triangle: u32, instance: u32) -> Option<(f64, f64)> {
+    let inst = data.instances.get(instance as usize)?;
+    let tp = data.triangle_positions.get(triangle as usize)?;
+    let rows = [inst.object_to_world_0, inst.object_to_world_1, inst.object_to_world_2].map(|r| Vec4::from(r).as_dvec4());
+    let xf = |p: [f32; 3]| {
+        let p = Vec3::from(p).as_dvec3().extend(1.0);
+        DVec3::new(rows[0].dot(p), rows[1].dot(p), rows[2].dot(p))
+    };
+    let (o, d) = (ray.origin.as_dvec3(), ray.direction.as_dvec3());
+    let (p0, p1, p2) = (xf(tp.p0), xf(tp.p1), xf(tp.p2));
+    let e1 = p1 - p0;
+    let e2 = p2 - p0;
+    let pv = d.cross(e2);
+    let det = e1.dot(pv);
+    if det == 0.0 {
+        return None;
+    }
+    let s = o - p0;
+    let u = s.dot(pv) / det;
+    let q = s.cross(e1);
+    let v = d.dot(q) / det;
+    Some((e2.dot(q) / det, u.min(v).min(1.0 - u - v)))
 }
 
 fn transform_point(r: &[[f32; 4]; 3], p: Vec3) -> Vec3 {
