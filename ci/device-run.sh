@@ -10,14 +10,15 @@
 # EFFECTS_FRAMES and EFFECTS_REPEATS the effects bench's frames per render and repeats (defaults
 # 50 and 5).
 #   ci/device-run.sh verify trace peer peer1m seed bench strategies effects sweep profile accuracy
-# Parts run in the order named. What the H100 calls of 2026-12-21 left to measure (issues 4 and
-# 7; docs/results/README.md), about 600 s in all, so two calls:
-#   ACCURACY_SCENES=scenes/monkey.toml BENCH_SCENES=spheres3 BUDGET=400 ci/device-run.sh peer1m accuracy bench
-#   SWEEPS=depth CAP_sweep=500 BUDGET=480 ci/device-run.sh sweep
-# Those results were made with leaf size 4, the default until that day (now 2): BIH_ARGS="--leaf-size 4"
-# passes it to every bench, trace and sweep command for rows that must match them, BIH_ARGS_bench
-# (say) to one part only (`strahl accuracy` always builds the default tree and sweeps leaf sizes
-# as one of its knobs). Lower BUDGET to
+# Parts run in the order named. Everything issues 4 and 7 name is measured (docs/results/README.md);
+# what the H100 calls of 2026-12-21 left is the depth sweep with the sustained-clock warm-up,
+# which needs a call of its own (about 8 minutes with the warm-ups; a sweep writes its files
+# at the end, so a cut one leaves nothing):
+#   SWEEPS=depth CAP_sweep=560 BUDGET=560 ci/device-run.sh sweep
+# The 18:21 results were made with leaf size 4, the default until that day (now 2):
+# BIH_ARGS="--leaf-size 4" passes it to every bench, trace and sweep command for rows that must
+# match them, BIH_ARGS_bench (say) to one part only (`strahl accuracy` always builds the default
+# tree and sweeps leaf sizes as one of its knobs). Lower BUDGET to
 # what is left minus the machine's start (30 s to a minute and more).
 # The glTF sample models come from ../shared/models, or from an ignored copy in .models/ carried
 # along (the device machine has no ../shared).
