@@ -21,7 +21,7 @@
 # tree and sweeps leaf sizes as one of its knobs). Lower BUDGET to
 # what is left minus the machine's start (30 s to a minute and more).
 # The glTF sample models come from ../shared/models, or from an ignored copy in .models/ carried
-# along (the device machine has no ../shared).
+# along (the device machine has no ../shared); carry .fonts/ too for the charts.
 set -uo pipefail
 out=${OUT:-/tmp/strahl-device}
 budget=${BUDGET:-540}
@@ -31,6 +31,9 @@ for f in .gl/*.deb; do dpkg -x "$f" / ; done
 ldconfig
 bin=./target/device/strahl; [[ -x $bin ]] || bin=./target/release/strahl
 export STRAHL_CACHE_DIR=$out/cache
+# The machine has no fonts, so charts need one carried along (an ignored copy in .fonts/, e.g.
+# `mkdir -p .fonts && cp /usr/share/fonts/truetype/dejavu/DejaVuSans.ttf .fonts/`).
+for f in .fonts/*.ttf; do [[ -f $f ]] && export STRAHL_FONT=$PWD/$f && break; done
 models=${MODELS:-../shared/models}; [[ -d $models ]] || models=.models
 # Headless, libGLX_nvidia's vk_icdGetInstanceProcAddr can fail to give vkCreateInstance (it
 # wants a display); the same ICD entry points in libEGL_nvidia need none. So try the default

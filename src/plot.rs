@@ -1,9 +1,10 @@
 //! PNG charts for benchmark and accuracy reports, drawn with plotters into a pixel buffer and
 //! encoded with the `image` crate (written atomically, like every output of strahl).
 //!
-//! Labels need a TrueType font: the first of a few common system fonts is loaded at run time
-//! (Debian: `fonts-dejavu-core`). Without one, charts are refused with a clear error and the
-//! caller carries on without them.
+//! Labels need a TrueType font: the file `STRAHL_FONT` names, else the first of a few common
+//! system fonts, is loaded at run time (Debian: `fonts-dejavu-core`). Without one, charts are
+//! refused with a clear error and the caller carries on without them (the GPU machine has no
+//! fonts: `ci/device-run.sh` points `STRAHL_FONT` at one carried along in `.fonts/`).
 
 use std::path::Path;
 use std::sync::OnceLock;
@@ -22,8 +23,9 @@ const FONT_PATHS: [&str; 4] = [
 
 fn font_ready() -> Result<()> {
     static READY: OnceLock<bool> = OnceLock::new();
+    let chosen = std::env::var("STRAHL_FONT").ok();
     let ok = *READY.get_or_init(|| {
-        FONT_PATHS.iter().any(|p| {
+        chosen.iter().map(String::as_str).chain(FONT_PATHS).any(|p| {
             std::fs::read(p).ok().is_some_and(|bytes| {
                 // plotters keeps the font for the life of the program.
                 let bytes: &'static [u8] = Box::leak(bytes.into_boxed_slice());
@@ -31,7 +33,8 @@ fn font_ready() -> Result<()> {
             })
         })
     });
-    if ok { Ok(()) } else { Err(Error::Invalid(format!("no font for chart labels (looked for {})", FONT_PATHS.join(", ")))) }
+    let looked: Vec<&str> = chosen.iter().map(String::as_str).chain(FONT_PATHS).collect();
+    if ok { Ok(()) } else { Err(Error::Invalid(format!("no font for chart labels (looked for {}; STRAHL_FONT names another)", looked.join(", ")))) }
 }
 
 fn plot_error(e: impl std::fmt::Display) -> Error {
