@@ -12,8 +12,8 @@
 #   ci/device-run.sh verify trace peer peer1m seed bench strategies effects sweep profile accuracy
 # Parts run in the order named. Everything issues 4 and 7 name is measured (docs/results/README.md);
 # what the H100 calls of 2026-12-21 left is the depth sweep with the sustained-clock warm-up,
-# which needs a call of its own (about 8 minutes with the warm-ups; a sweep writes its files
-# at the end, so a cut one leaves nothing):
+# which needs a call of its own (about 8 minutes with the warm-ups; a sweep now writes its files
+# after each scene, so a cut one keeps the scenes done):
 #   SWEEPS=depth CAP_sweep=560 BUDGET=560 ci/device-run.sh sweep
 # The 18:21 results were made with leaf size 4, the default until that day (now 2):
 # BIH_ARGS="--leaf-size 4" passes it to every bench, trace and sweep command for rows that must

@@ -92,12 +92,34 @@ fn sweep_report_has_one_row_per_point_with_the_expected_values() {
         ..SweepOptions::quick(Path::new("scenes"), SweepKind::All)
     };
     let mut calls = 0;
-    let report = sweep::run(&ctx, &options, "test", |done, total, _| {
-        assert!(done <= total);
-        calls += 1;
-    })
+    let mut checkpoints: Vec<(Option<String>, usize, usize)> = Vec::new();
+    let report = sweep::run(
+        &ctx,
+        &options,
+        "test",
+        |done, total, _| {
+            assert!(done <= total);
+            calls += 1;
+        },
+        |partial| {
+            assert!(partial.markdown().contains("**Partial: "), "a checkpoint says it is partial");
+            checkpoints.push((partial.partial.clone(), partial.depth.len(), partial.size.len()));
+            Ok(())
+        },
+    )
     .unwrap();
     assert_eq!(calls, 2 * depths.len() + 2 * leaves.len() + 2 * 2 + sizes.len() + 1, "one progress call per point, and one at the end");
+    // A checkpoint after each scene (the size sweep still to come after the second), each with
+    // that many scenes' rows and no size rows; the final report is whole.
+    assert_eq!(
+        checkpoints,
+        vec![
+            (Some("1 of 2 scenes, the size sweep not yet run".into()), depths.len(), 0),
+            (Some("2 of 2 scenes, the size sweep not yet run".into()), 2 * depths.len(), 0),
+        ]
+    );
+    assert_eq!(report.partial, None);
+    assert!(!report.markdown().contains("Partial"));
     let written = report.write(&dir).unwrap();
     for name in ["sweep.json", "sweep.md", "sweep-depth.csv", "sweep-leaf.csv", "sweep-split.csv", "sweep-size.csv"] {
         assert!(written.contains(&dir.join(name)), "{name} not written");

@@ -268,6 +268,8 @@ pub fn fit_line(points: &[(f64, f64)], x: &str, y: &str) -> Option<LineFit> {
 
 #[derive(Clone, Debug, Serialize)]
 pub struct SweepReport {
+    /// What a checkpoint's report holds ("2 of 8 scenes"); `None` once the sweep is complete.
+    pub partial: Option<String>,
     #[serde(flatten)]
     pub provenance: Provenance,
     pub command: String,
@@ -348,8 +350,13 @@ fn median_of_timed(mut times: Vec<f64>) -> (f64, Vec<f64>) {
     (median(&times), times)
 }
 
-/// Runs the sweeps `options.kind` asks for. `progress(done, total, what)` comes before each point.
-pub fn run(ctx: &Context, options: &SweepOptions, command: &str, mut progress: impl FnMut(usize, usize, &str)) -> Result<SweepReport> {
+/// Runs the sweeps `options.kind` asks for. `progress(done, total, what)` comes before each point;
+/// `checkpoint(report)` after each scene of the hierarchy sweeps but the last (or with a size
+/// sweep still to come), with the report of what is done so far, marked `partial`: the CLI
+/// writes it, so a run cut short (a time cap, a lost device) keeps the scenes it finished.
+pub fn run(
+    ctx: &Context, options: &SweepOptions, command: &str, mut progress: impl FnMut(usize, usize, &str), mut checkpoint: impl FnMut(&SweepReport) -> Result<()>,
+) -> Result<SweepReport> {
     let o = options;
     o.measure.check()?;
     if let Some(d) = o.depths.iter().chain([&o.leaf_max_depth]).find(|&&d| d == 0 || d > 64) {
@@ -365,10 +372,9 @@ pub fn run(ctx: &Context, options: &SweepOptions, command: &str, mut progress: i
         * (if o.kind.depth() { o.depths.len() } else { 0 } + if o.kind.leaf() { o.leaf_sizes.len() } else { 0 } + if o.kind.split() { Split::ALL.len() } else { 0 });
     let total = hierarchy_points + if o.kind.size() { o.sizes.len() } else { 0 };
     let mut done = 0;
-    let mut notes = Vec::new();
     let (mut depth, mut leaf, mut split) = (Vec::new(), Vec::new(), Vec::new());
     if o.kind.depth() || o.kind.leaf() || o.kind.split() {
-        for path in &o.scenes {
+        for (i, path) in o.scenes.iter().enumerate() {
             let scene = Scene::load(path)?;
             let name = scene_name(path);
             if o.kind.depth() {
@@ -392,8 +398,31 @@ pub fn run(ctx: &Context, options: &SweepOptions, command: &str, mut progress: i
                     done += 1;
                 }
             }
+            if i + 1 < o.scenes.len() || o.kind.size() {
+                let partial = format!("{} of {} scenes{}", i + 1, o.scenes.len(), if o.kind.size() { ", the size sweep not yet run" } else { "" });
+                checkpoint(&report(ctx, o, command, (depth.clone(), leaf.clone(), split.clone()), Vec::new(), Vec::new(), Some(partial)))?;
+            }
         }
     }
+    let mut size_notes = Vec::new();
+    let mut size = Vec::new();
+    if o.kind.size() {
+        size = size_sweep(ctx, o, &mut size_notes, |what| {
+            progress(done, total, what);
+            done += 1;
+        })?;
+    }
+    progress(total, total, "done");
+    Ok(report(ctx, o, command, (depth, leaf, split), size, size_notes, None))
+}
+
+/// The report of the rows measured so far: the notes on refused and flagged rows, the best
+/// values and the fits.
+fn report(
+    ctx: &Context, o: &SweepOptions, command: &str, (depth, leaf, split): (Vec<HierarchyRow>, Vec<HierarchyRow>, Vec<HierarchyRow>), size: Vec<SizeRow>, size_notes: Vec<String>,
+    partial: Option<String>,
+) -> SweepReport {
+    let mut notes = Vec::new();
     for r in depth.iter().chain(&leaf).chain(&split) {
         if let Some(why) = &r.refused {
             notes.push(format!("{} sweep, {} at depth {} / leaf {}: refused: {why}", r.sweep, r.scene, r.max_depth, r.leaf_size));
@@ -405,14 +434,7 @@ pub fn run(ctx: &Context, options: &SweepOptions, command: &str, mut progress: i
         }
     }
 
-    let mut size = Vec::new();
-    if o.kind.size() {
-        size = size_sweep(ctx, o, &mut notes, |what| {
-            progress(done, total, what);
-            done += 1;
-        })?;
-    }
-    progress(total, total, "done");
+    notes.extend(size_notes);
 
     let best_depth = best_of(&depth, |r| r.max_depth);
     let best_leaf = best_of(&leaf, |r| r.leaf_size);
@@ -437,7 +459,8 @@ pub fn run(ctx: &Context, options: &SweepOptions, command: &str, mut progress: i
             size_fits.push((accel.name().to_string(), f));
         }
     }
-    Ok(SweepReport {
+    SweepReport {
+        partial,
         provenance: Provenance::of(ctx),
         command: command.into(),
         loop_iteration_limit: ctx.info.loop_iteration_limit,
@@ -453,7 +476,7 @@ pub fn run(ctx: &Context, options: &SweepOptions, command: &str, mut progress: i
         split,
         size_fits,
         notes,
-    })
+    }
 }
 
 /// Builds the scene's BIH with `params`, estimates its traversal work, and times renders.
@@ -688,6 +711,9 @@ impl SweepReport {
             self.provenance.line(),
             self.command
         );
+        if let Some(partial) = &self.partial {
+            s += &format!("**Partial: {partial}.** The sweep was still running when these files were written (each scene's rows are complete; fits and best values cover the scenes done).\n\n");
+        }
         if let Some(limit) = self.loop_iteration_limit {
             s += &format!("This device ends shader loops after {limit} iterations per invocation: linear scans that could exceed it are refused, and renders whose measured work per ray could reach it on a path are flagged †.\n\n");
         }

@@ -242,7 +242,7 @@ fn sweep(a: &BenchArgs, kind: SweepKind, command: &str) -> Result<(), strahl::Er
     }
     let ctx = Context::new(&ContextOptions { device_index: a.device, validation: false })?;
     let bar = progress_bar();
-    let report = bench::sweep::run(&ctx, &o, command, advance(&bar))?;
+    let report = bench::sweep::run(&ctx, &o, command, advance(&bar), |partial| partial.write(&a.out).map(drop))?;
     finish(&bar, report.write(&a.out)?, &report.markdown());
     Ok(())
 }
