@@ -148,3 +148,44 @@ fn selftest_reports_a_case_the_device_cannot_run_and_goes_on() {
         assert!(text.contains("all 1 hard cases pass with the robust defaults"), "{text}");
     }
 }
+
+/// `strahl plot` redraws the charts of reports made where no font was to be had (the committed
+/// H100 results): one 1280×720 chart per report kind, with curves and bars drawn, and one
+/// error line for a folder with no report in it or a file that is not one.
+#[test]
+fn plot_redraws_the_charts_of_reports_written_without_them() {
+    let root = created_dir("plot");
+    let sources = [
+        ("docs/results/bench-h100/spheres5/bench.json", "bench", "bench.png"),
+        ("docs/results/sweep-h100/leaf-1080p/sweep.json", "sweep", "sweep-leaf.png"),
+        ("docs/results/accuracy-monkey-h100/accuracy.csv", "accuracy", "accuracy.png"),
+    ];
+    let mut dirs = Vec::new();
+    for (file, name, _) in sources {
+        let dir = root.join(name);
+        std::fs::create_dir_all(&dir).unwrap();
+        std::fs::copy(file, dir.join(Path::new(file).file_name().unwrap())).unwrap();
+        dirs.push(dir.to_string_lossy().into_owned());
+    }
+    let args: Vec<&str> = ["plot"].into_iter().chain(dirs.iter().map(String::as_str)).collect();
+    let out = common::strahl(&args);
+    let font = Path::new("/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf").is_file();
+    if font {
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        for (dir, (_, _, png)) in dirs.iter().zip(sources) {
+            let img = image::open(Path::new(dir).join(png)).unwrap().to_rgb8();
+            assert_eq!(img.dimensions(), (1280, 720), "{png}");
+            // Not a blank canvas: a chart's marks and colours, not only white and grey.
+            let coloured = img.pixels().filter(|p| p.0.iter().max().unwrap() - p.0.iter().min().unwrap() > 60).count();
+            assert!(coloured > 2000, "{png}: {coloured} coloured pixels");
+        }
+    } else {
+        assert_clean_failure(&out, "no chart drawn");
+    }
+    let empty = created_dir("plot-empty");
+    assert_clean_failure(&common::strahl(&["plot", &empty.to_string_lossy()]), "holds no bench.json");
+    std::fs::write(empty.join("sweep.json"), "{ not json").unwrap();
+    assert_clean_failure(&common::strahl(&["plot", &empty.to_string_lossy()]), "not a report");
+    let _ = std::fs::remove_dir_all(&root);
+    let _ = std::fs::remove_dir_all(&empty);
+}

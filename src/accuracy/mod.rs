@@ -424,29 +424,50 @@ impl Report {
         s
     }
 
-    /// Writes `accuracy.csv`, `accuracy.md` and `accuracy.png` (log–log relMSE against time, one
-    /// curve per knob) into `dir`; the paths written. The plot is skipped, with a warning, where
-    /// no font is found.
+    /// Writes `accuracy.csv`, `accuracy.md` and `accuracy.png` ([`draw_plot`]) into `dir`; the
+    /// paths written. The plot is skipped, with a warning, where no font is found.
     pub fn write(&self, dir: &Path, command: &str) -> Result<Vec<std::path::PathBuf>> {
-        let mut written = crate::bench::write_text_files(dir, vec![("accuracy.csv", self.csv()), ("accuracy.md", self.markdown(command))])?;
-        let mut series: Vec<(String, Vec<(f64, f64)>)> = Vec::new();
-        for r in &self.rows {
-            let label = r.knob.to_string();
-            let point = (r.seconds, r.rel_mse);
-            match series.iter_mut().find(|s| s.0 == label) {
-                Some(s) => s.1.push(point),
-                None => series.push((label, vec![point])),
-            }
-        }
-        for s in &mut series {
-            s.1.sort_by(|a, b| a.0.total_cmp(&b.0));
-        }
-        let title = format!("{}: relMSE against GPU time ({})", self.scene, self.provenance.device);
-        let png = dir.join("accuracy.png");
-        match crate::plot::lines(&png, &title, "GPU seconds", "relMSE", &series, true, true) {
-            Ok(()) => written.push(png),
-            Err(e) => log::warn!("accuracy plot skipped: {e}"),
-        }
+        let csv = self.csv();
+        let mut written = crate::bench::write_text_files(dir, vec![("accuracy.csv", csv.clone()), ("accuracy.md", self.markdown(command))])?;
+        written.extend(draw_plot(&csv, dir)?);
         Ok(written)
+    }
+}
+
+/// `accuracy.png` (log–log relMSE against GPU time, one curve per knob: the equal-time
+/// presentation) from an accuracy report's CSV: `AccuracyReport::write`'s own, or an
+/// `accuracy.csv` written before (`strahl plot`). The path drawn, if the chart could be drawn
+/// (a missing font is a warning); a CSV without the columns it needs is an error.
+pub fn draw_plot(csv: &str, dir: &Path) -> Result<Option<std::path::PathBuf>> {
+    let mut lines = csv.lines();
+    let header: Vec<&str> = lines.next().unwrap_or_default().split(',').collect();
+    let column = |name: &str| header.iter().position(|h| *h == name).ok_or_else(|| crate::Error::Invalid(format!("accuracy CSV without a `{name}` column")));
+    let (scene, device, knob, seconds, rel_mse) = (column("scene")?, column("device")?, column("knob")?, column("seconds")?, column("rel_mse")?);
+    let mut title = String::new();
+    let mut series: Vec<(String, Vec<(f64, f64)>)> = Vec::new();
+    for line in lines.filter(|l| !l.trim().is_empty()) {
+        let f: Vec<&str> = line.split(',').collect();
+        let field = |i: usize| f.get(i).copied().unwrap_or_default();
+        if title.is_empty() {
+            title = format!("{}: relMSE against GPU time ({})", field(scene), field(device));
+        }
+        let (Ok(t), Ok(e)) = (field(seconds).parse::<f64>(), field(rel_mse).parse::<f64>()) else {
+            return Err(crate::Error::Invalid(format!("accuracy CSV row without numbers: {line}")));
+        };
+        match series.iter_mut().find(|s| s.0 == field(knob)) {
+            Some(s) => s.1.push((t, e)),
+            None => series.push((field(knob).to_string(), vec![(t, e)])),
+        }
+    }
+    for s in &mut series {
+        s.1.sort_by(|a, b| a.0.total_cmp(&b.0));
+    }
+    let png = dir.join("accuracy.png");
+    match crate::plot::lines(&png, &title, "GPU seconds", "relMSE", &series, true, true) {
+        Ok(()) => Ok(Some(png)),
+        Err(e) => {
+            log::warn!("accuracy plot skipped: {e}");
+            Ok(None)
+        }
     }
 }

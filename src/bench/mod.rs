@@ -517,31 +517,48 @@ impl BenchReport {
     pub fn write(&self, dir: &Path, command: &str) -> Result<Vec<PathBuf>> {
         let json = serde_json::to_string_pretty(self).map_err(|e| Error::Invalid(format!("serialising the report: {e}")))?;
         let mut written = write_text_files(dir, vec![("bench.json", json), ("bench.csv", self.csv()), ("bench.md", self.markdown(command))])?;
-        let scenes: Vec<String> = self.rows.iter().map(|r| r.scene.clone()).fold(Vec::new(), |mut v, n| {
-            if !v.contains(&n) {
-                v.push(n);
-            }
-            v
-        });
-        let series: Vec<(String, Vec<f64>)> = self
-            .setups
-            .iter()
-            .enumerate()
-            .map(|(k, st)| {
-                let nth = self.setups[..k].iter().filter(|x| x.number == st.number).count();
-                let vals = scenes
-                    .iter()
-                    .map(|sc| self.rows.iter().filter(|r| &r.scene == sc && r.setup == st.number).nth(nth).map_or(f64::NAN, |r| r.seconds_for_200_frames))
-                    .collect();
-                (format!("({}) {}", st.number, st.name), vals)
-            })
-            .collect();
-        let png = dir.join("bench.png");
-        let title = format!("seconds for 200 frames, {}x{}, {} bounces — {}", self.options.measure.width, self.options.measure.height, self.options.measure.bounces, self.provenance.device);
-        match crate::plot::grouped_bars(&png, &title, "seconds", &scenes, &series, true) {
-            Ok(()) => written.push(png),
-            Err(e) => log::warn!("bench.png not written: {e}"),
-        }
+        let report = serde_json::to_value(self).map_err(|e| Error::Invalid(format!("serialising the report: {e}")))?;
+        written.extend(draw_plots(&report, dir));
         Ok(written)
+    }
+}
+
+/// `bench.png` (seconds for 200 frames, one group per scene, one bar per setup) from a bench
+/// report's JSON: `BenchReport::write`'s own, or a `bench.json` written before (`strahl plot`,
+/// e.g. on a machine with the font the run's machine lacked). The paths drawn; a chart that
+/// can't be drawn is a warning.
+pub fn draw_plots(report: &serde_json::Value, dir: &Path) -> Vec<PathBuf> {
+    let rows = report["rows"].as_array().map(Vec::as_slice).unwrap_or_default();
+    let setups = report["setups"].as_array().map(Vec::as_slice).unwrap_or_default();
+    let mut scenes: Vec<&str> = Vec::new();
+    for r in rows {
+        if let Some(n) = r["scene"].as_str().filter(|n| !scenes.contains(n)) {
+            scenes.push(n);
+        }
+    }
+    let series: Vec<(String, Vec<f64>)> = setups
+        .iter()
+        .enumerate()
+        .map(|(k, st)| {
+            // A setup listed twice (the seed's (7) repeats (2) under its own number; strategy
+            // tables may not) takes its rows in order.
+            let nth = setups[..k].iter().filter(|x| x["number"] == st["number"]).count();
+            let vals = scenes
+                .iter()
+                .map(|sc| rows.iter().filter(|r| r["scene"] == *sc && r["setup"] == st["number"]).nth(nth).and_then(|r| r["seconds_for_200_frames"].as_f64()).unwrap_or(f64::NAN))
+                .collect();
+            (format!("({}) {}", st["number"], st["name"].as_str().unwrap_or_default()), vals)
+        })
+        .collect();
+    let o = &report["options"];
+    let title = format!("seconds for 200 frames, {}x{}, {} bounces — {}", o["width"], o["height"], o["bounces"], report["device"].as_str().unwrap_or_default());
+    let png = dir.join("bench.png");
+    let scenes: Vec<String> = scenes.into_iter().map(String::from).collect();
+    match crate::plot::grouped_bars(&png, &title, "seconds", &scenes, &series, true) {
+        Ok(()) => vec![png],
+        Err(e) => {
+            log::warn!("bench.png not written: {e}");
+            Vec::new()
+        }
     }
 }

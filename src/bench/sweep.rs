@@ -923,43 +923,59 @@ impl SweepReport {
             files.push(("sweep-size.csv", self.size_csv()));
         }
         let mut written = super::write_text_files(dir, files)?;
-        let mut plot = |name: &str, result: Result<()>| match result {
-            Ok(()) => written.push(dir.join(name)),
-            Err(e) => log::warn!("{name} not written: {e}"),
-        };
-        let per_scene = |rows: &[HierarchyRow], param: fn(&HierarchyRow) -> u32, value: fn(&HierarchyRow) -> Option<f64>| {
-            let mut series: Vec<(String, Vec<(f64, f64)>)> = Vec::new();
-            for r in rows {
-                let label = format!("{} ({} tris)", r.scene, r.triangles);
-                let point = value(r).map(|v| (param(r) as f64, v));
-                match series.iter_mut().find(|s| s.0 == label) {
-                    Some(s) => s.1.extend(point),
-                    None => series.push((label, point.into_iter().collect())),
-                }
-            }
-            series
-        };
-        let o = &self.options;
-        if !self.depth.is_empty() {
-            let title = format!("ms/frame vs BIH max depth, {}x{}, {} bounces — {}", o.measure.width, o.measure.height, o.measure.bounces, self.provenance.device);
-            plot("sweep-depth.png", crate::plot::lines(&dir.join("sweep-depth.png"), &title, "BIH max depth", "ms per frame", &per_scene(&self.depth, |r| r.max_depth, |r| r.ms_per_frame), false, true));
-            plot("sweep-depth-work.png", crate::plot::lines(&dir.join("sweep-depth-work.png"), "traversal work per ray vs BIH max depth (nodes + triangles)", "BIH max depth", "work per ray", &per_scene(&self.depth, |r| r.max_depth, |r| Some(r.mean_work)), false, true));
-        }
-        if !self.leaf.is_empty() {
-            let title = format!("ms/frame vs BIH leaf size, depth {}, {}x{}, {} bounces — {}", o.leaf_max_depth, o.measure.width, o.measure.height, o.measure.bounces, self.provenance.device);
-            plot("sweep-leaf.png", crate::plot::lines(&dir.join("sweep-leaf.png"), &title, "leaf size", "ms per frame", &per_scene(&self.leaf, |r| r.leaf_size, |r| r.ms_per_frame), true, true));
-        }
-        if !self.size.is_empty() {
-            let curves = |value: fn(&SizeRow) -> Option<f64>| -> Vec<(String, Vec<(f64, f64)>)> {
-                ["bih", "linear"]
-                    .iter()
-                    .map(|a| (a.to_string(), self.size.iter().filter(|r| r.accel == *a).filter_map(|r| value(r).map(|v| (r.triangles as f64, v))).collect()))
-                    .collect()
-            };
-            let title = format!("trace time per ray vs triangles, BIH and linear scan — {}", self.provenance.device);
-            plot("sweep-size.png", crate::plot::lines(&dir.join("sweep-size.png"), &title, "triangles", "ns per ray", &curves(|r| r.ns_per_ray), true, true));
-            plot("sweep-size-work.png", crate::plot::lines(&dir.join("sweep-size-work.png"), "traversal work per ray vs triangles (nodes + triangles)", "triangles", "work per ray", &curves(|r| r.mean_work), true, true));
-        }
+        let report = serde_json::to_value(self).map_err(|e| Error::Invalid(format!("serialising the sweep report: {e}")))?;
+        written.extend(draw_plots(&report, dir));
         Ok(written)
     }
+}
+
+/// The sweep's charts (ms/frame and work per ray against depth, against leaf size; trace time
+/// and work per ray against triangles) from a sweep report's JSON: `SweepReport::write`'s own,
+/// or a `sweep.json` written before (`strahl plot`). The paths drawn; a chart that can't be
+/// drawn is a warning.
+pub fn draw_plots(report: &serde_json::Value, dir: &Path) -> Vec<PathBuf> {
+    use serde_json::Value;
+    let mut written = Vec::new();
+    let mut plot = |name: &str, title: &str, x: &str, y: &str, series: Vec<(String, Vec<(f64, f64)>)>, log_x: bool| {
+        match crate::plot::lines(&dir.join(name), title, x, y, &series, log_x, true) {
+            Ok(()) => written.push(dir.join(name)),
+            Err(e) => log::warn!("{name} not written: {e}"),
+        }
+    };
+    let rows = |key: &str| report[key].as_array().cloned().unwrap_or_default();
+    // One series per scene, in the rows' order: (param, value) of each row that has a value.
+    let per_scene = |rows: &[Value], param: &str, value: &str| {
+        let mut series: Vec<(String, Vec<(f64, f64)>)> = Vec::new();
+        for r in rows {
+            let label = format!("{} ({} tris)", r["scene"].as_str().unwrap_or_default(), r["triangles"]);
+            let point = r[param].as_f64().zip(r[value].as_f64());
+            match series.iter_mut().find(|s| s.0 == label) {
+                Some(s) => s.1.extend(point),
+                None => series.push((label, point.into_iter().collect())),
+            }
+        }
+        series
+    };
+    let (o, device) = (&report["options"], report["device"].as_str().unwrap_or_default());
+    let depth = rows("depth");
+    if !depth.is_empty() {
+        let title = format!("ms/frame vs BIH max depth, {}x{}, {} bounces — {device}", o["width"], o["height"], o["bounces"]);
+        plot("sweep-depth.png", &title, "BIH max depth", "ms per frame", per_scene(&depth, "max_depth", "ms_per_frame"), false);
+        plot("sweep-depth-work.png", "traversal work per ray vs BIH max depth (nodes + triangles)", "BIH max depth", "work per ray", per_scene(&depth, "max_depth", "mean_work"), false);
+    }
+    let leaf = rows("leaf");
+    if !leaf.is_empty() {
+        let title = format!("ms/frame vs BIH leaf size, depth {}, {}x{}, {} bounces — {device}", o["leaf_max_depth"], o["width"], o["height"], o["bounces"]);
+        plot("sweep-leaf.png", &title, "leaf size", "ms per frame", per_scene(&leaf, "leaf_size", "ms_per_frame"), true);
+    }
+    let size = rows("size");
+    if !size.is_empty() {
+        let curves = |value: &str| -> Vec<(String, Vec<(f64, f64)>)> {
+            ["bih", "linear"].iter().map(|a| (a.to_string(), size.iter().filter(|r| r["accel"] == *a).filter_map(|r| r["triangles"].as_f64().zip(r[value].as_f64())).collect())).collect()
+        };
+        let title = format!("trace time per ray vs triangles, BIH and linear scan — {device}");
+        plot("sweep-size.png", &title, "triangles", "ns per ray", curves("ns_per_ray"), true);
+        plot("sweep-size-work.png", "traversal work per ray vs triangles (nodes + triangles)", "triangles", "work per ray", curves("mean_work"), true);
+    }
+    written
 }

@@ -5,6 +5,7 @@
 mod bench;
 mod info;
 mod options;
+mod plot;
 mod profile;
 mod render;
 mod selftest;
@@ -61,6 +62,8 @@ enum Command {
     Accuracy(accuracy::AccuracyArgs),
     /// One render with every pass timed and counted: a Chrome/Perfetto trace and a summary.
     Profile(profile::ProfileArgs),
+    /// Draw a report folder's charts again from its bench.json, sweep.json or accuracy.csv.
+    Plot(plot::PlotArgs),
 }
 
 pub fn run(cli: Cli) -> Result<(), strahl::Error> {
@@ -73,6 +76,7 @@ pub fn run(cli: Cli) -> Result<(), strahl::Error> {
         Command::Selftest(args) => selftest::run(args),
         Command::Accuracy(args) => accuracy::run(args),
         Command::Profile(args) => profile::run(args),
+        Command::Plot(args) => plot::run(args),
     }
 }
 
