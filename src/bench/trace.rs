@@ -234,9 +234,10 @@ pub fn run(
         batches.insert(0, ("camera", cam, false));
         for (batch, rays, any) in batches {
             // Two rounds alternate the backends, half the repeats each, so that both see the
-            // same state of the machine: on the shared H100 throughput stepped by up to 5× between
-            // runs seconds apart (the SM clock idling down between short submissions; each
-            // backend's `trace_timed` now holds it up, and the alternation guards the ratio).
+            // same state of the machine: on the H100 throughput stepped by up to 5× between runs
+            // minutes apart as the SM clock idled down between short submissions
+            // (docs/results/clocks-h100). Each backend's `trace_timed` now holds the clock up;
+            // the alternation guards the ratio against whatever state remains.
             let (mut strahl, mut driver): (Option<(Vec<GpuHit>, Vec<f64>)>, Option<(Vec<GpuHit>, Vec<f64>)>) = (None, None);
             for half in [repeats.div_ceil(2), repeats / 2].into_iter().filter(|&h| h > 0) {
                 if let Some(r) = &mut renderer {
