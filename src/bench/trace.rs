@@ -187,6 +187,9 @@ pub fn secondary_rays(data: &SceneData, camera: &[GpuRay], hits: &[GpuHit], tmax
         .collect()
 }
 
+/// One backend's hits on a batch and the GPU seconds of its timed dispatches.
+type Traced = (Vec<GpuHit>, Vec<f64>);
+
 /// Measures every batch of every scene (files, then generated rooms: [`super::scene_sources`])
 /// with `backend`, strahl's BIH built with `bih`.
 /// `--backend rtpipeline` on a device without the driver's ray tracing is
@@ -238,7 +241,7 @@ pub fn run(
             // minutes apart as the SM clock idled down between short submissions
             // (docs/results/clocks-h100). Each backend's `trace_timed` now holds the clock up;
             // the alternation guards the ratio against whatever state remains.
-            let (mut strahl, mut driver): (Option<(Vec<GpuHit>, Vec<f64>)>, Option<(Vec<GpuHit>, Vec<f64>)>) = (None, None);
+            let (mut strahl, mut driver): (Option<Traced>, Option<Traced>) = (None, None);
             for half in [repeats.div_ceil(2), repeats / 2].into_iter().filter(|&h| h > 0) {
                 if let Some(r) = &mut renderer {
                     let (hits, times) = r.trace_timed(&rays, accel, NodeMemory::Storage, any, half)?;
