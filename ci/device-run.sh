@@ -9,12 +9,13 @@
 # SWEEP_ARGS their size, frames and scenes (default 960x540, 10 frames, the seed scenes),
 # EFFECTS_FRAMES and EFFECTS_REPEATS the effects bench's frames per render and repeats (defaults
 # 50 and 5).
-#   ci/device-run.sh verify trace peer peer1m seed bench strategies effects sweep profile accuracy
+#   ci/device-run.sh verify trace peer peer1m seed bench strategies effects sweep profile accuracy selftest
 # Parts run in the order named. Everything issues 4 and 7 name is measured (docs/results/README.md);
 # what the H100 calls of 2026-12-21 left is the depth sweep with the sustained-clock warm-up,
 # which needs a call of its own (about 8 minutes with the warm-ups; a sweep now writes its files
 # after each scene, so a cut one keeps the scenes done):
 #   SWEEPS=depth CAP_sweep=560 BUDGET=560 ci/device-run.sh sweep
+# and, beyond them, the hard cases at full size on the GPU: ci/device-run.sh selftest
 # The 18:21 results were made with leaf size 4, the default until that day (now 2):
 # BIH_ARGS="--leaf-size 4" passes it to every bench, trace and sweep command for rows that must
 # match them, BIH_ARGS_bench (say) to one part only (`strahl accuracy` always builds the default
@@ -62,7 +63,7 @@ left() { (( SECONDS - start < budget )); }
 # Seconds a part may still run: its own cap (CAP_<part>, defaults below) or what is left of the
 # budget, whichever is less. A part that overruns is cut, so the archive is always written; the
 # multi-scene parts write one folder per scene, so a cut keeps the scenes done.
-declare -A caps=([verify]=30 [trace]=35 [peer]=50 [peer1m]=60 [bench]=200 [strategies]=180 [effects]=60 [profile]=25 [sweep]=150 [accuracy]=150 [seed]=40)
+declare -A caps=([verify]=30 [trace]=35 [peer]=50 [peer1m]=60 [bench]=200 [strategies]=180 [effects]=60 [profile]=25 [sweep]=150 [accuracy]=150 [seed]=40 [selftest]=300)
 # Extra BIH options for every bench, trace and sweep command (e.g. "--leaf-size 4"): BIH_ARGS,
 # or BIH_ARGS_<part> for one part (so one call can measure rows at two leaf sizes).
 part_bih_args() { local v; v=$(printenv "BIH_ARGS_$1" || echo "${BIH_ARGS:-}"); read -r -a bih_args <<< "$v"; }
@@ -127,6 +128,11 @@ for what in "$@"; do
         done ;;
     effects)
         timeout $(prem) $bin bench --effects --models-dir "$models" --width 1920 --height 1080 --frames "${EFFECTS_FRAMES:-50}" --repeats "${EFFECTS_REPEATS:-5}" --warmup 5 --out "$out/effects" > /dev/null 2>"$out/effects.err" || tail -3 "$out/effects.err" ;;
+    selftest)
+        # The hard-case suite at full size on this GPU (robust and fast variants; the CPU reference
+        # is the workstation's, so --gpu-only): what docs/results/accuracy-selftest-full-*-lavapipe.txt
+        # is for lavapipe.
+        timeout $(prem) $bin selftest --full --fast --gpu-only > "$out/selftest-full.txt" 2>&1; echo "selftest: rc $?"; tail -5 "$out/selftest-full.txt" ;;
     accuracy)
         # Issue 4's results: three seed scenes and two sample models, full size (640x480, 8192-spp
         # reference), 3 seeds per row.
