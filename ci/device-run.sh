@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
-# One call on the NVIDIA GPU machine (see ../shared/device-vulkan.md): unpack the Vulkan loader
-# carried in .gl/, then run the measurements named on the command line with the binary built
-# here, writing under $OUT (one results.tar.gz plus info.txt). Parts that would start after
+# One call on the NVIDIA GPU machine (see ../shared/device-vulkan.md; ci/device-prepare.sh makes
+# what it carries): unpack the Vulkan loader carried in .gl/, then run the measurements named on
+# the command line with the binary built here, writing under $OUT (one results.tar.gz plus info.txt). Parts that would start after
 # $BUDGET seconds (default 540) are skipped and each part is cut at its own cap (CAP_<part>
 # seconds, defaults in `caps` below), so a call always returns its results. FRAMES sets the seed
 # table's frames per render, BENCH_SCENES its scenes, ACCURACY_SCENES the accuracy step's
