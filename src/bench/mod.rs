@@ -405,18 +405,20 @@ struct Timed {
 
 /// Warms up (pipeline creation, caches, clocks), times `repeats` renders of `settings`, then
 /// renders once more with the divergence counters compiled in (untimed: counting perturbs the
-/// time it measures) if `divergence`. On a GPU the warm-up renders `warmup_frames` at a time
-/// until a second of GPU time has passed at least, so that the timed renders start at the
-/// sustained clock (`gpu::context::time_at_sustained_clock` says why).
+/// time it measures) if `divergence`. On a GPU a second warm-up render follows the first,
+/// long enough (by the first's time per frame) that the two keep the GPU busy for a second at
+/// least, so that the timed renders start at the sustained clock
+/// (`gpu::context::time_at_sustained_clock` says why): one render of many frames, not many
+/// short ones, whose read-backs would let the GPU idle between them.
 fn time_setup(renderer: &mut Renderer, settings: &RenderSettings, warmup_frames: u32, repeats: u32, divergence: bool) -> Result<Timed> {
-    let ramp = crate::gpu::context::CLOCK_RAMP * renderer.device_info().clock_lead_seconds();
-    let mut warmed = 0.0;
-    for pass in 0..10_000 {
-        if warmup_frames == 0 || (pass > 0 && warmed >= ramp) {
-            break;
-        }
+    if warmup_frames > 0 {
+        let ramp = crate::gpu::context::CLOCK_RAMP * renderer.device_info().clock_lead_seconds();
         let (_, s) = renderer.render(&RenderSettings { frames: warmup_frames, ..settings.clone() }, |_| {})?;
-        warmed += s.gpu_seconds.unwrap_or(s.seconds);
+        let warmed = s.gpu_seconds.unwrap_or(s.seconds);
+        if warmed > 0.0 && warmed < ramp {
+            let frames = ((ramp - warmed) / (warmed / warmup_frames as f64)).ceil().min(100_000.0) as u32;
+            renderer.render(&RenderSettings { frames, ..settings.clone() }, |_| {})?;
+        }
     }
     let mut t = Timed { times: Vec::new(), render_times: Vec::new(), sort_times: Vec::new(), rays: RayTotals::default(), divergence: None };
     for _ in 0..repeats {
