@@ -210,7 +210,7 @@ impl DeviceInfo {
     /// GPU seconds of untimed work to record before a short timed dispatch, so that it runs at
     /// the clock a sustained load gets ([`time_at_sustained_clock`]). On the H100, between the
     /// trace bench's millisecond submissions the SM clock fell from 1980 to 345 MHz
-    /// (`nvidia-smi`, reason "idle") and the measured throughput with it, by up to 5.5×
+    /// (`nvidia-smi`, once a second) and the measured throughput with it, by up to 5.5×
     /// (docs/results/clocks-h100). A CPU device has no such governor.
     pub fn clock_lead_seconds(&self) -> f64 {
         if self.device_type == vk::PhysicalDeviceType::CPU {
