@@ -11,11 +11,13 @@
 # 50 and 5).
 #   ci/device-run.sh verify trace peer peer1m seed bench strategies effects sweep profile accuracy selftest
 # Parts run in the order named. Everything issues 4 and 7 name is measured (docs/results/README.md);
-# what the H100 calls of 2026-12-21 left is the depth sweep with the sustained-clock warm-up,
-# which needs a call of its own (about 8 minutes with the warm-ups; a sweep now writes its files
-# after each scene, so a cut one keeps the scenes done):
+# what the H100 calls of 2026-12-21 left, in two calls: the depth sweep with the sustained-clock
+# warm-up (about 8 minutes with the warm-ups; a sweep now writes its files after each scene, so
+# a cut one keeps the scenes done), then the effects bench again (is Duck's −6.2% the idling
+# clock?), the peer without the object level (setup (5)'s traversal against the driver) and the
+# hard cases at full size on the GPU:
 #   SWEEPS=depth CAP_sweep=560 BUDGET=560 ci/device-run.sh sweep
-# and, beyond them, the hard cases at full size on the GPU: ci/device-run.sh selftest
+#   PEER_GLOBAL=0 PEER_ARGS="--accel faces" CAP_peer=170 CAP_effects=150 CAP_selftest=200 BUDGET=540 ci/device-run.sh effects peer selftest
 # The 18:21 results were made with leaf size 4, the default until that day (now 2):
 # BIH_ARGS="--leaf-size 4" passes it to every bench, trace and sweep command for rows that must
 # match them, BIH_ARGS_bench (say) to one part only (`strahl accuracy` always builds the default
@@ -94,7 +96,9 @@ for what in "$@"; do
         # strahl's BIH against the driver's own acceleration structure and ray tracing pipeline
         # (src/rtpipeline.rs): same batches, Mrays/s ratio and hit cross-check in trace.md; with
         # the default (SAH) tree, then (unless PEER_GLOBAL=0) with the global heuristic's (the seed's).
-        timeout $(prem) $bin bench --trace --backend both "${bih_args[@]}" --out "$out/peer" --repeats 10 2>&1 | tail -45
+        # PEER_ARGS adds options to the first (e.g. "--accel faces": no object level).
+        read -r -a peer_args <<< "${PEER_ARGS:-}"
+        timeout $(prem) $bin bench --trace --backend both "${bih_args[@]}" "${peer_args[@]}" --out "$out/peer" --repeats 10 2>&1 | tail -45
         [[ ${PEER_GLOBAL:-1} == 0 ]] || timeout $(prem) $bin bench --trace --backend both "${bih_args[@]}" --bih-split global --out "$out/peer-global" --repeats 10 2>&1 | tail -20 ;;
     peer1m)
         # The room with 1M random triangles (`--generated`), both backends: the ≥1M-triangle peer.
