@@ -16,7 +16,7 @@ use super::{median, Measurement, Provenance};
 use crate::bih::BihParams;
 use crate::error::{Error, Result};
 use crate::gpu::Context;
-use crate::render::{Accel, RenderSettings, Renderer, SceneData};
+use crate::render::{Accel, Renderer, SceneData};
 use crate::scene::effects::EffectMode;
 use crate::scene::{PunctualLight, Scene};
 
@@ -100,7 +100,7 @@ pub fn run(ctx: &Context, options: &Measurement, scenes: &[EffectsScene], mut pr
         for (k, mode) in [EffectMode::All, EffectMode::Auto].into_iter().enumerate() {
             r.set_effect_mode(mode);
             let before = r.pipeline_seconds();
-            r.render(&RenderSettings { frames: options.warmup_frames.max(1), ..settings.clone() }, |_| {})?;
+            super::warm_up(&mut r, &settings, options.warmup_frames.max(1))?;
             pipeline_seconds[k] = r.pipeline_seconds() - before;
         }
         let mut ms = [Vec::new(), Vec::new()];

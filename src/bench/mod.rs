@@ -403,23 +403,30 @@ struct Timed {
     divergence: Option<Divergence>,
 }
 
-/// Warms up (pipeline creation, caches, clocks), times `repeats` renders of `settings`, then
-/// renders once more with the divergence counters compiled in (untimed: counting perturbs the
-/// time it measures) if `divergence`. On a GPU a second warm-up render follows the first,
-/// long enough (by the first's time per frame) that the two keep the GPU busy for a second at
-/// least, so that the timed renders start at the sustained clock
-/// (`gpu::context::time_at_sustained_clock` says why): one render of many frames, not many
-/// short ones, whose read-backs would let the GPU idle between them.
-fn time_setup(renderer: &mut Renderer, settings: &RenderSettings, warmup_frames: u32, repeats: u32, divergence: bool) -> Result<Timed> {
-    if warmup_frames > 0 {
-        let ramp = crate::gpu::context::CLOCK_RAMP * renderer.device_info().clock_lead_seconds();
-        let (_, s) = renderer.render(&RenderSettings { frames: warmup_frames, ..settings.clone() }, |_| {})?;
-        let warmed = s.gpu_seconds.unwrap_or(s.seconds);
-        if warmed > 0.0 && warmed < ramp {
-            let frames = ((ramp - warmed) / (warmed / warmup_frames as f64)).ceil().min(100_000.0) as u32;
-            renderer.render(&RenderSettings { frames, ..settings.clone() }, |_| {})?;
-        }
+/// Renders `warmup_frames` of `settings` untimed (pipeline creation, caches, clocks). On a GPU a
+/// second warm-up render follows, long enough (by the first's time per frame) that the two keep
+/// the GPU busy for a second at least, so that the timed renders start at the sustained clock
+/// (`gpu::context::time_at_sustained_clock` says why): one render of many frames, not many short
+/// ones, whose read-backs would let the GPU idle between them.
+pub(crate) fn warm_up(renderer: &mut Renderer, settings: &RenderSettings, warmup_frames: u32) -> Result<()> {
+    if warmup_frames == 0 {
+        return Ok(());
     }
+    let ramp = crate::gpu::context::CLOCK_RAMP * renderer.device_info().clock_lead_seconds();
+    let (_, s) = renderer.render(&RenderSettings { frames: warmup_frames, ..settings.clone() }, |_| {})?;
+    let warmed = s.gpu_seconds.unwrap_or(s.seconds);
+    if warmed > 0.0 && warmed < ramp {
+        let frames = ((ramp - warmed) / (warmed / warmup_frames as f64)).ceil().min(100_000.0) as u32;
+        renderer.render(&RenderSettings { frames, ..settings.clone() }, |_| {})?;
+    }
+    Ok(())
+}
+
+/// Warms up ([`warm_up`]), times `repeats` renders of `settings`, then renders once more with
+/// the divergence counters compiled in (untimed: counting perturbs the time it measures) if
+/// `divergence`.
+fn time_setup(renderer: &mut Renderer, settings: &RenderSettings, warmup_frames: u32, repeats: u32, divergence: bool) -> Result<Timed> {
+    warm_up(renderer, settings, warmup_frames)?;
     let mut t = Timed { times: Vec::new(), render_times: Vec::new(), sort_times: Vec::new(), rays: RayTotals::default(), divergence: None };
     for _ in 0..repeats {
         let (_, s) = renderer.render(settings, |_| {})?;
