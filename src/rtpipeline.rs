@@ -768,7 +768,7 @@ impl<'a> RtPipeline<'a> {
         if rays.is_empty() {
             return Ok((hits, Vec::new()));
         }
-        let times = time_at_sustained_clock(self.ctx.info.clock_lead_seconds(), repeats, |lead| self.time_trace(any_hit, lead))?;
+        let times = time_at_sustained_clock(self.ctx.info.clock_lead_seconds, repeats, |lead| self.time_trace(any_hit, lead))?;
         Ok((hits, times))
     }
 }
@@ -817,11 +817,27 @@ pub struct CrossCheck {
     pub agreement: f64,
     /// The first [`CrossCheck::MAX_LISTED`] rays that disagree.
     pub mismatches: Vec<Mismatch>,
-    /// Of the listed mismatches judged by the exact answer ([`CrossCheck::judge`]): how many,
-    /// and how many each side got right.
-    pub judged: u64,
-    pub strahl_right: u64,
-    pub driver_right: u64,
+}
+
+/// Who of the two agrees with the exact answer on a mismatch ([`CrossCheck::judge`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Verdict {
+    Strahl,
+    Driver,
+    Both,
+    Neither,
+}
+
+impl Verdict {
+    pub fn name(self) -> &'static str {
+        match self {
+            Verdict::Strahl => "strahl",
+            Verdict::Driver => "driver",
+            Verdict::Both => "both",
+            Verdict::Neither => "neither",
+        }
+    }
 }
 
 /// One ray on which the two disagree.
@@ -832,9 +848,8 @@ pub struct Mismatch {
     pub driver: (f32, u32, u32),
     /// The exact (f64 brute-force) closest hit, once judged; `None` also for a true miss.
     pub exact: Option<ExactHit>,
-    /// Who agrees with the exact answer: "strahl", "driver", "both" or "neither"; empty
-    /// until judged.
-    pub right: &'static str,
+    /// Who agrees with the exact answer; `None` until judged.
+    pub right: Option<Verdict>,
     /// Each side's hit triangle in f64 ([`crate::reference::exact_triangle`]): its smallest
     /// barycentric where the ray crosses it, negative for a hit outside it (`None`: a miss, or
     /// the driver's any-hit answer, which names no triangle).
@@ -873,7 +888,7 @@ impl CrossCheck {
             if ok {
                 c.agree += 1;
             } else if c.mismatches.len() < Self::MAX_LISTED {
-                c.mismatches.push(Mismatch { ray: i as u64, strahl: (s.t, s.triangle, s.instance), driver: (d.t, d.triangle, d.instance), exact: None, right: "", strahl_margin: None, driver_margin: None });
+                c.mismatches.push(Mismatch { ray: i as u64, strahl: (s.t, s.triangle, s.instance), driver: (d.t, d.triangle, d.instance), exact: None, right: None, strahl_margin: None, driver_margin: None });
             }
         }
         c.agreement = if c.rays == 0 { 1.0 } else { c.agree as f64 / c.rays as f64 };
@@ -896,20 +911,32 @@ impl CrossCheck {
                 Some(_) if any => true,
                 Some(e) => triangle == e.triangle || (t as f64 - e.t).abs() <= Self::T_TOLERANCE as f64 * e.t.abs(),
             };
-            m.right = match (right(m.strahl), right(m.driver)) {
-                (true, true) => "both",
-                (true, false) => "strahl",
-                (false, true) => "driver",
-                (false, false) => "neither",
-            };
+            m.right = Some(match (right(m.strahl), right(m.driver)) {
+                (true, true) => Verdict::Both,
+                (true, false) => Verdict::Strahl,
+                (false, true) => Verdict::Driver,
+                (false, false) => Verdict::Neither,
+            });
             m.exact = e;
             let side = |(_, triangle, instance): (f32, u32, u32)| if instance == limits::NONE || triangle == UNKNOWN { None } else { margin(m.ray, triangle, instance) };
             m.strahl_margin = side(m.strahl);
             m.driver_margin = side(m.driver);
         });
-        self.judged = self.mismatches.len() as u64;
-        self.strahl_right = self.mismatches.iter().filter(|m| matches!(m.right, "strahl" | "both")).count() as u64;
-        self.driver_right = self.mismatches.iter().filter(|m| matches!(m.right, "driver" | "both")).count() as u64;
+    }
+
+    /// Listed mismatches judged so far.
+    pub fn judged(&self) -> u64 {
+        self.mismatches.iter().filter(|m| m.right.is_some()).count() as u64
+    }
+
+    /// Judged mismatches strahl got right (alone or with the driver).
+    pub fn strahl_right(&self) -> u64 {
+        self.mismatches.iter().filter(|m| matches!(m.right, Some(Verdict::Strahl | Verdict::Both))).count() as u64
+    }
+
+    /// Judged mismatches the driver got right (alone or with strahl).
+    pub fn driver_right(&self) -> u64 {
+        self.mismatches.iter().filter(|m| matches!(m.right, Some(Verdict::Driver | Verdict::Both))).count() as u64
     }
 
     /// Rays that disagree (all of them, listed or not).

@@ -475,9 +475,9 @@ fn cross_check_judges_each_mismatch_by_the_exact_answer() {
     // nothing is; 3: both wrong (a third triangle is nearer); 4: strahl's t is the exact t.
     let answers = [exact(3.0, 7), exact(4.0, 2), None, exact(1.0, 11), exact(7.0, 10)];
     c.judge(false, |ray| answers[ray as usize], |ray, triangle, _| Some(ray as f64 + triangle as f64 * 1e-3));
-    let right: Vec<&str> = c.mismatches.iter().map(|m| m.right).collect();
+    let right: Vec<&str> = c.mismatches.iter().map(|m| m.right.expect("judged").name()).collect();
     assert_eq!(right, ["strahl", "driver", "driver", "neither", "strahl"]);
-    assert_eq!((c.judged, c.strahl_right, c.driver_right), (5, 2, 2));
+    assert_eq!((c.judged(), c.strahl_right(), c.driver_right()), (5, 2, 2));
     assert_eq!(c.mismatches[1].exact.map(|e| e.triangle), Some(2));
     // Margins are asked for each side's own triangle, and not for a miss.
     assert_eq!((c.mismatches[0].strahl_margin, c.mismatches[0].driver_margin), (Some(0.007), Some(0.008)));
@@ -486,7 +486,7 @@ fn cross_check_judges_each_mismatch_by_the_exact_answer() {
     let unknown = rtpipeline::UNKNOWN;
     let mut c = CrossCheck::new(&[hit(1.0, 7, 0), hit(f32::INFINITY, none, none)], &[hit(1.0, none, none), hit(-1.0, unknown, unknown)], true);
     c.judge(true, |ray| [exact(1.0, 7), exact(2.0, 3)][ray as usize], |_, _, _| Some(0.5));
-    assert_eq!(c.mismatches.iter().map(|m| m.right).collect::<Vec<_>>(), ["strahl", "driver"]);
+    assert_eq!(c.mismatches.iter().map(|m| m.right.expect("judged").name()).collect::<Vec<_>>(), ["strahl", "driver"]);
     assert_eq!(c.mismatches[1].driver_margin, None, "the driver's any-hit answer names no triangle");
 }
 

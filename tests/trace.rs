@@ -127,3 +127,26 @@ fn every_accel_mode_finds_the_same_closest_hits_on_the_cpu() {
         }
     }
 }
+
+/// The clock lead's recording path — untimed dispatches, each followed by a barrier, then the
+/// timed one, in one command buffer (`Renderer::trace_timed` on a GPU) — keeps the hits and is
+/// validation-clean. lavapipe has no lead of its own (a CPU device has no clock governor), so
+/// the test gives it one.
+#[test]
+fn timed_traces_after_a_clock_lead_keep_their_hits_and_stay_validation_clean() {
+    let mut ctx = common::context();
+    assert_eq!(ctx.info.clock_lead_seconds, 0.0, "a CPU device gets no lead");
+    let scene = Scene::load(std::path::Path::new(&common::scene_file("cube"))).unwrap();
+    let data = SceneData::build(&scene, &BihParams::default()).unwrap();
+    let camera = scene.camera(None).unwrap().position;
+    let rays: Vec<GpuRay> = random_rays(&data, camera, 2048, 7).iter().map(|r| GpuRay { origin: r.origin.into(), tmin: r.tmin, direction: r.direction.into(), tmax: r.tmax }).collect();
+    let plain = Renderer::new(&ctx, data.clone()).unwrap().trace(&rays, Accel::Bih, NodeMemory::Storage, false).unwrap();
+    ctx.info.clock_lead_seconds = 0.002;
+    let mut renderer = Renderer::new(&ctx, data).unwrap();
+    let (hits, times) = renderer.trace_timed(&rays, Accel::Bih, NodeMemory::Storage, false, 3).unwrap();
+    assert_eq!(hits, plain, "the lead changes no hit");
+    assert_eq!(times.len(), 3);
+    assert!(times.iter().all(|t| t.is_finite() && *t > 0.0), "{times:?}");
+    drop(renderer);
+    common::assert_validation_clean(&ctx);
+}

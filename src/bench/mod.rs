@@ -412,7 +412,7 @@ pub(crate) fn warm_up(renderer: &mut Renderer, settings: &RenderSettings, warmup
     if warmup_frames == 0 {
         return Ok(());
     }
-    let ramp = crate::gpu::context::CLOCK_RAMP * renderer.device_info().clock_lead_seconds();
+    let ramp = crate::gpu::context::CLOCK_RAMP * renderer.device_info().clock_lead_seconds;
     let (_, s) = renderer.render(&RenderSettings { frames: warmup_frames, ..settings.clone() }, |_| {})?;
     let warmed = s.gpu_seconds.unwrap_or(s.seconds);
     if warmed > 0.0 && warmed < ramp {
@@ -526,6 +526,8 @@ impl BenchReport {
     pub fn write(&self, dir: &Path, command: &str) -> Result<Vec<PathBuf>> {
         let json = serde_json::to_string_pretty(self).map_err(|e| Error::Invalid(format!("serialising the report: {e}")))?;
         let mut written = write_text_files(dir, vec![("bench.json", json), ("bench.csv", self.csv()), ("bench.md", self.markdown(command))])?;
+        // The charts read the same fields `strahl plot` reads from bench.json (a Value's keys
+        // are sorted, so the file is written from the struct, in its field order).
         let report = serde_json::to_value(self).map_err(|e| Error::Invalid(format!("serialising the report: {e}")))?;
         written.extend(draw_plots(&report, dir));
         Ok(written)

@@ -923,6 +923,7 @@ impl SweepReport {
             files.push(("sweep-size.csv", self.size_csv()));
         }
         let mut written = super::write_text_files(dir, files)?;
+        // As in `BenchReport::write`: the charts from the fields sweep.json holds.
         let report = serde_json::to_value(self).map_err(|e| Error::Invalid(format!("serialising the sweep report: {e}")))?;
         written.extend(draw_plots(&report, dir));
         Ok(written)
@@ -942,7 +943,7 @@ pub fn draw_plots(report: &serde_json::Value, dir: &Path) -> Vec<PathBuf> {
             Err(e) => log::warn!("{name} not written: {e}"),
         }
     };
-    let rows = |key: &str| report[key].as_array().cloned().unwrap_or_default();
+    let rows = |key: &str| report[key].as_array().map(Vec::as_slice).unwrap_or_default();
     // One series per scene, in the rows' order: (param, value) of each row that has a value.
     let per_scene = |rows: &[Value], param: &str, value: &str| {
         let mut series: Vec<(String, Vec<(f64, f64)>)> = Vec::new();
@@ -960,13 +961,13 @@ pub fn draw_plots(report: &serde_json::Value, dir: &Path) -> Vec<PathBuf> {
     let depth = rows("depth");
     if !depth.is_empty() {
         let title = format!("ms/frame vs BIH max depth, {}x{}, {} bounces — {device}", o["width"], o["height"], o["bounces"]);
-        plot("sweep-depth.png", &title, "BIH max depth", "ms per frame", per_scene(&depth, "max_depth", "ms_per_frame"), false);
-        plot("sweep-depth-work.png", "traversal work per ray vs BIH max depth (nodes + triangles)", "BIH max depth", "work per ray", per_scene(&depth, "max_depth", "mean_work"), false);
+        plot("sweep-depth.png", &title, "BIH max depth", "ms per frame", per_scene(depth, "max_depth", "ms_per_frame"), false);
+        plot("sweep-depth-work.png", "traversal work per ray vs BIH max depth (nodes + triangles)", "BIH max depth", "work per ray", per_scene(depth, "max_depth", "mean_work"), false);
     }
     let leaf = rows("leaf");
     if !leaf.is_empty() {
         let title = format!("ms/frame vs BIH leaf size, depth {}, {}x{}, {} bounces — {device}", o["leaf_max_depth"], o["width"], o["height"], o["bounces"]);
-        plot("sweep-leaf.png", &title, "leaf size", "ms per frame", per_scene(&leaf, "leaf_size", "ms_per_frame"), true);
+        plot("sweep-leaf.png", &title, "leaf size", "ms per frame", per_scene(leaf, "leaf_size", "ms_per_frame"), true);
     }
     let size = rows("size");
     if !size.is_empty() {

@@ -26,7 +26,7 @@ use crate::layout::{limits, GpuHit, GpuRay};
 use crate::reference::{exact_closest_hit, exact_triangle};
 use crate::reference::sampling::{pcg_hash, sample_cosine};
 use crate::render::{Accel, NodeMemory, Renderer, SceneData};
-use crate::rtpipeline::{CrossCheck, RtPipeline};
+use crate::rtpipeline::{CrossCheck, RtPipeline, Verdict};
 
 /// Whose traversal `strahl bench --trace` measures.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum)]
@@ -361,7 +361,7 @@ pub fn report_markdown(report: &TraceReport) -> String {
             s += &format!(
                 "| {} | {} | {} | {} | {:.1} | {:.1} | {:.3} | {} | {} | {} | {} | {:.5} | {} | {} | {} | {} |\n",
                 p.scene, p.batch, p.query, p.rays, p.strahl_mrays_per_second, p.driver_mrays_per_second, p.ratio, c.hit_miss_agree, c.both_hit,
-                closest(c.same_triangle), closest(c.hits_agree), c.agreement, c.mismatch_count(), c.judged, c.strahl_right, c.driver_right
+                closest(c.same_triangle), closest(c.hits_agree), c.agreement, c.mismatch_count(), c.judged(), c.strahl_right(), c.driver_right()
             );
         }
         let listed: Vec<&PeerRow> = report.peer.iter().filter(|p| !p.check.mismatches.is_empty()).collect();
@@ -373,7 +373,7 @@ pub fn report_markdown(report: &TraceReport) -> String {
                     let margin = |v: Option<f64>| v.map_or("-".into(), |v| format!("{v:.2e}"));
                     s += &format!(
                         "| {} | {} | {} | {:?} | {:?} | {exact} | {} | {} | {} |\n",
-                        p.scene, p.batch, m.ray, m.strahl, m.driver, margin(m.strahl_margin), margin(m.driver_margin), m.right
+                        p.scene, p.batch, m.ray, m.strahl, m.driver, margin(m.strahl_margin), margin(m.driver_margin), m.right.map_or("-", Verdict::name)
                     );
                 }
                 if p.check.mismatch_count() > MARKDOWN_MISMATCHES as u64 {

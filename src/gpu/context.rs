@@ -167,6 +167,13 @@ pub struct DeviceInfo {
     pub loop_iteration_limit: Option<u64>,
     /// The largest device-local memory heap, bytes.
     pub device_local_bytes: u64,
+    /// GPU seconds of untimed work recorded before a short timed dispatch, so that it runs at
+    /// the clock a sustained load gets ([`time_at_sustained_clock`]): 0.05 on a GPU, 0 on a CPU
+    /// device, which has no such governor. On the H100, between the trace bench's millisecond
+    /// submissions the SM clock fell from 1980 to 345 MHz (`nvidia-smi`, once a second) and the
+    /// measured throughput with it, by up to 5.5× (docs/results/clocks-h100). A field, so that a
+    /// host (or a test on lavapipe) can set its own.
+    pub clock_lead_seconds: f64,
 }
 
 /// What VK_EXT_subgroup_size_control offers on a device (`VkPhysicalDeviceSubgroupSizeControl
@@ -206,19 +213,6 @@ impl DeviceInfo {
     pub fn timestamp_seconds(&self, start: u64, end: u64) -> f64 {
         timestamp_ticks(start, end, self.timestamp_valid_bits) as f64 * self.timestamp_period_ns as f64 * 1e-9
     }
-
-    /// GPU seconds of untimed work to record before a short timed dispatch, so that it runs at
-    /// the clock a sustained load gets ([`time_at_sustained_clock`]). On the H100, between the
-    /// trace bench's millisecond submissions the SM clock fell from 1980 to 345 MHz
-    /// (`nvidia-smi`, once a second) and the measured throughput with it, by up to 5.5×
-    /// (docs/results/clocks-h100). A CPU device has no such governor.
-    pub fn clock_lead_seconds(&self) -> f64 {
-        if self.device_type == vk::PhysicalDeviceType::CPU {
-            0.0
-        } else {
-            0.05
-        }
-    }
 }
 
 /// The untimed load before the first timed dispatch, in multiples of the lead before each:
@@ -227,7 +221,7 @@ pub const CLOCK_RAMP: f64 = 20.0;
 
 /// Times `repeats` dispatches with `time(n)`, which records `n` untimed dispatches and then
 /// the timed one in one command buffer and returns the timed one's GPU seconds. With a clock
-/// lead of `lead` seconds ([`DeviceInfo::clock_lead_seconds`]; 0: none), a ramp of such
+/// lead of `lead` seconds (`DeviceInfo::clock_lead_seconds`; 0: none), a ramp of such
 /// submissions ([`CLOCK_RAMP`] leads) comes first and every timed dispatch follows a lead's
 /// worth of untimed ones, counted by the fastest dispatch seen so far.
 pub fn time_at_sustained_clock(lead: f64, repeats: u32, mut time: impl FnMut(u32) -> crate::Result<f64>) -> crate::Result<Vec<f64>> {
@@ -521,6 +515,7 @@ fn device_info(instance: &ash::Instance, pd: vk::PhysicalDevice) -> DeviceInfo {
         shader_subgroup_clock: offered(ash::khr::shader_clock::NAME) && shader_subgroup_clock(instance, pd),
         loop_iteration_limit: (driver.driver_id == vk::DriverId::MESA_LLVMPIPE).then_some(65535),
         device_local_bytes,
+        clock_lead_seconds: if p.device_type == vk::PhysicalDeviceType::CPU { 0.0 } else { 0.05 },
     }
 }
 

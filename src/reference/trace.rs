@@ -1,9 +1,10 @@
 //! Two-level closest-hit and any-hit queries, mirroring `glsl/scene_trace.glsl`.
 
-use glam::{DVec3, Vec3, Vec4};
+use glam::{DVec3, DVec4, Vec3, Vec4};
 
 use crate::bih;
 use crate::geometry::{intersect_triangle_with, Aabb, Ray};
+use crate::layout::{GpuInstance, TrianglePositions};
 use crate::robust::{gamma, RayOffset, Robustness};
 use crate::render::{Accel, SceneData};
 
@@ -39,9 +40,10 @@ pub struct ExactHit {
 pub fn exact_closest_hit(data: &SceneData, ray: &Ray) -> Option<ExactHit> {
     let mut best: Option<ExactHit> = None;
     for (instance, inst) in data.instances.iter().enumerate() {
+        let to_world = object_to_world_f64(inst);
         let mesh = &data.meshes[inst.mesh as usize];
         for triangle in mesh.first_triangle..mesh.first_triangle + mesh.triangle_count {
-            let Some((t, min_barycentric)) = exact_triangle(data, ray, triangle, instance as u32) else { continue };
+            let Some((t, min_barycentric)) = exact_crossing(ray, &to_world, &data.triangle_positions[triangle as usize]) else { continue };
             let in_range = t >= ray.tmin as f64 && t <= ray.tmax as f64;
             if min_barycentric >= 0.0 && in_range && best.map_or(true, |b| t < b.t) {
                 best = Some(ExactHit { t, triangle, instance: instance as u32, min_barycentric });
@@ -57,11 +59,19 @@ pub fn exact_closest_hit(data: &SceneData, ray: &Ray) -> Option<ExactHit> {
 /// for a ray parallel to the plane or indices the scene lacks.
 pub fn exact_triangle(data: &SceneData, ray: &Ray, triangle: u32, instance: u32) -> Option<(f64, f64)> {
     let inst = data.instances.get(instance as usize)?;
-    let tp = data.triangle_positions.get(triangle as usize)?;
-    let rows = [inst.object_to_world_0, inst.object_to_world_1, inst.object_to_world_2].map(|r| Vec4::from(r).as_dvec4());
+    exact_crossing(ray, &object_to_world_f64(inst), data.triangle_positions.get(triangle as usize)?)
+}
+
+/// The instance's object-to-world rows, widened to f64 once per instance.
+fn object_to_world_f64(inst: &GpuInstance) -> [DVec4; 3] {
+    [inst.object_to_world_0, inst.object_to_world_1, inst.object_to_world_2].map(|r| Vec4::from(r).as_dvec4())
+}
+
+/// Möller–Trumbore in f64 on the triangle placed by `to_world`: (t, smallest barycentric).
+fn exact_crossing(ray: &Ray, to_world: &[DVec4; 3], tp: &TrianglePositions) -> Option<(f64, f64)> {
     let xf = |p: [f32; 3]| {
         let p = Vec3::from(p).as_dvec3().extend(1.0);
-        DVec3::new(rows[0].dot(p), rows[1].dot(p), rows[2].dot(p))
+        DVec3::new(to_world[0].dot(p), to_world[1].dot(p), to_world[2].dot(p))
     };
     let (o, d) = (ray.origin.as_dvec3(), ray.direction.as_dvec3());
     let (p0, p1, p2) = (xf(tp.p0), xf(tp.p1), xf(tp.p2));

@@ -1016,7 +1016,7 @@ impl<'c> Renderer<'c> {
         let pipeline = self.pipeline(PipelineKey { kernel: Kernel::Trace, variant: Variant { accel, nodes, tile: (1, 1), ..Variant::default() } })?;
         let groups = (rays.len() as u32).div_ceil(limits::GROUP_1D);
         let count = rays.len() as u32;
-        let times = time_at_sustained_clock(self.ctx.info.clock_lead_seconds(), repeats, |lead| self.time_trace_dispatch(pipeline, groups, count, any_hit, lead))?;
+        let times = time_at_sustained_clock(self.ctx.info.clock_lead_seconds, repeats, |lead| self.time_trace_dispatch(pipeline, groups, count, any_hit, lead))?;
         Ok((hits, times))
     }
 

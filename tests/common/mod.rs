@@ -36,6 +36,12 @@ impl std::ops::Deref for GpuTest {
     }
 }
 
+impl std::ops::DerefMut for GpuTest {
+    fn deref_mut(&mut self) -> &mut Context {
+        &mut self.ctx
+    }
+}
+
 static GPU: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
 thread_local! {
