@@ -3,14 +3,14 @@
 // A template, included once per hierarchy level with different parameters, as the seed
 // instantiated a C++ template: before including, define
 //   BIH_TRAVERSE  the function's name,
-//   BIH_LEAF      a function void(uint first, uint count, vec3 origin, vec3 direction, float tmin,
-//                 uint context, inout Hit hit) that tests a leaf's primitives and shrinks hit.t.
+//   BIH_LEAF      a function void(uint first, uint count, TraceRay ray, float tmin, uint context,
+//                 inout Hit hit) that tests a leaf's primitives and shrinks hit.t.
 // Mirrors src/bih/traverse.rs step for step, so the CPU reference visits the same nodes.
 
 
-void BIH_TRAVERSE(uint root, vec3 bmin, vec3 bmax, vec3 origin, vec3 direction, float tmin, uint context,
-                  inout Hit hit) {
-    vec3 inv_dir = 1.0 / direction;
+void BIH_TRAVERSE(uint root, vec3 bmin, vec3 bmax, TraceRay ray, float tmin, uint context, inout Hit hit) {
+    vec3 origin = ray.origin;
+    vec3 inv_dir = ray.inv_dir;
     float tnear, tfar;
     if (!clip_box(bmin, bmax, origin, inv_dir, tmin, hit.t, tnear, tfar)) {
         return;
@@ -28,7 +28,7 @@ void BIH_TRAVERSE(uint root, vec3 bmin, vec3 bmax, vec3 origin, vec3 direction, 
         uint axis = node.header & 3u;
         bool descend = false;
         if (axis == 3u) {
-            BIH_LEAF(floatBitsToUint(node.left_max), node.header >> 2, origin, direction, tmin, context, hit);
+            BIH_LEAF(floatBitsToUint(node.left_max), node.header >> 2, ray, tmin, context, hit);
             if (hit.done) {
                 return;
             }

@@ -134,25 +134,40 @@ ivec3 watertight_axes(vec3 direction) {
     return ivec3(kx, ky, kz);
 }
 
+// A ray as the triangle tests read it: what depends only on the ray is computed once per ray
+// (per instance, in that instance's object space), not once per triangle test — the
+// watertight test's axis permutation and shear (Woop, Benthin & Wald 2013, section 3) and the
+// slab test's reciprocal direction.
+struct TraceRay {
+    vec3 origin;
+    vec3 direction;
+    vec3 inv_dir;
+    ivec3 k;      // watertight_axes(direction)
+    vec3 shear;   // (-d[kx] / d[kz], -d[ky] / d[kz], 1 / d[kz])
+};
+
+TraceRay trace_ray(vec3 origin, vec3 direction) {
+    ivec3 k = watertight_axes(direction);
+    precise float sx = -direction[k.x] / direction[k.z];
+    precise float sy = -direction[k.y] / direction[k.z];
+    precise float sz = 1.0 / direction[k.z];
+    return TraceRay(origin, direction, 1.0 / direction, k, vec3(sx, sy, sz));
+}
+
 // Watertight test (Woop, Benthin & Wald 2013, in pbrt-v4's form): see src/geometry.rs for the
 // reasoning. `precise` keeps every product and sum rounded separately (no FMA contraction), so the
-// two triangles sharing an edge compute bit-identical edge functions and the CPU agrees.
-int intersect_triangle_watertight(vec3 origin, vec3 direction, float tmin, float tmax, vec3 p0, vec3 p1, vec3 p2,
+// two triangles sharing an edge compute bit-identical edge functions and the CPU agrees, which
+// computes the same shear per triangle. Zero-area triangles (which pbrt-v4 tests for here) never
+// reach this test: `SceneData::build` leaves them out of every leaf (src/render/scene_data.rs).
+int intersect_triangle_watertight(TraceRay ray, float tmin, float tmax, vec3 p0, vec3 p1, vec3 p2,
                                   out float t, out float u, out float v, out float bound) {
     t = 0.0; u = 0.0; v = 0.0; bound = 0.0;
-    // Zero area (collinear or repeated vertices): never hit (pbrt-v4).
-    if (all(equal(cross(p2 - p0, p1 - p0), vec3(0.0)))) {
-        return TRI_MISS;
-    }
-    ivec3 k = watertight_axes(direction);
-    int kx = k.x, ky = k.y, kz = k.z;
-    vec3 d = vec3(direction[kx], direction[ky], direction[kz]);
+    vec3 origin = ray.origin;
+    int kx = ray.k.x, ky = ray.k.y, kz = ray.k.z;
     precise vec3 a = p0 - origin;
     precise vec3 b = p1 - origin;
     precise vec3 c = p2 - origin;
-    precise float sx = -d.x / d.z;
-    precise float sy = -d.y / d.z;
-    precise float sz = 1.0 / d.z;
+    float sx = ray.shear.x, sy = ray.shear.y, sz = ray.shear.z;
     precise float ax = a[kx] + sx * a[kz];
     precise float ay = a[ky] + sy * a[kz];
     precise float bx = b[kx] + sx * b[kz];
@@ -253,13 +268,13 @@ bool resolve_triangle_t_f64(vec3 origin, vec3 direction, float tmin, float tmax,
 }
 #endif
 
-int intersect_triangle(vec3 origin, vec3 direction, float tmin, float tmax, vec3 p0, vec3 p1, vec3 p2,
+int intersect_triangle(TraceRay ray, float tmin, float tmax, vec3 p0, vec3 p1, vec3 p2,
                        out float t, out float u, out float v, out float bound) {
     if (WATERTIGHT) {
-        return intersect_triangle_watertight(origin, direction, tmin, tmax, p0, p1, p2, t, u, v, bound);
+        return intersect_triangle_watertight(ray, tmin, tmax, p0, p1, p2, t, u, v, bound);
     }
     bound = 0.0;
-    return intersect_triangle_mt(origin, direction, tmin, tmax, p0, p1, p2, t, u, v) ? TRI_HIT : TRI_MISS;
+    return intersect_triangle_mt(ray.origin, ray.direction, tmin, tmax, p0, p1, p2, t, u, v) ? TRI_HIT : TRI_MISS;
 }
 
 // Slab test: the interval [t0, t1] within [tmin, tmax] where the ray is inside the box; with

@@ -78,11 +78,11 @@ Surface surface_at(Hit hit, vec3 origin, vec3 direction) {
         s.position_error = transform_error(inst.object_to_world_0, inst.object_to_world_1, inst.object_to_world_2, po, eo);
     }
     // Normals transform by the inverse transpose: n_world = transpose(W2O) n = sum_i n_i W2O_row_i.
+    // That keeps the front side under a mirroring transform as glTF wants it (a negative
+    // determinant makes clockwise faces front faces): M^-T (u x v) = (Mu x Mv) / det M, so the
+    // object-space normal's image already points away from the world-space winding's.
     vec3 ng = cross(tp.p1 - tp.p0, tp.p2 - tp.p0);
     ng = ng.x * inst.world_to_object_0.xyz + ng.y * inst.world_to_object_1.xyz + ng.z * inst.world_to_object_2.xyz;
-    if ((inst.flags & INSTANCE_FLAG_FLIP_WINDING) != 0u) {
-        ng = -ng;
-    }
     ng = normalize(ng);
     float w = 1.0 - hit.u - hit.v;
     GpuVertex a = vertices[tri.v0];

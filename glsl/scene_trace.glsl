@@ -18,29 +18,28 @@ struct Hit {
     bool any;        // stop at the first hit (shadow rays)
     bool done;       // set when an any-hit query found a hit
     // The nearest TRI_AMBIGUOUS candidate (a t within its f32 error bound, in its instance's
-    // object space), decided in f64 once the traversal is done (`resolve_pending`).
+    // object space), decided in f64 once the traversal is done (`resolve_pending`). Its u, v and
+    // bound are not kept: the resolve recomputes them (the same f32 test, the same values), so
+    // the traversal loop carries three registers fewer.
     float pending_t;
-    float pending_bound;
     uint pending_triangle;
     uint pending_instance;
-    float pending_u;
-    float pending_v;
 };
 
 Hit hit_init(float tmax, bool any) {
-    return Hit(tmax, LIMIT_NONE, LIMIT_NONE, 0.0, 0.0, 0u, any, false, INFINITY, 0.0, LIMIT_NONE, LIMIT_NONE, 0.0, 0.0);
+    return Hit(tmax, LIMIT_NONE, LIMIT_NONE, 0.0, 0.0, 0u, any, false, INFINITY, LIMIT_NONE, LIMIT_NONE);
 }
 
 // Tests triangles [first, first + count) of the instance's mesh.
 // `context` is the instance index; triangle indices in a face-BIH leaf are mesh-local.
-void visit_faces(uint first, uint count, vec3 origin, vec3 direction, float tmin, uint instance, inout Hit hit) {
+void visit_faces(uint first, uint count, TraceRay ray, float tmin, uint instance, inout Hit hit) {
     uint base = meshes[instances[instance].mesh].first_triangle;
     for (uint i = first; i < first + count; i++) {
         TrianglePositions tri = triangle_positions[base + i];
         float t, u, v, bound;
         hit.work++;
         div_triangle();
-        int found = intersect_triangle(origin, direction, tmin, hit.t, tri.p0, tri.p1, tri.p2, t, u, v, bound);
+        int found = intersect_triangle(ray, tmin, hit.t, tri.p0, tri.p1, tri.p2, t, u, v, bound);
         if (found == TRI_HIT) {
             hit.t = t;
             hit.u = u;
@@ -53,11 +52,8 @@ void visit_faces(uint first, uint count, vec3 origin, vec3 direction, float tmin
             }
         } else if (found == TRI_AMBIGUOUS && t < hit.pending_t) {
             hit.pending_t = t;
-            hit.pending_bound = bound;
             hit.pending_triangle = base + i;
             hit.pending_instance = instance;
-            hit.pending_u = u;
-            hit.pending_v = v;
         }
     }
 }
@@ -108,10 +104,11 @@ void trace_instance(uint instance, vec3 origin, vec3 direction, float tmin, inou
     float object_tmax = world_tmax - dt;
     hit.t = object_tmax;
     GpuMesh mesh = meshes[instances[instance].mesh];
+    TraceRay ray = trace_ray(o, d);
     if (FACE_BIH) {
-        traverse_faces(mesh.root_node, mesh.bounds_min, mesh.bounds_max, o, d, tmin, instance, hit);
+        traverse_faces(mesh.root_node, mesh.bounds_min, mesh.bounds_max, ray, tmin, instance, hit);
     } else {
-        visit_faces(0u, mesh.triangle_count, o, d, tmin, instance, hit);
+        visit_faces(0u, mesh.triangle_count, ray, tmin, instance, hit);
     }
     // Hits need t < object_tmax, so an unchanged hit.t means none here: restore it exactly.
     hit.t = hit.t == object_tmax ? world_tmax : hit.t + dt;
@@ -131,11 +128,15 @@ void resolve_pending(float tmin, vec3 origin, vec3 direction, inout Hit hit) {
         return;
     }
     TrianglePositions tri = triangle_positions[hit.pending_triangle];
+    // The f32 test again for the candidate's u, v and error bound (the values it gave in the
+    // traversal: the same inputs and operations).
+    float t32, u, v, bound;
+    intersect_triangle(trace_ray(o, d), tmin, INFINITY, tri.p0, tri.p1, tri.p2, t32, u, v, bound);
     float t;
-    if (resolve_triangle_t_f64(o, d, tmin, hit.t - dt, tri.p0, tri.p1, tri.p2, hit.pending_bound, t)) {
+    if (resolve_triangle_t_f64(o, d, tmin, hit.t - dt, tri.p0, tri.p1, tri.p2, bound, t)) {
         hit.t = t + dt;
-        hit.u = hit.pending_u;
-        hit.v = hit.pending_v;
+        hit.u = u;
+        hit.v = v;
         hit.triangle = hit.pending_triangle;
         hit.instance = hit.pending_instance;
         hit.done = hit.any;
@@ -143,9 +144,9 @@ void resolve_pending(float tmin, vec3 origin, vec3 direction, inout Hit hit) {
 #endif
 }
 
-void visit_objects(uint first, uint count, vec3 origin, vec3 direction, float tmin, uint unused, inout Hit hit) {
+void visit_objects(uint first, uint count, TraceRay ray, float tmin, uint unused, inout Hit hit) {
     for (uint i = first; i < first + count; i++) {
-        trace_instance(i, origin, direction, tmin, hit);
+        trace_instance(i, ray.origin, ray.direction, tmin, hit);
         if (hit.done) {
             return;
         }
@@ -164,10 +165,12 @@ void trace_scene(vec3 origin, vec3 direction, float tmin, inout Hit hit) {
     // Non-finite rays report a miss without traversal (Embree's NaN/Inf tests; src/robust).
     bool rejected = REJECT_NON_FINITE && !(finite3(origin) && finite3(direction));
     if (params.instance_count != 0u && !rejected) {
+        // The object level reads only origin, direction and inv_dir: the shear is dead code here.
+        TraceRay ray = trace_ray(origin, direction);
         if (OBJECT_BIH) {
-            traverse_objects(params.object_root, params.scene_min, params.scene_max, origin, direction, tmin, 0u, hit);
+            traverse_objects(params.object_root, params.scene_min, params.scene_max, ray, tmin, 0u, hit);
         } else {
-            visit_objects(0u, params.instance_count, origin, direction, tmin, 0u, hit);
+            visit_objects(0u, params.instance_count, ray, tmin, 0u, hit);
         }
         resolve_pending(tmin, origin, direction, hit);
     }

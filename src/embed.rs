@@ -635,6 +635,11 @@ impl SceneData {
     /// [`SceneData::build`] gives for the scene with the new transforms, without rebuilding any
     /// face BIH. See [`Renderer::set_instance_transforms`], which also uploads it.
     pub fn set_instance_transforms(&mut self, changes: &[(usize, Mat4)], params: &BihParams) -> Result<()> {
+        if let Some(n) = self.report.flattened {
+            return Err(Error::Invalid(format!(
+                "the scene's {n} instances were flattened into one mesh, so none can move: build it with `Instances::Keep` (--bih-instances keep)"
+            )));
+        }
         // Every placed instance, by scene index, with its (possibly new) transform.
         let mut placed: Vec<(u32, GpuInstance, Mat4)> =
             self.instance_order.iter().zip(&self.instances).map(|(&index, inst)| (index, *inst, object_to_world(inst))).collect();
@@ -653,7 +658,7 @@ impl SceneData {
                 Aabb { min: mesh.bounds_min.into(), max: mesh.bounds_max.into() }.transformed(m)
             })
             .collect();
-        let objects = bih::build(&boxes, params);
+        let objects = bih::build(&boxes, &params.for_objects());
         self.nodes.truncate(self.object_root as usize);
         self.nodes.extend(objects.relocated_nodes(self.object_root));
         self.bounds = if objects.bounds.is_empty() { Aabb { min: Vec3::ZERO, max: Vec3::ZERO } } else { objects.bounds };
@@ -667,7 +672,7 @@ impl SceneData {
         self.instance_bounds.clear();
         for &k in &objects.order {
             let (index, inst, m) = &placed[k as usize];
-            self.instances.push(placed_instance(m, inst.mesh, inst.flags));
+            self.instances.push(placed_instance(m, inst.mesh));
             self.instance_order.push(*index);
             self.instance_bounds.push(boxes[k as usize]);
         }

@@ -162,6 +162,12 @@ fn max_component_index(v: Vec3) -> usize {
     }
 }
 
+/// Whether a triangle has exactly zero area in f32 (collinear or repeated corners): such a
+/// triangle is never hit (pbrt-v4), and the scene data leaves it out of every hierarchy.
+pub fn zero_area(p0: Vec3, p1: Vec3, p2: Vec3) -> bool {
+    (p2 - p0).cross(p1 - p0) == Vec3::ZERO
+}
+
 /// Watertight ray/triangle test (Woop, Benthin & Wald 2013; pbrt-v4 `IntersectTriangle`),
 /// two-sided, accepting `t` in `(tmin, tmax)`; u, v weight p1 and p2.
 ///
@@ -180,8 +186,9 @@ pub fn intersect_triangle_watertight(ray: &Ray, p0: Vec3, p1: Vec3, p2: Vec3, tm
     let o = ray.origin;
     let dir = ray.direction;
     // pbrt-v4: a triangle of zero area (collinear or repeated vertices) is never hit. Without
-    // this, rounding can give such a triangle a tiny non-zero det in the sheared frame.
-    if (p2 - p0).cross(p1 - p0) == Vec3::ZERO {
+    // this, rounding can give such a triangle a tiny non-zero det in the sheared frame. (The
+    // GPU never sees one: `SceneData::build` leaves them out.)
+    if zero_area(p0, p1, p2) {
         return None;
     }
     let kz = max_component_index(dir.abs());

@@ -110,9 +110,7 @@ gpu_structs! {
         object_to_world_1: [f32; 4] => "vec4",
         object_to_world_2: [f32; 4] => "vec4",
         mesh: u32 => "uint",
-        /// `INSTANCE_FLAG_*` bits.
-        flags: u32 => "uint",
-        _pad: [u32; 2] => "uvec2",
+        _pad: [u32; 3] => "uvec3",
     }
 
     /// A material (see the README's material mapping).
@@ -435,12 +433,6 @@ gpu_constants! {
         TRIANGLE = 0,
         POINT = 1,
         DIRECTIONAL = 2,
-    }
-
-    /// Instance flags.
-    mod instance_flag ("INSTANCE_FLAG_") {
-        /// The transform has a negative determinant: the winding, hence the front face, flips.
-        FLIP_WINDING = 1,
     }
 
     /// Sentinels and sizes.

@@ -427,7 +427,7 @@ fn check_scene(tris: &[Tri], what: &str, seed: u64) -> RayCheck {
         for max_depth in DEPTHS {
             // 2 is the default leaf size (whose check the caller gets), 1 and 4 its neighbours.
             for leaf_size in [1, 2, 4] {
-                let params = BihParams { max_depth, leaf_size, split };
+                let params = BihParams { max_depth, leaf_size, split, ..BihParams::default() };
                 let bih = bih::build(&prim_boxes, &params);
                 check_structure(&bih, &prim_boxes, &params);
                 let check = check_rays(tris, &bih, &params, &rays, &expected, &format!("{what} {split:?} depth {max_depth} leaf {leaf_size}"));
@@ -442,7 +442,7 @@ fn check_scene(tris: &[Tri], what: &str, seed: u64) -> RayCheck {
 
 #[test]
 fn params_and_constants() {
-    assert_eq!(BihParams::default(), BihParams { max_depth: 32, leaf_size: 2, split: Split::Sah });
+    assert_eq!(BihParams::default(), BihParams { max_depth: 32, leaf_size: 2, object_leaf_size: 16, split: Split::Sah, instances: strahl::bih::Instances::Keep });
     assert_eq!(LEAF, 3);
     assert_eq!(std::mem::size_of::<BihNode>(), 12);
 }
@@ -657,7 +657,7 @@ fn depth_limit_is_respected() {
     for split in Split::ALL {
         for max_depth in DEPTHS {
             for leaf_size in [1, 2, 4, 16] {
-                let params = BihParams { max_depth, leaf_size, split };
+                let params = BihParams { max_depth, leaf_size, split, ..BihParams::default() };
                 let bih = bih::build(&prim_boxes, &params);
                 check_structure(&bih, &prim_boxes, &params);
                 assert!(bih.stats.depth <= max_depth);
@@ -843,7 +843,7 @@ fn centres_one_ulp_apart_still_split() {
     // still separate them (a 2-primitive leaf with leaf_size 1 would break the "oversized leaves
     // only for identical centres" invariant that check_structure asserts).
     for split in Split::ALL {
-        centres_one_ulp_apart(&BihParams { max_depth: 32, leaf_size: 1, split });
+        centres_one_ulp_apart(&BihParams { max_depth: 32, leaf_size: 1, split, ..BihParams::default() });
     }
 }
 

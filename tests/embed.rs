@@ -61,7 +61,9 @@ fn example_host_renders_with_strahl_on_its_own_device_validation_clean() {
 #[test]
 fn moving_instances_equals_a_fresh_build() {
     let mut scene = scene("spheres2.toml");
-    let params = BihParams::default();
+    // Leaves of one instance, so the object BIH has inner nodes to rebuild (the default's
+    // leaves hold 16 and spheres2 has 10 instances).
+    let params = BihParams { object_leaf_size: 1, ..BihParams::default() };
     let mut data = SceneData::build(&scene, &params).unwrap();
     let faces_before = data.nodes[..data.object_root as usize].to_vec();
     let last = scene.instances.len() - 1;
@@ -340,4 +342,15 @@ fn frames_whose_loops_the_driver_cut_are_an_error_from_take_ray_counts() {
     renderer.release_targets().unwrap();
     drop(renderer);
     common::assert_validation_clean(&ctx);
+}
+
+#[test]
+fn a_flattened_scene_refuses_to_move_instances() {
+    let scene = scene("spheres2.toml");
+    let params = BihParams { instances: strahl::bih::Instances::Flatten, ..BihParams::default() };
+    let mut data = SceneData::build(&scene, &params).unwrap();
+    let before = data.nodes.clone();
+    let err = data.set_instance_transforms(&[(0, Mat4::IDENTITY)], &params).unwrap_err();
+    assert!(err.to_string().contains("flattened") && err.to_string().contains("--bih-instances keep"), "{err}");
+    assert_eq!(data.nodes, before, "nothing changed");
 }

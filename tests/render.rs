@@ -310,3 +310,41 @@ fn sah_trees_render_the_image_of_global_trees() {
     }
     common::assert_validation_clean(&ctx);
 }
+
+/// A mirroring transform keeps a surface's front side (glTF 2.0, 3.7.4: a negative
+/// determinant makes clockwise faces front faces): spheres5's glass sphere, seen close up and
+/// mirrored in x about its own centre (a UV sphere of an even segment count maps onto itself, the
+/// winding reversed), renders as the unmirrored one, two levels or flattened. Were the front side
+/// lost, rays entering the glass would refract as if leaving it.
+#[test]
+fn a_mirrored_glass_sphere_renders_as_the_unmirrored_one() {
+    use glam::{Mat4, Vec3};
+    use strahl::bih::Instances;
+    use strahl::scene::{Camera, MaterialKind, Scene};
+    let ctx = common::context();
+    let path = format!("{}/scenes/spheres5.toml", env!("CARGO_MANIFEST_DIR"));
+    let mut scene = Scene::load(path.as_ref()).unwrap();
+    let glass = scene.materials.iter().position(|m| m.kind == MaterialKind::Dielectric).unwrap() as u32;
+    let k = scene.instances.iter().position(|i| scene.meshes[i.mesh as usize].triangle_materials.first() == Some(&glass)).unwrap();
+    let centre = scene.meshes[scene.instances[k].mesh as usize].bounds().transformed(&scene.instances[k].object_to_world).center();
+    scene.cameras = vec![Camera::look_at(centre + Vec3::new(0.0, 0.15, 1.1), centre, Vec3::Y, 0.9)];
+    let render = |scene: &Scene, instances: Instances| {
+        let data = SceneData::build(scene, &BihParams { instances, ..BihParams::default() }).unwrap();
+        let mut renderer = Renderer::new(&ctx, data).unwrap();
+        renderer.render(&RenderSettings { width: 48, height: 36, ..settings(scene, 5, 64) }, |_| {}).unwrap().0
+    };
+    let plain = render(&scene, Instances::Keep);
+    let mut mirrored = scene.clone();
+    let m = &mut mirrored.instances[k].object_to_world;
+    *m = Mat4::from_translation(centre) * Mat4::from_scale(Vec3::new(-1.0, 1.0, 1.0)) * Mat4::from_translation(-centre) * *m;
+    assert!(m.determinant() < 0.0);
+    let (a, b) = (common::block_means(&plain), common::block_means(&render(&mirrored, Instances::Keep)));
+    let c = common::block_means(&render(&mirrored, Instances::Flatten));
+    for (i, ((a, b), c)) in a.iter().zip(&b).zip(&c).enumerate() {
+        for (name, x) in [("two levels", b), ("flattened", c)] {
+            let rel = (*x - *a).abs().max_element() / a.max_element().max(1e-3);
+            assert!(rel < 0.05, "block {i}: mirrored ({name}) {x} against {a} (relative {rel})");
+        }
+    }
+    common::assert_validation_clean(&ctx);
+}

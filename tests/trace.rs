@@ -111,7 +111,7 @@ fn every_accel_mode_finds_the_same_closest_hits_on_the_cpu() {
         let path = format!("{}/scenes/{name}.toml", env!("CARGO_MANIFEST_DIR"));
         let scene = Scene::load(path.as_ref()).unwrap();
         let sah = BihParams { split: strahl::bih::Split::Sah, ..BihParams::default() };
-        for params in [BihParams::default(), BihParams { max_depth: 3, leaf_size: 1, ..sah }, BihParams { max_depth: 12, leaf_size: 16, ..BihParams::default() }, sah] {
+        for params in [BihParams::default(), BihParams { max_depth: 3, leaf_size: 1, object_leaf_size: 1, ..sah }, BihParams { instances: strahl::bih::Instances::Flatten, ..BihParams::default() }, BihParams { max_depth: 12, leaf_size: 16, ..BihParams::default() }, sah] {
             let data = SceneData::build(&scene, &params).unwrap();
             let rays = random_rays(&data, scene.camera(None).unwrap().position, 2000, 99);
             for ray in &rays {
@@ -149,4 +149,110 @@ fn timed_traces_after_a_clock_lead_keep_their_hits_and_stay_validation_clean() {
     assert!(times.iter().all(|t| t.is_finite() && *t > 0.0), "{times:?}");
     drop(renderer);
     common::assert_validation_clean(&ctx);
+}
+
+/// A scene of one mesh placed four times: as it is, rotated and scaled, mirrored (negative
+/// determinant) and translated — the transforms flattening has to carry into world space.
+fn placed_four_times() -> Scene {
+    use glam::{Mat4, Quat};
+    let path = format!("{}/scenes/monkey.toml", env!("CARGO_MANIFEST_DIR"));
+    let mut scene = Scene::load(path.as_ref()).unwrap();
+    let k = scene.instances.iter().position(|i| scene.meshes[i.mesh as usize].triangles.len() > 500).expect("monkey's mesh");
+    let inst = scene.instances[k].clone();
+    let m = inst.object_to_world;
+    for xf in [
+        Mat4::from_scale_rotation_translation(Vec3::splat(0.6), Quat::from_rotation_y(0.7), Vec3::new(0.9, 0.2, 0.3)) * m,
+        Mat4::from_translation(Vec3::new(-0.8, 0.1, 0.2)) * Mat4::from_scale(Vec3::new(-0.7, 0.7, 0.7)) * m,
+        Mat4::from_translation(Vec3::new(0.0, 0.9, -0.4)) * m,
+    ] {
+        scene.instances.push(strahl::scene::Instance { mesh: inst.mesh, object_to_world: xf });
+    }
+    scene
+}
+
+#[test]
+fn a_flattened_scene_is_hit_where_its_instances_are() {
+    use strahl::bih::Instances;
+    let scene = placed_four_times();
+    let keep = SceneData::build(&scene, &BihParams::default()).unwrap();
+    let flat = SceneData::build(&scene, &BihParams { instances: Instances::Flatten, ..BihParams::default() }).unwrap();
+    assert_eq!(flat.report.flattened, Some(scene.instances.len() as u32));
+    assert_eq!(keep.report.flattened, None);
+    assert_eq!((flat.instances.len(), flat.meshes.len()), (1, 1));
+    assert_eq!(flat.triangles.len() as u64, scene.stats().triangles, "every instance's triangles, once each");
+    assert_eq!(flat.lights.len(), keep.lights.len());
+    let rays = random_rays(&keep, scene.camera(None).unwrap().position, 3000, 7);
+    let (mut hits, mut differ) = (0, 0);
+    for ray in &rays {
+        let (a, _) = trace_scene(&keep, ray, Accel::Bih, false);
+        let (b, _) = trace_scene(&flat, ray, Accel::Bih, false);
+        match (a, b) {
+            (Some(a), Some(b)) => {
+                hits += 1;
+                // World positions rounded once (flattened) or the ray transformed (two levels):
+                // the same surface within f32 rounding of the transform.
+                assert!((a.t - b.t).abs() <= 1e-4 * a.t.max(1e-2), "t {} (two levels) vs {} (flattened) for {ray:?}", a.t, b.t);
+                let material = |d: &SceneData, t: u32| d.triangles[t as usize].material;
+                assert_eq!(material(&keep, a.triangle), material(&flat, b.triangle), "{ray:?}");
+            }
+            (None, None) => {}
+            _ => differ += 1,
+        }
+    }
+    assert!(hits > rays.len() / 2, "{hits} hits");
+    assert!(differ as f64 <= 1e-3 * rays.len() as f64, "{differ} hit/miss differences (silhouette grazes only)");
+
+    // On the GPU too, and with the mirrored instance's front faces still front faces: shading
+    // reads the winding, so both renders must agree.
+    let ctx = common::context();
+    let gpu_rays: Vec<GpuRay> = rays.iter().map(|r| GpuRay { origin: r.origin.into(), tmin: r.tmin, direction: r.direction.into(), tmax: r.tmax }).collect();
+    let mut flat_renderer = Renderer::new(&ctx, flat.clone()).unwrap();
+    let gpu = flat_renderer.trace(&gpu_rays, Accel::Bih, NodeMemory::Storage, false).unwrap();
+    for (ray, h) in rays.iter().zip(&gpu) {
+        if let (Some(c), true) = (trace_scene(&flat, ray, Accel::Bih, false).0, h.instance != limits::NONE) {
+            assert!((h.t - c.t).abs() <= 1e-4 * c.t.max(1e-3), "GPU {} vs CPU {} on the flattened scene", h.t, c.t);
+        }
+    }
+    common::assert_validation_clean(&ctx);
+}
+
+#[test]
+fn front_faces_stay_front_faces_when_a_mirrored_instance_is_flattened() {
+    use strahl::bih::Instances;
+    let scene = placed_four_times();
+    let keep = SceneData::build(&scene, &BihParams::default()).unwrap();
+    let flat = SceneData::build(&scene, &BihParams { instances: Instances::Flatten, ..BihParams::default() }).unwrap();
+    // The mirrored copy: the one whose transform has det < 0.
+    let mirrored = scene.instances.iter().position(|i| i.object_to_world.determinant() < 0.0).unwrap();
+    let m = scene.instances[mirrored].object_to_world;
+    let mesh = &scene.meshes[scene.instances[mirrored].mesh as usize];
+    // Its first triangle's world normal by the two-level rule (the object normal through the
+    // inverse transpose) against the flattened triangle's own cross product.
+    let [a, b, c] = mesh.triangles[0].map(|i| mesh.positions[i as usize]);
+    let n_object = (b - a).cross(c - a);
+    let n_world = m.inverse().transpose().transform_vector3(n_object).normalize();
+    let centre = m.transform_point3((a + b + c) / 3.0);
+    let found = flat.triangle_positions.iter().find(|t| {
+        let (p0, p1, p2) = (Vec3::from(t.p0), Vec3::from(t.p1), Vec3::from(t.p2));
+        ((p0 + p1 + p2) / 3.0 - centre).length() < 1e-4
+    });
+    let t = found.expect("the mirrored triangle in the flattened mesh");
+    let n_flat = (Vec3::from(t.p1) - Vec3::from(t.p0)).cross(Vec3::from(t.p2) - Vec3::from(t.p0)).normalize();
+    assert!(n_flat.dot(n_world) > 0.999, "flattened normal {n_flat} vs two-level {n_world}");
+    assert_eq!(keep.instances.len(), scene.instances.len());
+}
+
+#[test]
+fn the_object_leaf_size_sets_how_many_instances_a_leaf_scans() {
+    let path = format!("{}/scenes/spheres5.toml", env!("CARGO_MANIFEST_DIR"));
+    let scene = Scene::load(path.as_ref()).unwrap();
+    let n = scene.instances.len() as u32;
+    assert!(n > 8 && n <= BihParams::default().object_leaf_size, "spheres5 has {n} instances");
+    let one_leaf = SceneData::build(&scene, &BihParams::default()).unwrap();
+    assert_eq!((one_leaf.report.objects.nodes, one_leaf.report.objects.leaves), (1, 1));
+    let tree = SceneData::build(&scene, &BihParams { object_leaf_size: 2, ..BihParams::default() }).unwrap();
+    assert!(tree.report.objects.leaves >= n / 2, "{:?}", tree.report.objects);
+    assert_eq!(tree.report.faces.nodes, one_leaf.report.faces.nodes, "the face BIHs don't depend on it");
+    let err = SceneData::build(&scene, &BihParams { object_leaf_size: 0, ..BihParams::default() }).unwrap_err();
+    assert!(err.to_string().contains("leaf sizes must be at least 1"), "{err}");
 }

@@ -29,7 +29,7 @@ use glam::{Mat4, Vec3};
 use serde::Serialize;
 
 use super::{median, trace, Measurement, Provenance, SEED_SCENES};
-use crate::bih::{BihParams, Split};
+use crate::bih::{BihParams, Instances, Split};
 use crate::error::{Error, Result};
 use crate::gpu::Context;
 use crate::layout::{limits, GpuHit, GpuRay};
@@ -88,6 +88,10 @@ pub struct SweepOptions {
     pub leaf_max_depth: u32,
     /// Split heuristic of the depth and leaf sweeps (the split sweep runs every one).
     pub split: Split,
+    /// Instance flattening of the depth, leaf and split sweeps (`--bih-instances`).
+    pub instances: Instances,
+    /// Object-BIH leaf size of the depth, leaf and split sweeps (`--object-leaf-size`).
+    pub object_leaf_size: u32,
     /// Triangle counts of the size sweep.
     pub sizes: Vec<u32>,
     /// Camera rays per size-sweep batch (a square grid of about this many).
@@ -115,6 +119,8 @@ impl SweepOptions {
             leaf_sizes: vec![1, 2, 4, 8, 16],
             leaf_max_depth: p.max_depth,
             split: p.split,
+            instances: p.instances,
+            object_leaf_size: p.object_leaf_size,
             sizes: DEFAULT_SIZES.to_vec(),
             size_rays: 1 << 20,
             size_seed: 2015,
@@ -380,21 +386,21 @@ pub fn run(
             if o.kind.depth() {
                 for &d in &o.depths {
                     progress(done, total, &format!("depth sweep: {name}, max depth {d}"));
-                    depth.push(measure_hierarchy(ctx, o, &scene, &name, "depth", BihParams { max_depth: d, leaf_size: o.depth_leaf_size, split: o.split })?);
+                    depth.push(measure_hierarchy(ctx, o, &scene, &name, "depth", BihParams { max_depth: d, leaf_size: o.depth_leaf_size, split: o.split, instances: o.instances, object_leaf_size: o.object_leaf_size })?);
                     done += 1;
                 }
             }
             if o.kind.leaf() {
                 for &l in &o.leaf_sizes {
                     progress(done, total, &format!("leaf sweep: {name}, leaf size {l}"));
-                    leaf.push(measure_hierarchy(ctx, o, &scene, &name, "leaf", BihParams { max_depth: o.leaf_max_depth, leaf_size: l, split: o.split })?);
+                    leaf.push(measure_hierarchy(ctx, o, &scene, &name, "leaf", BihParams { max_depth: o.leaf_max_depth, leaf_size: l, split: o.split, instances: o.instances, object_leaf_size: o.object_leaf_size })?);
                     done += 1;
                 }
             }
             if o.kind.split() {
                 for h in Split::ALL {
                     progress(done, total, &format!("split sweep: {name}, {}", h.name()));
-                    split.push(measure_hierarchy(ctx, o, &scene, &name, "split", BihParams { max_depth: o.leaf_max_depth, leaf_size: o.depth_leaf_size, split: h })?);
+                    split.push(measure_hierarchy(ctx, o, &scene, &name, "split", BihParams { max_depth: o.leaf_max_depth, leaf_size: o.depth_leaf_size, split: h, instances: o.instances, object_leaf_size: o.object_leaf_size })?);
                     done += 1;
                 }
             }

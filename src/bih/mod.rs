@@ -32,10 +32,27 @@ pub struct BihParams {
     /// Most inner nodes on any root-to-leaf path. This is also the traversal stack size (the
     /// shaders get it as the `MAX_DEPTH` specialization constant), so a deeper tree can't exist.
     pub max_depth: u32,
-    /// A node with at most this many primitives becomes a leaf.
+    /// A node of a face BIH with at most this many triangles becomes a leaf.
     pub leaf_size: u32,
+    /// A node of the object BIH with at most this many instances becomes a leaf, whose
+    /// instances every ray reaching it tests in turn. Larger than `leaf_size` because a leaf of
+    /// instances is scanned in lockstep: every lane of a subgroup transforms its ray into the
+    /// same instance at the same time, where an object-level traversal sends the lanes down
+    /// different instance subtrees. On the NVIDIA H100 the seed scenes (9–13 instances) rendered
+    /// 1.20–1.37× faster with the object level scanned than with a BIH of leaf size 4
+    /// (docs/results/bench-h100, setup (5) against (1)).
+    pub object_leaf_size: u32,
     /// Where an inner node puts its split plane.
     pub split: Split,
+    /// Whether a scene keeps its two levels or is flattened into one face BIH in world space.
+    pub instances: Instances,
+}
+
+impl BihParams {
+    /// The parameters of the object BIH: `object_leaf_size` as its leaf size.
+    pub fn for_objects(&self) -> BihParams {
+        BihParams { leaf_size: self.object_leaf_size, ..*self }
+    }
 }
 
 impl Default for BihParams {
@@ -44,7 +61,7 @@ impl Default for BihParams {
     /// docs/results/sweep-h100), and `strahl accuracy` renders cube, Duck and spheres1 14–18%
     /// faster (2CylinderEngine the same).
     fn default() -> Self {
-        BihParams { max_depth: 32, leaf_size: 2, split: Split::Sah }
+        BihParams { max_depth: 32, leaf_size: 2, object_leaf_size: 16, split: Split::Sah, instances: Instances::Keep }
     }
 }
 
@@ -65,6 +82,38 @@ pub enum Split {
     /// clipped only on its ancestors' split axes. Costs one binning pass per node.
     #[default]
     Sah,
+}
+
+/// How the hierarchy treats instances (`--bih-instances`).
+///
+/// The seed's two levels (a BIH over objects whose leaves hold instances, each with a BIH over
+/// its mesh's faces) store a mesh once however often it is placed and let an embedder move
+/// instances. Flattening copies every instance's triangles into world space and builds one face
+/// BIH over all of them. For a BIH that is worse wherever a few large triangles share the scene
+/// with many small ones (a room around objects, every seed scene): a BIH puts each triangle in
+/// exactly one child, so a wall's triangle stretches the child planes of every node above it.
+/// Measured on lavapipe (exact counts, `strahl bench --sweep split --quick`): flattening raises
+/// the traversal work per ray from 26.5 to 57.0 on spheres5, 22.2 to 36.7 on monkey and 14.9 to
+/// 31.7 on cube. So the two levels are the default and flattening is a choice.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum Instances {
+    /// Two levels, as the seed built them (what `Renderer::set_instance_transforms` needs).
+    #[default]
+    Keep,
+    /// One face BIH over every instance's triangles in world space.
+    Flatten,
+}
+
+impl Instances {
+    pub const ALL: [Instances; 2] = [Instances::Keep, Instances::Flatten];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Instances::Keep => "keep",
+            Instances::Flatten => "flatten",
+        }
+    }
 }
 
 impl Split {

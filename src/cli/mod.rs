@@ -14,7 +14,7 @@ mod accuracy;
 mod view;
 
 use clap::{Parser, Subcommand};
-use strahl::bih::{BihParams, Split};
+use strahl::bih::{BihParams, Instances, Split};
 
 #[derive(Parser)]
 #[command(name = "strahl", version, about = "A Vulkan compute path tracer over a bounding interval hierarchy")]
@@ -29,18 +29,25 @@ pub struct BihArgs {
     /// BIH max depth (the traversal stack size, a specialization constant).
     #[arg(long = "bih-depth", default_value_t = BihParams::default().max_depth)]
     pub depth: u32,
-    /// Largest number of primitives a BIH leaf holds above the max depth.
+    /// Largest number of triangles a face-BIH leaf holds above the max depth.
     #[arg(long = "leaf-size", default_value_t = BihParams::default().leaf_size)]
     pub leaf_size: u32,
+    /// Largest number of instances an object-BIH leaf holds (scanned in turn by each ray).
+    #[arg(long = "object-leaf-size", default_value_t = BihParams::default().object_leaf_size)]
+    pub object_leaf_size: u32,
     /// Where BIH nodes split: `sah` (the binned surface area heuristic) or `global` (the middle
     /// of the candidate box, Wächter & Keller 2006, the seed's).
     #[arg(long = "bih-split", value_enum, default_value_t = BihParams::default().split)]
     pub split: Split,
+    /// Whether instances keep the seed's two levels (`keep`) or are copied into world space under
+    /// one face BIH (`flatten`; slower on every seed scene: see docs/bih.md).
+    #[arg(long = "bih-instances", value_enum, default_value_t = BihParams::default().instances)]
+    pub instances: Instances,
 }
 
 impl BihArgs {
     pub fn params(&self) -> BihParams {
-        BihParams { max_depth: self.depth, leaf_size: self.leaf_size, split: self.split }
+        BihParams { max_depth: self.depth, leaf_size: self.leaf_size, object_leaf_size: self.object_leaf_size, split: self.split, instances: self.instances }
     }
 }
 

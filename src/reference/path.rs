@@ -8,7 +8,7 @@ use super::sampling::*;
 use super::trace::{trace_scene_with, RefHit};
 use crate::robust::{gamma, offset_ray_origin, RayOffset, Robustness};
 use crate::geometry::Ray;
-use crate::layout::{instance_flag, light, limits, material, FrameParams, GpuTexture};
+use crate::layout::{light, limits, material, FrameParams, GpuTexture};
 use crate::render::{Accel, Image, SceneData};
 
 struct Surface {
@@ -67,11 +67,8 @@ fn surface_at(data: &SceneData, hit: &RefHit, origin: Vec3, direction: Vec3, off
     let mat = &data.materials[tri.material as usize];
     let to_world_normal = |n: Vec3| n.x * w2o[0].truncate() + n.y * w2o[1].truncate() + n.z * w2o[2].truncate();
     let (p0, p1, p2) = (Vec3::from(tp.p0), Vec3::from(tp.p1), Vec3::from(tp.p2));
-    let mut ng = to_world_normal((p1 - p0).cross(p2 - p0));
-    if inst.flags & instance_flag::FLIP_WINDING != 0 {
-        ng = -ng;
-    }
-    ng = ng.normalize();
+    // The inverse transpose keeps a mirrored instance's front side (glsl/path.glsl says why).
+    let mut ng = to_world_normal((p1 - p0).cross(p2 - p0)).normalize();
     let w = 1.0 - hit.u - hit.v;
     let (a, b, c) = (&data.vertices[tri.v0 as usize], &data.vertices[tri.v1 as usize], &data.vertices[tri.v2 as usize]);
     let ns = to_world_normal(w * Vec3::from(a.normal) + hit.u * Vec3::from(b.normal) + hit.v * Vec3::from(c.normal));

@@ -1,16 +1,19 @@
-//! A scene flattened into the arrays both the GPU kernels and the CPU reference read.
+//! A scene laid out in the arrays both the GPU kernels and the CPU reference read.
 //!
 //! Building it builds the two BIH levels (faces per mesh, in parallel; then objects), reorders
 //! triangles and instances into BIH order and lays every array out as `crate::layout` says.
+//! Under [`Instances::Flatten`] the scene's instances are first
+//! copied into one world-space mesh ([`Scene::flattened`]), so the object level holds one
+//! instance and a ray traverses a single face BIH.
 
 use std::time::Instant;
 
 use glam::{Mat4, Vec3};
 use rayon::prelude::*;
 
-use crate::bih::{self, Bih, BihParams, BihStats};
+use crate::bih::{self, Bih, BihParams, BihStats, Instances};
 use crate::error::{Error, Result};
-use crate::geometry::Aabb;
+use crate::geometry::{zero_area, Aabb};
 use crate::layout::*;
 use crate::scene::{MaterialKind, PunctualLight, Scene};
 
@@ -57,13 +60,19 @@ pub struct BuildReport {
     /// The face BIHs of all meshes, summed (build time: wall time of the parallel build).
     pub faces: BihStats,
     pub objects: BihStats,
+    /// `Some(n)` when the scene's `n` instances were flattened into one mesh in world space
+    /// ([`crate::bih::Instances`]); `faces` is then that mesh's BIH.
+    pub flattened: Option<u32>,
     pub total_seconds: f64,
 }
 
 impl std::fmt::Display for BuildReport {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         let p = &self.params;
-        writeln!(f, "BIH max depth {}, leaf size {}, {} split", p.max_depth, p.leaf_size, p.split.name())?;
+        writeln!(f, "BIH max depth {}, leaf size {}, {} split, instances {}", p.max_depth, p.leaf_size, p.split.name(), p.instances.name())?;
+        if let Some(n) = self.flattened {
+            writeln!(f, "instances flattened: {n} instances copied into one mesh in world space")?;
+        }
         writeln!(f, "BIH over faces:   {} nodes ({} leaves, depth {}), {:.3} ms", self.faces.nodes, self.faces.leaves, self.faces.depth, self.faces.build_seconds * 1e3)?;
         writeln!(f, "BIH over objects: {} nodes ({} leaves, depth {}), {:.3} ms", self.objects.nodes, self.objects.leaves, self.objects.depth, self.objects.build_seconds * 1e3)?;
         write!(f, "BIH node size {} bytes; {} nodes = {} KiB; build + flatten {:.3} ms", std::mem::size_of::<BihNode>(),
@@ -112,13 +121,12 @@ pub(crate) fn check_transform(index: usize, object_to_world: &Mat4) -> Result<()
 }
 
 /// The instance-table entry of `mesh` placed by the affine `object_to_world` (which
-/// [`check_transform`] has accepted): both matrices as the three rows the shaders read, and
-/// `FLIP_WINDING` set exactly when the transform mirrors (negative determinant), so front faces
-/// stay front faces; the other `flags` are kept.
-pub(crate) fn placed_instance(object_to_world: &Mat4, mesh: u32, flags: u32) -> GpuInstance {
+/// [`check_transform`] has accepted): both matrices as the three rows the shaders read. A
+/// mirroring transform needs nothing more: the shaders take normals through the inverse
+/// transpose, which keeps the front side (glsl/path.glsl).
+pub(crate) fn placed_instance(object_to_world: &Mat4, mesh: u32) -> GpuInstance {
     let [o0, o1, o2] = rows(object_to_world);
     let [w0, w1, w2] = rows(&object_to_world.inverse());
-    let flip = if object_to_world.determinant() < 0.0 { instance_flag::FLIP_WINDING } else { 0 };
     GpuInstance {
         world_to_object_0: w0,
         world_to_object_1: w1,
@@ -127,8 +135,7 @@ pub(crate) fn placed_instance(object_to_world: &Mat4, mesh: u32, flags: u32) -> 
         object_to_world_1: o1,
         object_to_world_2: o2,
         mesh,
-        flags: (flags & !instance_flag::FLIP_WINDING) | flip,
-        _pad: [0; 2],
+        _pad: [0; 3],
     }
 }
 
@@ -150,10 +157,17 @@ impl SceneData {
         if params.max_depth == 0 || params.max_depth > 64 {
             return Err(Error::Invalid(format!("BIH max depth {} is outside 1..=64", params.max_depth)));
         }
-        if params.leaf_size == 0 {
-            return Err(Error::Invalid("BIH leaf size must be at least 1".into()));
+        if params.leaf_size == 0 || params.object_leaf_size == 0 {
+            return Err(Error::Invalid("BIH leaf sizes must be at least 1".into()));
         }
         scene.validate()?;
+        if params.instances == Instances::Flatten && !(scene.instances.len() == 1 && scene.instances[0].object_to_world == Mat4::IDENTITY) {
+            let mut data = SceneData::build(&scene.flattened(), &BihParams { instances: Instances::Keep, ..*params })?;
+            data.report.params = *params;
+            data.report.flattened = Some(scene.instances.len() as u32);
+            data.report.total_seconds = start.elapsed().as_secs_f64();
+            return Ok(data);
+        }
 
         // Level 1: a BIH over each mesh's faces, meshes in parallel.
         let faces_start = Instant::now();
@@ -162,10 +176,18 @@ impl SceneData {
             .par_iter()
             .map(|mesh| {
                 let corners = |t: &[u32; 3]| t.map(|i| mesh.positions[i as usize]);
-                let bounds: Vec<Aabb> = mesh.triangles.iter().map(|t| Aabb::from_points(corners(t))).collect();
+                // Zero-area triangles are never hit (pbrt-v4), so they are left out here rather
+                // than tested for in every triangle test on the GPU.
+                let kept: Vec<usize> = (0..mesh.triangles.len())
+                    .filter(|&i| {
+                        let [p0, p1, p2] = corners(&mesh.triangles[i]);
+                        !zero_area(p0, p1, p2)
+                    })
+                    .collect();
+                let bounds: Vec<Aabb> = kept.iter().map(|&i| Aabb::from_points(corners(&mesh.triangles[i]))).collect();
                 let bih = bih::build(&bounds, params);
-                let triangles: Vec<[u32; 3]> = bih.order.iter().map(|&i| mesh.triangles[i as usize]).collect();
-                let materials = bih.order.iter().map(|&i| mesh.triangle_materials[i as usize]).collect();
+                let triangles: Vec<[u32; 3]> = bih.order.iter().map(|&i| mesh.triangles[kept[i as usize]]).collect();
+                let materials = bih.order.iter().map(|&i| mesh.triangle_materials[kept[i as usize]]).collect();
                 let positions = triangles
                     .iter()
                     .map(|t| {
@@ -221,7 +243,7 @@ impl SceneData {
             .map(|(i, inst)| (i, flat[inst.mesh as usize].bih.bounds.transformed(&inst.object_to_world)))
             .collect();
         let boxes: Vec<Aabb> = placed.iter().map(|p| p.1).collect();
-        let objects = bih::build(&boxes, params);
+        let objects = bih::build(&boxes, &params.for_objects());
         data.object_root = data.nodes.len() as u32;
         data.nodes.extend(objects.relocated_nodes(data.object_root));
         data.bounds = if objects.bounds.is_empty() { Aabb { min: Vec3::ZERO, max: Vec3::ZERO } } else { objects.bounds };
@@ -229,7 +251,7 @@ impl SceneData {
             let (index, bounds) = placed[k as usize];
             let inst = &scene.instances[index];
             check_transform(index, &inst.object_to_world)?;
-            data.instances.push(placed_instance(&inst.object_to_world, inst.mesh, 0));
+            data.instances.push(placed_instance(&inst.object_to_world, inst.mesh));
             data.instance_order.push(index as u32);
             data.instance_bounds.push(bounds);
         }
@@ -255,7 +277,7 @@ impl SceneData {
             data.texels.extend(t.texels.iter().map(|&c| u32::from_le_bytes(c)));
         }
         data.build_lights(scene);
-        data.report = BuildReport { params: *params, faces: face_stats, objects: objects.stats.clone(), total_seconds: start.elapsed().as_secs_f64() };
+        data.report = BuildReport { params: *params, faces: face_stats, objects: objects.stats.clone(), flattened: None, total_seconds: start.elapsed().as_secs_f64() };
         Ok(data)
     }
 

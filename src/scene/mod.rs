@@ -422,6 +422,56 @@ impl Scene {
         self.materials.iter().map(|m| m.emission.max_element() > 0.0).collect()
     }
 
+    /// The same scene with every instance's triangles copied into world space: one mesh placed
+    /// once by the identity (`Instances::Flatten`). Positions are transformed in f64 and rounded
+    /// once; normals by the inverse transpose, not renormalised (the shaders interpolate and then
+    /// normalise, which commutes with a linear map); a mirroring transform's triangles get two
+    /// corners swapped so their front faces stay front faces (what `FLIP_WINDING` does for an
+    /// instance). Instances of empty meshes contribute nothing. Materials, textures, lights,
+    /// cameras and settings are shared unchanged.
+    pub fn flattened(&self) -> Scene {
+        let mut flat = Mesh { name: "flattened".into(), ..Mesh::default() };
+        let smooth = self.instances.iter().any(|i| !self.meshes[i.mesh as usize].normals.is_empty());
+        let textured = self.instances.iter().any(|i| !self.meshes[i.mesh as usize].uvs.is_empty());
+        for inst in &self.instances {
+            let mesh = &self.meshes[inst.mesh as usize];
+            let m = inst.object_to_world.as_dmat4();
+            let normal_matrix = glam::DMat3::from_mat4(m).inverse().transpose();
+            let base = flat.positions.len() as u32;
+            flat.positions.extend(mesh.positions.iter().map(|p| m.transform_point3(p.as_dvec3()).as_vec3()));
+            if smooth {
+                if mesh.normals.is_empty() {
+                    // Zero: the shaders fall back to the geometric normal, as for a flat mesh.
+                    flat.normals.extend(std::iter::repeat(Vec3::ZERO).take(mesh.positions.len()));
+                } else {
+                    flat.normals.extend(mesh.normals.iter().map(|n| (normal_matrix * n.as_dvec3()).as_vec3()));
+                }
+            }
+            if textured {
+                if mesh.uvs.is_empty() {
+                    flat.uvs.extend(std::iter::repeat(Vec2::ZERO).take(mesh.positions.len()));
+                } else {
+                    flat.uvs.extend_from_slice(&mesh.uvs);
+                }
+            }
+            let mirrored = m.determinant() < 0.0;
+            flat.triangles.extend(mesh.triangles.iter().map(|&[a, b, c]| {
+                if mirrored { [base + a, base + c, base + b] } else { [base + a, base + b, base + c] }
+            }));
+            flat.triangle_materials.extend_from_slice(&mesh.triangle_materials);
+        }
+        Scene {
+            meshes: vec![flat],
+            instances: vec![Instance { mesh: 0, object_to_world: Mat4::IDENTITY }],
+            materials: self.materials.clone(),
+            textures: self.textures.clone(),
+            lights: self.lights.clone(),
+            cameras: self.cameras.clone(),
+            environment: self.environment,
+            settings: self.settings.clone(),
+        }
+    }
+
     pub fn stats(&self) -> SceneStats {
         let emissive = self.emissive_materials();
         let emissive_per_mesh: Vec<u64> = self
