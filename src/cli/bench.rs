@@ -34,6 +34,9 @@ pub struct BenchArgs {
     /// Scene files (default: the eight seed scenes in --scene-dir).
     #[arg(long, num_args = 1..)]
     scenes: Vec<PathBuf>,
+    /// Only these of the seed's setups (numbers 1-7, e.g. `1,5`; default all seven).
+    #[arg(long, value_delimiter = ',', conflicts_with_all = ["trace", "strategies", "effects", "sweep"])]
+    setups: Vec<u32>,
     /// Where the seed scenes are.
     #[arg(long, default_value = "scenes")]
     scene_dir: PathBuf,
@@ -183,7 +186,13 @@ pub fn run(a: BenchArgs) -> Result<(), strahl::Error> {
         Some(k) => vec![k],
         None => strahl::render::ExecutionModel::ALL.to_vec(),
     };
-    let setups = if a.strategies { bench::strategy_setups(&kernels) } else { bench::seed_setups() };
+    let mut setups = if a.strategies { bench::strategy_setups(&kernels) } else { bench::seed_setups() };
+    if !a.setups.is_empty() {
+        if let Some(n) = a.setups.iter().find(|n| !(1..=7).contains(*n)) {
+            return Err(strahl::Error::Invalid(format!("--setups: {n} is not one of the seed's setups 1-7")));
+        }
+        setups.retain(|s| a.setups.contains(&s.number));
+    }
     let report = bench::run(&ctx, &o, &setups, advance(&bar))?;
     finish(&bar, report.write(&a.out, &command)?, &report.markdown(&command));
     Ok(())
