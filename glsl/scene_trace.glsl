@@ -146,6 +146,15 @@ void resolve_pending(float tmin, vec3 origin, vec3 direction, inout Hit hit) {
 
 void visit_objects(uint first, uint count, TraceRay ray, float tmin, uint unused, inout Hit hit) {
     for (uint i = first; i < first + count; i++) {
+        // The instance's world box first (the box the object BIH is built from): it turns away
+        // most of a leaf's instances before their transforms are loaded. Not with --accel
+        // linear, the seed's setup (4) that has no bounding volume at all.
+        if (OBJECT_BIH || FACE_BIH) {
+            float t0, t1;
+            if (!clip_box(instances[i].world_min, instances[i].world_max, ray.origin, ray.inv_dir, tmin, hit.t, t0, t1)) {
+                continue;
+            }
+        }
         trace_instance(i, ray.origin, ray.direction, tmin, hit);
         if (hit.done) {
             return;

@@ -672,7 +672,7 @@ impl SceneData {
         self.instance_bounds.clear();
         for &k in &objects.order {
             let (index, inst, m) = &placed[k as usize];
-            self.instances.push(placed_instance(m, inst.mesh));
+            self.instances.push(placed_instance(m, inst.mesh, &boxes[k as usize]));
             self.instance_order.push(*index);
             self.instance_bounds.push(boxes[k as usize]);
         }

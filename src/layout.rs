@@ -101,16 +101,19 @@ gpu_structs! {
         node_count: u32 => "uint",
     }
 
-    /// A placed mesh. Matrices are the top three rows of affine 4×4 transforms.
-    struct GpuInstance (112 bytes) {
+    /// A placed mesh. Matrices are the top three rows of affine 4×4 transforms; the world box
+    /// is the one the object BIH is built from (the mesh's box, transformed).
+    struct GpuInstance (128 bytes) {
         world_to_object_0: [f32; 4] => "vec4",
         world_to_object_1: [f32; 4] => "vec4",
         world_to_object_2: [f32; 4] => "vec4",
         object_to_world_0: [f32; 4] => "vec4",
         object_to_world_1: [f32; 4] => "vec4",
         object_to_world_2: [f32; 4] => "vec4",
+        world_min: [f32; 3] => "vec3",
         mesh: u32 => "uint",
-        _pad: [u32; 3] => "uvec3",
+        world_max: [f32; 3] => "vec3",
+        _pad: u32 => "uint",
     }
 
     /// A material (see the README's material mapping).

@@ -318,21 +318,20 @@ fn frames_whose_loops_the_driver_cut_are_an_error_from_take_ray_counts() {
         eprintln!("{} ends no loops by force: nothing to check", ctx.info.name);
         return;
     }
-    // spheres1 through the object BIH alone: tests/render.rs shows its 5-bounce paths exceed
-    // llvmpipe's loop limiter; the BIH's stay far under it.
-    let scene = scene("spheres1.toml");
-    let camera = scene.camera(None).unwrap();
+    // The box with a stack of more triangles than the limit behind it (tests/render.rs): seen
+    // from behind, each camera ray's leaf loop is cut; from inside, no loop comes near it.
+    let (scene, camera, behind) = common::box_with_stack_behind(ctx.info.loop_iteration_limit.unwrap() as u32 + 1000);
     let mut renderer = Renderer::new(&ctx, SceneData::build(&scene, &BihParams::default()).unwrap()).unwrap();
     let mut target = TestTarget::new(&ctx, vk::Format::R8G8B8A8_UNORM, 16, 12);
     let settings = RenderSettings { width: 16, height: 12, frames: 1, bounces: 5, seed: 3, accel: strahl::render::Accel::Bih, nodes: Default::default(), camera, tile: (8, 8) };
     let request = FrameRequest { bounces: 5, seed: 3, variant: Variant::of(&settings), samples: 1, ..FrameRequest::new(camera) };
     target.frame(&ctx, &mut renderer, vk::ImageLayout::UNDEFINED, &request);
-    let rays = renderer.take_ray_counts().expect("the BIH's loops are not cut");
+    let rays = renderer.take_ray_counts().expect("the loops from inside are not cut");
     assert_eq!((rays.camera, rays.bounce), (16 * 12, 5 * 16 * 12));
-    let objects = FrameRequest { variant: Variant::of(&RenderSettings { accel: strahl::render::Accel::Objects, ..settings }), ..request };
-    target.frame(&ctx, &mut renderer, vk::ImageLayout::GENERAL, &objects);
+    let seen = FrameRequest { camera: behind, ..request.clone() };
+    target.frame(&ctx, &mut renderer, vk::ImageLayout::GENERAL, &seen);
     match renderer.take_ray_counts() {
-        Err(strahl::Error::TooBig(why)) => assert!(why.contains("loop limiter") && why.contains("--accel objects"), "{why}"),
+        Err(strahl::Error::TooBig(why)) => assert!(why.contains("loop limiter") && why.contains("--accel bih"), "{why}"),
         other => panic!("expected the loop limiter's error, got {other:?}"),
     }
     // The counters were zeroed with the error: the next BIH frame counts alone.

@@ -68,8 +68,8 @@ fn gpu_writes_every_field_where_rust_reads_it() {
     assert_eq!(v.uv, [3003.5, 3004.5]);
     let mesh: layout::GpuMesh = bytemuck::pod_read_unaligned(next(40));
     assert_eq!((mesh.root_node, mesh.first_triangle, mesh.node_count), (4003, 4007, 4009));
-    let inst: layout::GpuInstance = bytemuck::pod_read_unaligned(next(112));
-    assert_eq!((inst.object_to_world_2[3], inst.mesh, inst._pad[0]), (5023.5, 5024, 5025));
+    let inst: layout::GpuInstance = bytemuck::pod_read_unaligned(next(128));
+    assert_eq!((inst.object_to_world_2[3], inst.world_min[2], inst.mesh, inst.world_max[0]), (5023.5, 5026.5, 5027, 5028.5));
     let mat: layout::GpuMaterial = bytemuck::pod_read_unaligned(next(40));
     assert_eq!((mat.kind, mat.ior, mat.base_color_texture), (6003, 6007.5, 6008));
     let _: layout::GpuTexture = bytemuck::pod_read_unaligned(next(16));

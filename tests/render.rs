@@ -255,26 +255,22 @@ fn loops_the_driver_ends_by_force_are_an_error_not_a_wrong_image() {
         eprintln!("{} ends no loops by force: nothing to check", ctx.info.name);
         return;
     };
-    let scene = strahl::scene::Scene::load(format!("{}/scenes/spheres1.toml", env!("CARGO_MANIFEST_DIR")).as_ref()).unwrap();
-    let data = SceneData::build(&scene, &BihParams::default()).unwrap();
-    // 2B + 1 rays per path each testing every triangle once stays under the limit, so the
-    // host's estimate lets the render start: only the probe can see that diverging lanes make
-    // each SIMD vector scan the sphere once per lane.
-    let triangles = data.instanced_triangles();
-    assert!(11 * (triangles + data.instances.len() as u64) < limit, "spheres1 must pass the estimate for this test to test the probe");
-    let mut r = Renderer::new(&ctx, data).unwrap();
-    let objects = RenderSettings { width: 16, height: 12, frames: 1, bounces: 5, seed: 7, accel: Accel::Objects, nodes: NodeMemory::Storage, camera: scene.camera(None).unwrap(), tile: (8, 8) };
-    match r.render(&objects, |_| {}) {
-        Err(strahl::Error::TooBig(why)) => assert!(why.contains("loop limiter") && why.contains("--accel objects") && why.contains("4054 triangles"), "{why}"),
+    // A BIH leaf no plane can split, of more triangles than the limit: the host has no estimate
+    // for a face BIH (its work depends on the rays), so only the probe can see the cut loops.
+    let n = limit as u32 + 1000;
+    let (scene, inside, behind) = common::box_with_stack_behind(n);
+    let mut r = Renderer::new(&ctx, SceneData::build(&scene, &BihParams::default()).unwrap()).unwrap();
+    let seen = RenderSettings { width: 16, height: 12, frames: 1, bounces: 5, seed: 7, accel: Accel::Bih, nodes: NodeMemory::Storage, camera: behind, tile: (8, 8) };
+    match r.render(&seen, |_| {}) {
+        Err(strahl::Error::TooBig(why)) => {
+            assert!(why.contains("loop limiter") && why.contains("--accel bih") && why.contains(&format!("{} triangles", n + 12)), "{why}")
+        }
         other => panic!("expected the loop limiter's error, got {:?}", other.map(|(_, s)| s.rays)),
     }
-    // The same paths through the full BIH run far under the limit: no invocation is cut, every
-    // path of the closed room casts all its bounce rays.
-    let (_, stats) = r.render(&RenderSettings { accel: Accel::Bih, ..objects }, |_| {}).expect("the BIH render is not cut");
+    // The same scene seen from inside the box: the BIH culls the stack behind every wall hit,
+    // no invocation is cut, and every path of the closed box casts all its bounce rays.
+    let (_, stats) = r.render(&RenderSettings { camera: inside, ..seen }, |_| {}).expect("the render from inside is not cut");
     assert_eq!((stats.rays.camera, stats.rays.bounce), (16 * 12, 5 * 16 * 12));
-    // One bounce through the object BIH alone stays under it too.
-    let (_, stats) = r.render(&RenderSettings { bounces: 1, ..objects }, |_| {}).expect("one bounce is not cut");
-    assert_eq!((stats.rays.camera, stats.rays.bounce), (16 * 12, 16 * 12));
     drop(r);
     common::assert_validation_clean(&ctx);
 }

@@ -180,6 +180,14 @@ impl Query<'_> {
 
     fn objects(&mut self, ray: &Ray, first: u32, count: u32, mut tmax: f32) -> f32 {
         for i in first..first + count {
+            // The world box first, as glsl/scene_trace.glsl tests it (not for `linear`).
+            if self.accel.object_bih() || self.accel.face_bih() {
+                let inst = &self.data.instances[i as usize];
+                let world = Aabb { min: inst.world_min.into(), max: inst.world_max.into() };
+                if world.clip_with(&Ray { tmax, ..*ray }, self.robust.slab_margin).is_none() {
+                    continue;
+                }
+            }
             tmax = self.instance(i, ray, tmax);
             if tmax == f32::NEG_INFINITY {
                 break;

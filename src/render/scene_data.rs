@@ -121,10 +121,10 @@ pub(crate) fn check_transform(index: usize, object_to_world: &Mat4) -> Result<()
 }
 
 /// The instance-table entry of `mesh` placed by the affine `object_to_world` (which
-/// [`check_transform`] has accepted): both matrices as the three rows the shaders read. A
-/// mirroring transform needs nothing more: the shaders take normals through the inverse
-/// transpose, which keeps the front side (glsl/path.glsl).
-pub(crate) fn placed_instance(object_to_world: &Mat4, mesh: u32) -> GpuInstance {
+/// [`check_transform`] has accepted), whose world box is `bounds`: both matrices as the three
+/// rows the shaders read. A mirroring transform needs nothing more: the shaders take normals
+/// through the inverse transpose, which keeps the front side (glsl/path.glsl).
+pub(crate) fn placed_instance(object_to_world: &Mat4, mesh: u32, bounds: &Aabb) -> GpuInstance {
     let [o0, o1, o2] = rows(object_to_world);
     let [w0, w1, w2] = rows(&object_to_world.inverse());
     GpuInstance {
@@ -134,8 +134,10 @@ pub(crate) fn placed_instance(object_to_world: &Mat4, mesh: u32) -> GpuInstance 
         object_to_world_0: o0,
         object_to_world_1: o1,
         object_to_world_2: o2,
+        world_min: bounds.min.into(),
         mesh,
-        _pad: [0; 3],
+        world_max: bounds.max.into(),
+        _pad: 0,
     }
 }
 
@@ -251,7 +253,7 @@ impl SceneData {
             let (index, bounds) = placed[k as usize];
             let inst = &scene.instances[index];
             check_transform(index, &inst.object_to_world)?;
-            data.instances.push(placed_instance(&inst.object_to_world, inst.mesh));
+            data.instances.push(placed_instance(&inst.object_to_world, inst.mesh, &bounds));
             data.instance_order.push(index as u32);
             data.instance_bounds.push(bounds);
         }

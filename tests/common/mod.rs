@@ -149,3 +149,21 @@ pub fn temp_dir(tag: &str) -> std::path::PathBuf {
     let _ = std::fs::remove_dir_all(&dir);
     dir
 }
+
+/// The furnace box with, behind its back wall (z = -1.5, outside the box), a stack of `n`
+/// identical triangles: one BIH leaf, since no plane can split copies. Rays inside the box never
+/// reach it (every one hits a wall first, and the BIH culls what lies behind a hit); a camera
+/// behind the box sees it first, and each of its rays then tests all `n` copies — past
+/// lavapipe's loop limiter (65535 iterations per invocation) for n above that, whatever the
+/// hierarchy. Box and stack are one mesh, so front-to-back order, not instance order, decides.
+pub fn box_with_stack_behind(n: u32) -> (Scene, Camera, Camera) {
+    let mut scene = furnace_box(0.5);
+    let mesh = &mut scene.meshes[0];
+    let base = mesh.positions.len() as u32;
+    mesh.positions.extend([Vec3::new(-0.9, -0.9, -1.5), Vec3::new(0.9, -0.9, -1.5), Vec3::new(0.0, 0.9, -1.5)]);
+    mesh.triangles.extend((0..n).map(|_| [base, base + 1, base + 2]));
+    mesh.triangle_materials.extend((0..n).map(|_| 0));
+    let inside = Camera::look_at(Vec3::new(0.1, 0.2, 0.5), Vec3::new(0.0, 0.0, -1.0), Vec3::Y, 1.2);
+    let behind = Camera::look_at(Vec3::new(0.0, 0.0, -3.0), Vec3::new(0.0, 0.0, -1.5), Vec3::Y, 0.8);
+    (scene, inside, behind)
+}
