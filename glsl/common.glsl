@@ -51,6 +51,18 @@ layout(set = 0, binding = BINDING_TEXTURES, scalar) readonly buffer TextureBuffe
 layout(set = 0, binding = BINDING_TEXELS, scalar) readonly buffer TexelBuffer { uint texels[]; };
 layout(set = 0, binding = BINDING_LIGHTS, scalar) readonly buffer LightBuffer { GpuLight lights[]; };
 
+// A triangle's corners (the buffer pads each to a vec4, so a test loads three aligned words).
+struct Corners {
+    vec3 p0;
+    vec3 p1;
+    vec3 p2;
+};
+
+Corners load_corners(uint index) {
+    TrianglePositions t = triangle_positions[index];
+    return Corners(t.p0.xyz, t.p1.xyz, t.p2.xyz);
+}
+
 BihNode load_node(uint index) {
     if (NODES_IN_UNIFORM) {
         return nodes_uniform[index];

@@ -62,7 +62,7 @@ vec3 sample_texture(uint index, vec2 uv) {
 
 Surface surface_at(Hit hit, vec3 origin, vec3 direction) {
     GpuInstance inst = instances[hit.instance];
-    TrianglePositions tp = triangle_positions[hit.triangle];
+    Corners tp = load_corners(hit.triangle);
     GpuTriangle tri = triangles[hit.triangle];
     GpuMaterial mat = materials[tri.material];
     Surface s;
@@ -208,7 +208,7 @@ bool sample_light(Surface s, inout uint rng, out ShadowRay ray) {
     // A kind the scene lacks is compiled out; with only one kind left its test folds to true.
     if (HAS_AREA_LIGHTS && (NO_PUNCTUAL_LIGHTS || light.kind == LIGHT_TRIANGLE)) {
         GpuInstance inst = instances[light.instance];
-        TrianglePositions tp = triangle_positions[light.triangle];
+        Corners tp = load_corners(light.triangle);
         vec2 b = sample_triangle(u1, u2);
         vec3 p_obj = (1.0 - b.x - b.y) * tp.p0 + b.x * tp.p1 + b.y * tp.p2;
         vec3 p = transform_point(inst.object_to_world_0, inst.object_to_world_1, inst.object_to_world_2, p_obj);

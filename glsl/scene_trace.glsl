@@ -35,7 +35,7 @@ Hit hit_init(float tmax, bool any) {
 void visit_faces(uint first, uint count, TraceRay ray, float tmin, uint instance, inout Hit hit) {
     uint base = meshes[instances[instance].mesh].first_triangle;
     for (uint i = first; i < first + count; i++) {
-        TrianglePositions tri = triangle_positions[base + i];
+        Corners tri = load_corners(base + i);
         float t, u, v, bound;
         hit.work++;
         div_triangle();
@@ -127,7 +127,7 @@ void resolve_pending(float tmin, vec3 origin, vec3 direction, inout Hit hit) {
     if (!(hit.pending_t + dt < hit.t)) {
         return;
     }
-    TrianglePositions tri = triangle_positions[hit.pending_triangle];
+    Corners tri = load_corners(hit.pending_triangle);
     // The f32 test again for the candidate's u, v and error bound (the values it gave in the
     // traversal: the same inputs and operations).
     float t32, u, v, bound;

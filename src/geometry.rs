@@ -322,3 +322,15 @@ pub fn intersect_triangle_mt(ray: &Ray, p0: Vec3, p1: Vec3, p2: Vec3, tmax: f32)
     let t = e2.dot(qvec) * inv_det;
     (t > ray.tmin && t < tmax).then_some(TriangleHit { t, u, v })
 }
+
+/// The shared triangle record (`crate::layout`), whose corners are padded to 16 bytes.
+impl crate::layout::TrianglePositions {
+    pub fn new([p0, p1, p2]: [Vec3; 3]) -> Self {
+        Self { p0: p0.extend(0.0).into(), p1: p1.extend(0.0).into(), p2: p2.extend(0.0).into() }
+    }
+
+    /// The three corners.
+    pub fn corners(&self) -> [Vec3; 3] {
+        [self.p0, self.p1, self.p2].map(|p| Vec3::new(p[0], p[1], p[2]))
+    }
+}

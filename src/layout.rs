@@ -54,7 +54,8 @@ macro_rules! gpu_constants {
 }
 
 gpu_structs! {
-    /// One BIH node (Wächter & Keller 2006), 12 bytes.
+    /// One BIH node (Wächter & Keller 2006): 12 bytes, padded to 16 so that the GPU can load a
+    /// node as one aligned 16-byte word (a 12-byte record is only 4-byte aligned).
     ///
     /// `header` bits 0..2 hold the split axis (0, 1, 2) of an inner node or 3 for a leaf.
     /// Inner node: `header >> 2` is the index of the left child; the right child follows it.
@@ -62,17 +63,20 @@ gpu_structs! {
     /// (a child with no primitives has its plane at ∓∞, so no ray ever enters it).
     /// Leaf: `header >> 2` is the primitive count and `left_max` holds, as `u32` bits, the index
     /// of the first primitive (primitives are reordered so every leaf is one contiguous run).
-    struct BihNode (12 bytes) {
+    struct BihNode (16 bytes) {
         header: u32 => "uint",
         left_max: f32 => "float",
         right_min: f32 => "float",
+        _pad: u32 => "uint",
     }
 
-    /// A triangle's world- or object-space corners, in BIH order, for intersection only.
-    struct TrianglePositions (36 bytes) {
-        p0: [f32; 3] => "vec3",
-        p1: [f32; 3] => "vec3",
-        p2: [f32; 3] => "vec3",
+    /// A triangle's world- or object-space corners, in BIH order, for intersection only. Each
+    /// corner is padded to 16 bytes (`w` = 0), so a triangle test can load three aligned 16-byte
+    /// words (a 36-byte record is only 4-byte aligned).
+    struct TrianglePositions (48 bytes) {
+        p0: [f32; 4] => "vec4",
+        p1: [f32; 4] => "vec4",
+        p2: [f32; 4] => "vec4",
     }
 
     /// A triangle's shading data, same index as its `TrianglePositions`.
@@ -440,8 +444,8 @@ gpu_constants! {
 
     /// Sentinels and sizes.
     mod limits ("LIMIT_") {
-        /// Nodes the uniform node buffer holds: 65532 bytes fit the 64 KiB every device offers.
-        UNIFORM_NODES = 5461,
+        /// Nodes the uniform node buffer holds: 65520 bytes fit the 64 KiB every device offers.
+        UNIFORM_NODES = 4095,
         /// `GpuHit::instance` of a miss, `GpuMaterial::base_color_texture` without a texture.
         NONE = 0xffffffff,
         /// Workgroup size of one-dimensional kernels.

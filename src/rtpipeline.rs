@@ -54,9 +54,11 @@ pub use crate::layout::rt_binding as binding;
 
 /// Bytes of one `VkAccelerationStructureInstanceKHR`.
 pub const INSTANCE_BYTES: usize = 64;
-/// Bytes per triangle of a BLAS's vertex data (three `R32G32B32_SFLOAT` vertices).
+/// Bytes per triangle of a BLAS's vertex data: three `R32G32B32_SFLOAT` vertices, each padded to
+/// `VERTEX_STRIDE` bytes as strahl's own triangle records are (the same buffer serves both).
 const TRIANGLE_BYTES: u64 = std::mem::size_of::<TrianglePositions>() as u64;
-const _: () = assert!(TRIANGLE_BYTES == 36 && std::mem::size_of::<vk::AccelerationStructureInstanceKHR>() == INSTANCE_BYTES);
+pub const VERTEX_STRIDE: u64 = TRIANGLE_BYTES / 3;
+const _: () = assert!(TRIANGLE_BYTES == 48 && std::mem::size_of::<vk::AccelerationStructureInstanceKHR>() == INSTANCE_BYTES);
 
 /// `x` rounded up to a multiple of `alignment` (0 or 1: unchanged).
 pub fn align_up(x: u64, alignment: u64) -> u64 {
@@ -409,7 +411,7 @@ impl<'a> RtPipeline<'a> {
                 let triangles = vk::AccelerationStructureGeometryTrianglesDataKHR::default()
                     .vertex_format(vk::Format::R32G32B32_SFLOAT)
                     .vertex_data(vk::DeviceOrHostAddressConstKHR { device_address: positions + b.first_triangle as u64 * TRIANGLE_BYTES })
-                    .vertex_stride(12)
+                    .vertex_stride(VERTEX_STRIDE)
                     .max_vertex(3 * b.triangle_count - 1)
                     .index_type(vk::IndexType::NONE_KHR);
                 vk::AccelerationStructureGeometryKHR::default()

@@ -404,7 +404,7 @@ fn check_structure(bih: &Bih, prim_boxes: &[Aabb], params: &BihParams) -> Walk {
     let s = &bih.stats;
     assert_eq!(s.nodes as usize, bih.nodes.len());
     assert_eq!((s.leaves, s.empty_leaves, s.depth, s.largest_leaf), (w.leaves, w.empty_leaves, w.depth, w.largest_leaf));
-    assert_eq!(bih.bytes(), 12 * bih.nodes.len());
+    assert_eq!(bih.bytes(), 16 * bih.nodes.len());
     w
 }
 
@@ -444,7 +444,7 @@ fn check_scene(tris: &[Tri], what: &str, seed: u64) -> RayCheck {
 fn params_and_constants() {
     assert_eq!(BihParams::default(), BihParams { max_depth: 32, leaf_size: 2, object_leaf_size: 16, split: Split::Sah, instances: strahl::bih::Instances::Keep });
     assert_eq!(LEAF, 3);
-    assert_eq!(std::mem::size_of::<BihNode>(), 12);
+    assert_eq!(std::mem::size_of::<BihNode>(), 16);
 }
 
 #[test]

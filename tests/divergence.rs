@@ -61,7 +61,10 @@ fn trace_counters_account_for_every_ray_node_and_triangle() {
         assert!(c.nodes > 0 && c.triangles > 0);
         assert_eq!(d.subgroup_size, ctx.info.subgroup_size);
         let u = d.simd_utilisation(&c).unwrap();
-        assert!(u > 0.0 && u < 1.0, "incoherent rays leave lanes idle: utilisation {u}");
+        // Closest-hit: incoherent rays leave lanes idle. Any-hit may not: from inside the closed
+        // room every ray ends at the first wall it tests, and with all instances in one object
+        // leaf every lane tests the room first, after the same few nodes.
+        assert!(u > 0.0 && (u < 1.0 || any) && u <= 1.0, "any-hit {any}: utilisation {u}");
         eprintln!("any-hit {any}: {d}");
     }
 

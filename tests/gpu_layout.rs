@@ -59,9 +59,10 @@ fn gpu_writes_every_field_where_rust_reads_it() {
         at += size;
         s
     };
-    let node: layout::BihNode = bytemuck::pod_read_unaligned(next(12));
+    let node: layout::BihNode = bytemuck::pod_read_unaligned(next(16));
     assert_eq!((node.header, node.left_max, node.right_min), (0, 1.5, 2.5));
-    let _: layout::TrianglePositions = bytemuck::pod_read_unaligned(next(36));
+    let tri: layout::TrianglePositions = bytemuck::pod_read_unaligned(next(48));
+    assert_eq!((tri.p0[0], tri.p2[3]), (1000.5, 1011.5));
     let tri: layout::GpuTriangle = bytemuck::pod_read_unaligned(next(16));
     assert_eq!((tri.v0, tri.material), (2000, 2003));
     let v: layout::GpuVertex = bytemuck::pod_read_unaligned(next(20));

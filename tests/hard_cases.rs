@@ -209,9 +209,9 @@ fn forced_f64_free_module_equals_the_f32_fallback() {
     for inst in &data.instances {
         let m = &data.meshes[inst.mesh as usize];
         let rows = [inst.object_to_world_0, inst.object_to_world_1, inst.object_to_world_2].map(glam::Vec4::from);
-        let world = |p: [f32; 3]| Vec3::new(rows[0].truncate().dot(p.into()) + rows[0].w, rows[1].truncate().dot(p.into()) + rows[1].w, rows[2].truncate().dot(p.into()) + rows[2].w);
+        let world = |p: Vec3| Vec3::new(rows[0].truncate().dot(p) + rows[0].w, rows[1].truncate().dot(p) + rows[1].w, rows[2].truncate().dot(p) + rows[2].w);
         for t in &data.triangle_positions[m.first_triangle as usize..(m.first_triangle + m.triangle_count) as usize] {
-            for p in [t.p0, t.p1, t.p2] {
+            for p in t.corners() {
                 rays.push(GpuRay { origin: o.into(), tmin: 0.0, direction: (world(p) - o).into(), tmax: f32::INFINITY });
             }
         }

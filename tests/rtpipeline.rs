@@ -74,7 +74,7 @@ fn both_backends_write_the_bih_rows_and_say_the_peer_was_skipped() {
     let json: serde_json::Value = serde_json::from_slice(&std::fs::read(dir.join("trace.json")).unwrap()).unwrap();
     let md = std::fs::read_to_string(dir.join("trace.md")).unwrap();
     assert_eq!((json["bih"]["split"].as_str(), json["bih"]["max_depth"].as_u64()), (Some("sah"), Some(32)));
-    assert!(md.contains("max depth 32, leaf size 2, sah split"), "{md}");
+    assert!(md.contains("max depth 32, leaf size 2, object leaf size 16, sah split"), "{md}");
     let rows = json["rows"].as_array().unwrap();
     let strahl_rows: Vec<_> = rows.iter().filter(|r| r["backend"] == "strahl").collect();
     assert_eq!(strahl_rows.len(), 3, "camera, diffuse and ao from strahl's BIH: {rows:?}");
@@ -333,9 +333,9 @@ impl DriverModel {
     }
 
     /// Vertex `k` of `primitive` in a non-indexed BLAS whose vertex data starts at `offset`
-    /// (stride 12: primitive p reads vertices 3p, 3p + 1, 3p + 2).
+    /// (primitive p reads vertices 3p, 3p + 1, 3p + 2, `VERTEX_STRIDE` bytes apart).
     fn vertex(&self, offset: usize, primitive: u32, k: usize) -> [f64; 3] {
-        let at = offset + (3 * primitive as usize + k) * 12;
+        let at = offset + (3 * primitive as usize + k) * rtpipeline::VERTEX_STRIDE as usize;
         [0, 1, 2].map(|c| read_f32(&self.vertices, at + 4 * c) as f64)
     }
 
@@ -373,7 +373,7 @@ fn centroid_rays(data: &SceneData, n: usize, seed: u64) -> Vec<GpuRay> {
             let mesh = &data.meshes[inst.mesh as usize];
             let t = mesh.first_triangle + ((next() * mesh.triangle_count as f32) as u32).min(mesh.triangle_count - 1);
             let tp = &data.triangle_positions[t as usize];
-            let c = (Vec3::from(tp.p0) + Vec3::from(tp.p1) + Vec3::from(tp.p2)) / 3.0;
+            let c = tp.corners().iter().sum::<Vec3>() / 3.0;
             let rows = [inst.object_to_world_0, inst.object_to_world_1, inst.object_to_world_2];
             let w = Vec3::new(
                 rows[0][0] * c.x + rows[0][1] * c.y + rows[0][2] * c.z + rows[0][3],

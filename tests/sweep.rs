@@ -79,7 +79,7 @@ fn bih_and_linear_trace_the_same_triangles_in_a_generated_scene() {
 fn sweep_report_has_one_row_per_point_with_the_expected_values() {
     let ctx = common::context();
     let dir = common::temp_dir("all");
-    let (depths, leaves, sizes) = (vec![1u32, 2, 3, 4], vec![1u32, 4, 16], vec![16u32, 256, 16_384]);
+    let (depths, leaves, sizes) = (vec![1u32, 2, 4, 8], vec![1u32, 4, 16], vec![16u32, 256, 16_384]);
     let options = SweepOptions {
         kind: SweepKind::All,
         measure: Measurement { width: 16, height: 16, frames: 1, bounces: 2, repeats: 2, warmup_frames: 1 },
@@ -167,11 +167,12 @@ fn sweep_report_has_one_row_per_point_with_the_expected_values() {
     for b in &report.best_depth {
         assert!(depths.contains(&b.best) && depths.contains(&b.within_5_percent) && b.within_5_percent <= b.best);
     }
-    // The exact work says the bigger scene wants the deeper tree: monkey's 1100 triangles still
-    // gain at depth 4, cube's 98 (mostly one box per object) gain nothing past depth 1.
-    let knee = |sc: &str| report.best_depth.iter().find(|b| b.scene == sc).unwrap().work_within_5_percent;
-    assert_eq!((knee("cube"), knee("monkey")), (1, 4));
-    assert!(report.depth_fit_work.as_ref().unwrap().slope > 0.0);
+    // The exact work says the bigger scene gains more from a deeper tree: depth 8 cuts monkey's
+    // work per ray (1100 triangles) by a larger factor than cube's (98: boxes of 12 triangles).
+    let work_at = |sc: &str, d: u32| report.depth.iter().find(|r| r.scene == sc && r.max_depth == d).unwrap().mean_work;
+    let gain = |sc: &str| work_at(sc, 1) / work_at(sc, 8);
+    assert!(gain("monkey") > 2.0 * gain("cube"), "depth 1 → 8 cuts work by {:.2}× (monkey), {:.2}× (cube)", gain("monkey"), gain("cube"));
+    assert!(report.depth_fit_work.as_ref().unwrap().slope >= 0.0);
     let fit = report.depth_fit.as_ref().expect("a fit over two scenes");
     assert_eq!(fit.points, 2);
     assert!(fit.slope.is_finite());

@@ -233,11 +233,12 @@ fn front_faces_stay_front_faces_when_a_mirrored_instance_is_flattened() {
     let n_world = m.inverse().transpose().transform_vector3(n_object).normalize();
     let centre = m.transform_point3((a + b + c) / 3.0);
     let found = flat.triangle_positions.iter().find(|t| {
-        let (p0, p1, p2) = (Vec3::from(t.p0), Vec3::from(t.p1), Vec3::from(t.p2));
+        let [p0, p1, p2] = t.corners();
         ((p0 + p1 + p2) / 3.0 - centre).length() < 1e-4
     });
     let t = found.expect("the mirrored triangle in the flattened mesh");
-    let n_flat = (Vec3::from(t.p1) - Vec3::from(t.p0)).cross(Vec3::from(t.p2) - Vec3::from(t.p0)).normalize();
+    let [p0, p1, p2] = t.corners();
+    let n_flat = (p1 - p0).cross(p2 - p0).normalize();
     assert!(n_flat.dot(n_world) > 0.999, "flattened normal {n_flat} vs two-level {n_world}");
     assert_eq!(keep.instances.len(), scene.instances.len());
 }

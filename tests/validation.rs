@@ -3,6 +3,7 @@
 mod common;
 
 use strahl::bih::{BihParams, Split};
+use strahl::layout::limits;
 use strahl::render::{Accel, NodeMemory, RenderSettings, Renderer, SceneData};
 use strahl::scene::Scene;
 
@@ -16,13 +17,13 @@ fn render_and_teardown_are_validation_clean() {
     if installed {
         assert!(counter.is_some(), "the validation layer is installed but was not enabled");
     }
-    let scene = Scene::load(format!("{}/scenes/spheres2.toml", env!("CARGO_MANIFEST_DIR")).as_ref()).unwrap();
+    let scene = Scene::load(format!("{}/scenes/spheres1.toml", env!("CARGO_MANIFEST_DIR")).as_ref()).unwrap();
     let camera = scene.camera(None).unwrap();
-    // spheres2's global-heuristic tree at leaf size 4 (5324 nodes) nearly fills the 64 KiB uniform
-    // buffer (5461 nodes; its SAH tree, 5500, does not fit), so the uniform path runs close to
-    // its limit.
-    let params = BihParams { split: Split::Global, leaf_size: 4, ..BihParams::default() };
+    // spheres1's SAH tree at leaf size 3 (3987 nodes) nearly fills the 64 KiB uniform buffer
+    // (4095 nodes), so the uniform path runs close to its limit.
+    let params = BihParams { split: Split::Sah, leaf_size: 3, ..BihParams::default() };
     let data = SceneData::build(&scene, &params).unwrap();
+    assert!((3900..=limits::UNIFORM_NODES as usize).contains(&data.nodes.len()), "{} nodes", data.nodes.len());
     let mut renderer = Renderer::new(&ctx, data).unwrap();
     for (accel, nodes) in [(Accel::Bih, NodeMemory::Storage), (Accel::Bih, NodeMemory::Uniform), (Accel::Linear, NodeMemory::Storage)] {
         // Two bounces keep the linear scan under lavapipe's 65535 loop iterations per invocation.

@@ -450,11 +450,11 @@ impl BenchReport {
         let mut s = format!(
             "# strahl bench: the seed's table\n\n{}\n\n\
              {}×{}, {} bounces, {} frames per render ({} for the face-scanning setups `linear` and `objects`, scaled to 200), \
-             median of {} GPU-timed repeats after {} warm-up frames; BIH depth {}, leaf size {}, split {}. \
+             median of {} GPU-timed repeats after {} warm-up frames; BIH {}. \
              Times are GPU timestamps around the frame loop; rays are the kernel's exact counts.\n\n\
              Reproduce: `{command}`\n\n",
             self.provenance.line(),
-            o.measure.width, o.measure.height, o.measure.bounces, o.measure.frames, o.slow_frames, o.measure.repeats, o.measure.warmup_frames, o.bih.max_depth, o.bih.leaf_size, o.bih.split.name()
+            o.measure.width, o.measure.height, o.measure.bounces, o.measure.frames, o.slow_frames, o.measure.repeats, o.measure.warmup_frames, o.bih
         );
         s += "## Seconds for 200 frames\n\n| scene | triangles |";
         for st in &self.setups {

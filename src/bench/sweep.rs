@@ -808,9 +808,9 @@ impl SweepReport {
         if !self.size.is_empty() {
             let g = self.options.ray_grid();
             s += &format!(
-                "## Scene size: BIH against linear scan (trace-only)\n\nGenerated scenes of random small triangles in a unit box (seed {}; total area about constant, see `size_scene`), default BIH (depth {}, leaf {}, {} split). Each point traces a {g}×{g} camera batch and one diffuse ray from each camera hit (the same rays for both accels), closest hit; time is the sum of the two batches' median GPU dispatch times ({} repeats after one warm-up dispatch), per ray. Work = nodes visited + triangles tested per ray (exact).\n\n\
+                "## Scene size: BIH against linear scan (trace-only)\n\nGenerated scenes of random small triangles in a unit box (seed {}; total area about constant, see `size_scene`), default BIH ({}). Each point traces a {g}×{g} camera batch and one diffuse ray from each camera hit (the same rays for both accels), closest hit; time is the sum of the two batches' median GPU dispatch times ({} repeats after one warm-up dispatch), per ray. Work = nodes visited + triangles tested per ray (exact).\n\n\
                  | triangles | BIH ns/ray | linear ns/ray | linear / BIH | BIH work/ray | linear work/ray | rays | hits | linear hit mismatches | BIH build ms | BIH nodes | BIH depth |\n|---|---|---|---|---|---|---|---|---|---|---|---|\n",
-                self.options.size_seed, BihParams::default().max_depth, BihParams::default().leaf_size, BihParams::default().split.name(), self.options.measure.repeats
+                self.options.size_seed, BihParams::default(), self.options.measure.repeats
             );
             let mut counts: Vec<u64> = self.size.iter().map(|r| r.triangles).collect();
             counts.dedup();

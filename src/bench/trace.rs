@@ -159,7 +159,8 @@ pub fn hit_frame(data: &SceneData, ray: &GpuRay, hit: &GpuHit) -> (Vec3, Vec3) {
     let inst = &data.instances[hit.instance as usize];
     let rows = [inst.world_to_object_0, inst.world_to_object_1, inst.world_to_object_2].map(|r| Vec4::from(r).truncate());
     let t = &data.triangle_positions[hit.triangle as usize];
-    let n = (Vec3::from(t.p1) - Vec3::from(t.p0)).cross(Vec3::from(t.p2) - Vec3::from(t.p0));
+    let [p0, p1, p2] = t.corners();
+    let n = (p1 - p0).cross(p2 - p0);
     let mut n = (n.x * rows[0] + n.y * rows[1] + n.z * rows[2]).normalize();
     let d = Vec3::from(ray.direction);
     if n.dot(d) > 0.0 {
@@ -314,8 +315,8 @@ impl TraceReport {
     pub fn write(&self, dir: &std::path::Path, provenance: &Provenance, settings: TraceSettings, command: &str) -> Result<Vec<std::path::PathBuf>> {
         let backend = settings.backend.name();
         let md = format!(
-            "# strahl bench --trace\n\n{}\n\n{}×{} rays per batch, median of {} timed dispatches, each recorded after untimed ones that hold a GPU at its sustained clock (50 ms of them, a second before the first; none on a CPU device); backend {backend}, whose repeats alternate with the other's in two rounds when both run; strahl's BIH: max depth {}, leaf size {}, {} split.\n\nReproduce: `{command}`\n\n{}",
-            provenance.line(), settings.width, settings.height, settings.repeats, settings.bih.max_depth, settings.bih.leaf_size, settings.bih.split.name(), report_markdown(self)
+            "# strahl bench --trace\n\n{}\n\n{}×{} rays per batch, median of {} timed dispatches, each recorded after untimed ones that hold a GPU at its sustained clock (50 ms of them, a second before the first; none on a CPU device); backend {backend}, whose repeats alternate with the other's in two rounds when both run; strahl's BIH: {}.\n\nReproduce: `{command}`\n\n{}",
+            provenance.line(), settings.width, settings.height, settings.repeats, settings.bih, report_markdown(self)
         );
         #[derive(Serialize)]
         struct File<'a> {

@@ -1,8 +1,9 @@
 //! Bounding interval hierarchy (Wächter & Keller 2006): build on the CPU, traverse on CPU and GPU.
 //!
 //! A BIH node stores only two clip planes on one axis instead of a full box per child
-//! (W&K 2006, section 2), so a node is 12 bytes and the whole tree fits the GPU's caches (and,
-//! for small scenes, a uniform buffer) far better than a BVH would. The node encoding is shared
+//! (W&K 2006, section 2), so a node holds 12 bytes (padded to 16, for one aligned load on the
+//! GPU) and the whole tree fits the GPU's caches (and, for small scenes, a uniform buffer) far
+//! better than a BVH's 32-byte child boxes would. The node encoding is shared
 //! with the shaders through [`crate::layout::BihNode`]; the helpers here are the only Rust code
 //! that should touch its bit fields.
 //!
@@ -46,6 +47,14 @@ pub struct BihParams {
     pub split: Split,
     /// Whether a scene keeps its two levels or is flattened into one face BIH in world space.
     pub instances: Instances,
+}
+
+/// "max depth 32, leaf size 2, object leaf size 16, sah split, instances keep": every
+/// parameter, as the reports print them.
+impl std::fmt::Display for BihParams {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "max depth {}, leaf size {}, object leaf size {}, {} split, instances {}", self.max_depth, self.leaf_size, self.object_leaf_size, self.split.name(), self.instances.name())
+    }
 }
 
 impl BihParams {
@@ -135,7 +144,7 @@ impl BihNode {
     pub fn inner(axis: u32, left_child: u32, left_max: f32, right_min: f32) -> BihNode {
         assert!(axis < LEAF, "BIH split axis {axis} out of range");
         assert!(left_child <= MAX_PAYLOAD, "BIH child index {left_child} does not fit 30 bits");
-        BihNode { header: (left_child << 2) | axis, left_max, right_min }
+        BihNode { header: (left_child << 2) | axis, left_max, right_min, _pad: 0 }
     }
 
     /// A leaf holding primitives `first .. first + count` (positions in BIH order).
@@ -144,7 +153,7 @@ impl BihNode {
     /// inner node; `right_min` is unused and kept at 0 so equal trees are equal byte for byte.
     pub fn leaf(first: u32, count: u32) -> BihNode {
         assert!(count <= MAX_PAYLOAD, "BIH leaf size {count} does not fit 30 bits");
-        BihNode { header: (count << 2) | LEAF, left_max: f32::from_bits(first), right_min: 0.0 }
+        BihNode { header: (count << 2) | LEAF, left_max: f32::from_bits(first), right_min: 0.0, _pad: 0 }
     }
 
     pub fn is_leaf(&self) -> bool {
@@ -224,7 +233,7 @@ impl Bih {
         self.nodes.iter().map(|n| n.offset_children(base)).collect()
     }
 
-    /// Size of the node array in bytes (12 per node).
+    /// Size of the node array in bytes (16 per node: 12 of content, padded).
     pub fn bytes(&self) -> usize {
         self.nodes.len() * std::mem::size_of::<BihNode>()
     }

@@ -66,7 +66,7 @@ fn surface_at(data: &SceneData, hit: &RefHit, origin: Vec3, direction: Vec3, off
     let tri = &data.triangles[hit.triangle as usize];
     let mat = &data.materials[tri.material as usize];
     let to_world_normal = |n: Vec3| n.x * w2o[0].truncate() + n.y * w2o[1].truncate() + n.z * w2o[2].truncate();
-    let (p0, p1, p2) = (Vec3::from(tp.p0), Vec3::from(tp.p1), Vec3::from(tp.p2));
+    let [p0, p1, p2] = tp.corners();
     // The inverse transpose keeps a mirrored instance's front side (glsl/path.glsl says why).
     let mut ng = to_world_normal((p1 - p0).cross(p2 - p0)).normalize();
     let w = 1.0 - hit.u - hit.v;
@@ -167,7 +167,7 @@ impl PathTracer<'_> {
             let inst = &self.data.instances[l.instance as usize];
             let o2w = rows([inst.object_to_world_0, inst.object_to_world_1, inst.object_to_world_2]);
             let tp = &self.data.triangle_positions[l.triangle as usize];
-            let (p0, p1, p2) = (Vec3::from(tp.p0), Vec3::from(tp.p1), Vec3::from(tp.p2));
+            let [p0, p1, p2] = tp.corners();
             let (b1, b2) = sample_triangle(u1, u2);
             let p_obj = (1.0 - b1 - b2) * p0 + b1 * p1 + b2 * p2;
             let p = transform_point(&o2w, p_obj);

@@ -69,12 +69,12 @@ fn object_to_world_f64(inst: &GpuInstance) -> [DVec4; 3] {
 
 /// Möller–Trumbore in f64 on the triangle placed by `to_world`: (t, smallest barycentric).
 fn exact_crossing(ray: &Ray, to_world: &[DVec4; 3], tp: &TrianglePositions) -> Option<(f64, f64)> {
-    let xf = |p: [f32; 3]| {
-        let p = Vec3::from(p).as_dvec3().extend(1.0);
+    let xf = |p: Vec3| {
+        let p = p.as_dvec3().extend(1.0);
         DVec3::new(to_world[0].dot(p), to_world[1].dot(p), to_world[2].dot(p))
     };
     let (o, d) = (ray.origin.as_dvec3(), ray.direction.as_dvec3());
-    let (p0, p1, p2) = (xf(tp.p0), xf(tp.p1), xf(tp.p2));
+    let [p0, p1, p2] = tp.corners().map(xf);
     let e1 = p1 - p0;
     let e2 = p2 - p0;
     let pv = d.cross(e2);
@@ -116,7 +116,8 @@ impl Query<'_> {
             let tri = mesh.first_triangle + i;
             let p = &self.data.triangle_positions[tri as usize];
             self.work += 1;
-            if let Some(h) = intersect_triangle_with(&self.robust, ray, p.p0.into(), p.p1.into(), p.p2.into(), tmax) {
+            let [p0, p1, p2] = p.corners();
+            if let Some(h) = intersect_triangle_with(&self.robust, ray, p0, p1, p2, tmax) {
                 tmax = h.t;
                 self.best = Some(RefHit { t: h.t, triangle: tri, instance, u: h.u, v: h.v });
                 if self.any {

@@ -606,7 +606,7 @@ impl<'c> Renderer<'c> {
         if key.variant.nodes == NodeMemory::Uniform && self.data.nodes.len() > limits::UNIFORM_NODES as usize {
             return Err(Error::TooBig(format!(
                 "{} BIH nodes ({} bytes) exceed the uniform buffer's {} nodes; use --nodes storage",
-                self.data.nodes.len(), self.data.nodes.len() * 12, limits::UNIFORM_NODES
+                self.data.nodes.len(), self.data.nodes.len() * std::mem::size_of::<BihNode>(), limits::UNIFORM_NODES
             )));
         }
         let (name, code) = match key.kernel {

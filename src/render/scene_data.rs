@@ -69,7 +69,7 @@ pub struct BuildReport {
 impl std::fmt::Display for BuildReport {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         let p = &self.params;
-        writeln!(f, "BIH max depth {}, leaf size {}, {} split, instances {}", p.max_depth, p.leaf_size, p.split.name(), p.instances.name())?;
+        writeln!(f, "BIH {p}")?;
         if let Some(n) = self.flattened {
             writeln!(f, "instances flattened: {n} instances copied into one mesh in world space")?;
         }
@@ -193,8 +193,7 @@ impl SceneData {
                 let positions = triangles
                     .iter()
                     .map(|t| {
-                        let [p0, p1, p2] = corners(t);
-                        TrianglePositions { p0: p0.into(), p1: p1.into(), p2: p2.into() }
+                        TrianglePositions::new(corners(t))
                     })
                     .collect();
                 FlatMesh { bih, positions, triangles, materials }
@@ -317,7 +316,7 @@ impl SceneData {
     /// An emissive-triangle light with its area under the transform `m`; None if degenerate.
     pub(crate) fn with_world_area(&self, light: GpuLight, m: &Mat4) -> Option<GpuLight> {
         let p = &self.triangle_positions[light.triangle as usize];
-        let (a, b, c) = (m.transform_point3(p.p0.into()), m.transform_point3(p.p1.into()), m.transform_point3(p.p2.into()));
+        let [a, b, c] = p.corners().map(|q| m.transform_point3(q));
         let area = 0.5 * (b - a).cross(c - a).length();
         (area > 0.0 && area.is_finite()).then_some(GpuLight { area, ..light })
     }

@@ -289,7 +289,7 @@ impl<'c> Tracer<'c> {
 
     pub fn positions(&self, triangle: u32) -> [Vec3; 3] {
         let p = &self.data.triangle_positions[triangle as usize];
-        [p.p0.into(), p.p1.into(), p.p2.into()]
+        p.corners()
     }
 }
 
@@ -305,7 +305,7 @@ pub fn spawn_point(data: &SceneData, hit: &Hit, u: f32, v: f32, r: &Ray, offset:
     let rows = [inst.object_to_world_0, inst.object_to_world_1, inst.object_to_world_2].map(glam::Vec4::from);
     let w2o = [inst.world_to_object_0, inst.world_to_object_1, inst.world_to_object_2].map(glam::Vec4::from);
     let tp = &data.triangle_positions[hit.triangle as usize];
-    let (p0, p1, p2) = (Vec3::from(tp.p0), Vec3::from(tp.p1), Vec3::from(tp.p2));
+    let [p0, p1, p2] = tp.corners();
     let n_obj = (p1 - p0).cross(p2 - p0);
     let ng = (n_obj.x * w2o[0].truncate() + n_obj.y * w2o[1].truncate() + n_obj.z * w2o[2].truncate()).normalize();
     let side = if ng.dot(toward) >= 0.0 { 1.0 } else { -1.0 };
