@@ -21,18 +21,40 @@ void BIH_TRAVERSE(uint root, vec3 bmin, vec3 bmax, TraceRay ray, float tmin, uin
     float stack_far[MAX_DEPTH];
     uint sp = 0;
     uint node_index = root;
+    // "While-while" (Aila & Laine 2009, section 3): the inner loop walks inner nodes until this
+    // lane holds a leaf, and only then are leaves tested, so the lanes of a subgroup run their
+    // triangle (or instance) tests together instead of one at a time while the others wait on a
+    // node. Each lane visits the same nodes in the same order as before (and as
+    // src/bih/traverse.rs does): only when the lanes wait for each other changes.
+    bool pop_next = false;
     for (;;) {
-        BihNode node = load_node(node_index);
-        hit.work++;
-        div_node();
-        uint axis = node.header & 3u;
-        bool descend = false;
-        if (axis == 3u) {
-            BIH_LEAF(floatBitsToUint(node.left_max), node.header >> 2, ray, tmin, context, hit);
-            if (hit.done) {
-                return;
+        BihNode node;
+        for (;;) {
+            if (pop_next) {
+                // Pop the nearest pending subtree that can still hold a closer hit.
+                pop_next = false;
+                bool found = false;
+                while (sp > 0u) {
+                    sp--;
+                    if (stack_near[sp] <= hit.t) {
+                        node_index = stack_node[sp];
+                        tnear = stack_near[sp];
+                        tfar = min(stack_far[sp], hit.t);
+                        found = true;
+                        break;
+                    }
+                }
+                if (!found) {
+                    return;
+                }
             }
-        } else {
+            node = load_node(node_index);
+            hit.work++;
+            div_node();
+            uint axis = node.header & 3u;
+            if (axis == 3u) {
+                break;
+            }
             uint left = node.header >> 2;  // absolute: nodes of all BIHs share one buffer
             float tl = (node.left_max - origin[axis]) * inv_dir[axis];
             float tr = (node.right_min - origin[axis]) * inv_dir[axis];
@@ -59,36 +81,22 @@ void BIH_TRAVERSE(uint root, vec3 bmin, vec3 bmax, TraceRay ray, float tmin, uin
                 stack_far[sp] = tfar;
                 sp++;
                 node_index = near_child;
-                tfar = near_hi;
-                descend = true;
+                tfar = min(near_hi, hit.t);
             } else if (near_ok) {
                 node_index = near_child;
-                tfar = near_hi;
-                descend = true;
+                tfar = min(near_hi, hit.t);
             } else if (far_ok) {
                 node_index = far_child;
                 tnear = far_lo;
-                descend = true;
+                tfar = min(tfar, hit.t);
+            } else {
+                pop_next = true;
             }
         }
-        if (descend) {
-            tfar = min(tfar, hit.t);
-            continue;
-        }
-        // Pop the nearest pending subtree that can still hold a closer hit.
-        bool found = false;
-        while (sp > 0u) {
-            sp--;
-            if (stack_near[sp] <= hit.t) {
-                node_index = stack_node[sp];
-                tnear = stack_near[sp];
-                tfar = min(stack_far[sp], hit.t);
-                found = true;
-                break;
-            }
-        }
-        if (!found) {
+        BIH_LEAF(floatBitsToUint(node.left_max), node.header >> 2, ray, tmin, context, hit);
+        if (hit.done) {
             return;
         }
+        pop_next = true;
     }
 }
