@@ -115,11 +115,11 @@ for what in "$@"; do
         done ;;
     bins)
         # Before/after on one machine in one call: setups (1) and (5) of the seed table on
-        # BENCH_SCENES (default spheres5) from every binary carried as target/device/strahl-NAME
+        # BINS_SCENES (default spheres5) from every binary carried as target/device/strahl-NAME
         # (builds of earlier commits, with `bench --setups`), then from this one.
         for b in target/device/strahl-* $bin; do
             n=$(basename "$b"); n=${n#strahl-}; [[ $b == "$bin" ]] && n=now
-            for s in ${BENCH_SCENES:-spheres5}; do
+            for s in ${BINS_SCENES:-spheres5}; do
                 (( $(prem) > 1 )) || { echo "bins: skipped $n $s"; continue; }
                 timeout $(prem) $b bench --setups 1,5 --out "$out/bins/$n/$s" "${bench_common[@]}" --scenes scenes/$s.toml > /dev/null 2>"$out/bins-$n-$s.err" || tail -2 "$out/bins-$n-$s.err"
             done
