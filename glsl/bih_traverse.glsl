@@ -16,10 +16,9 @@ void BIH_TRAVERSE(uint root, vec3 bmin, vec3 bmax, TraceRay ray, float tmin, uin
         return;
     }
     // A stack entry per level is enough: at most one far child is pushed per inner node on the path.
-    // One uvec4 per entry (node index, near and far as float bits, unused): a push or pop is one
-    // aligned 16-byte access to local memory rather than three 4-byte ones. (Integers hold the
-    // index: as float bits an index below 2^23 would be a denormal.)
-    uvec4 stack[MAX_DEPTH];
+    uint stack_node[MAX_DEPTH];
+    float stack_near[MAX_DEPTH];
+    float stack_far[MAX_DEPTH];
     uint sp = 0;
     uint node_index = root;
     // "While-while" (Aila & Laine 2009, section 3): the inner loop walks inner nodes until this
@@ -37,11 +36,10 @@ void BIH_TRAVERSE(uint root, vec3 bmin, vec3 bmax, TraceRay ray, float tmin, uin
                 bool found = false;
                 while (sp > 0u) {
                     sp--;
-                    uvec4 entry = stack[sp];
-                    if (uintBitsToFloat(entry.y) <= hit.t) {
-                        node_index = entry.x;
-                        tnear = uintBitsToFloat(entry.y);
-                        tfar = min(uintBitsToFloat(entry.z), hit.t);
+                    if (stack_near[sp] <= hit.t) {
+                        node_index = stack_node[sp];
+                        tnear = stack_near[sp];
+                        tfar = min(stack_far[sp], hit.t);
                         found = true;
                         break;
                     }
@@ -78,7 +76,9 @@ void BIH_TRAVERSE(uint root, vec3 bmin, vec3 bmax, TraceRay ray, float tmin, uin
             bool near_ok = tnear <= near_hi;
             bool far_ok = far_lo <= tfar;
             if (near_ok && far_ok) {
-                stack[sp] = uvec4(far_child, floatBitsToUint(far_lo), floatBitsToUint(tfar), 0u);
+                stack_node[sp] = far_child;
+                stack_near[sp] = far_lo;
+                stack_far[sp] = tfar;
                 sp++;
                 node_index = near_child;
                 tfar = min(near_hi, hit.t);
