@@ -36,12 +36,13 @@ pub struct BihParams {
     /// A node of a face BIH with at most this many triangles becomes a leaf.
     pub leaf_size: u32,
     /// A node of the object BIH with at most this many instances becomes a leaf, whose
-    /// instances every ray reaching it tests in turn. Larger than `leaf_size` because a leaf of
-    /// instances is scanned in lockstep: every lane of a subgroup transforms its ray into the
-    /// same instance at the same time, where an object-level traversal sends the lanes down
-    /// different instance subtrees. On the NVIDIA H100 the seed scenes (9–13 instances) rendered
-    /// 1.20–1.37× faster with the object level scanned than with a BIH of leaf size 4
-    /// (docs/results/bench-h100, setup (5) against (1)).
+    /// instances every ray reaching it tests in turn (world box first). Larger than `leaf_size`
+    /// because a leaf of instances is scanned in lockstep: the lanes of a subgroup test the same
+    /// instance at the same time, where an object-level traversal sends them down different
+    /// subtrees, and a room's walls and a few objects overlap too much for a BIH to separate. On
+    /// the NVIDIA H200 16 renders the seed scenes (9–13 instances, one leaf) 1.16–1.37× faster
+    /// than 2, and 2CylinderEngine (67 instances) 6% slower than its best, 8
+    /// (docs/results/objleaf-h200).
     pub object_leaf_size: u32,
     /// Where an inner node puts its split plane.
     pub split: Split,

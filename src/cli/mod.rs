@@ -40,7 +40,7 @@ pub struct BihArgs {
     #[arg(long = "bih-split", value_enum, default_value_t = BihParams::default().split)]
     pub split: Split,
     /// Whether instances keep the seed's two levels (`keep`) or are copied into world space under
-    /// one face BIH (`flatten`; slower on every seed scene: see docs/bih.md).
+    /// one face BIH (`flatten`; slower on every seed scene: see the README).
     #[arg(long = "bih-instances", value_enum, default_value_t = BihParams::default().instances)]
     pub instances: Instances,
 }
