@@ -11,13 +11,12 @@
 # 50 and 5).
 #   ci/device-run.sh verify trace peer peer1m seed before bins bench objleaf strategies effects sweep profile accuracy selftest
 # Parts run in the order named. Everything issues 4 and 7 name is measured (docs/results/README.md);
-# what the H100 calls of 2026-12-21 left, in two calls: the depth sweep with the sustained-clock
-# warm-up (about 8 minutes with the warm-ups; a sweep now writes its files after each scene, so
-# a cut one keeps the scenes done), then the effects bench again (is Duck's −6.2% the idling
-# clock?), the peer without the object level (setup (5)'s traversal against the driver) and the
-# hard cases at full size on the GPU:
+# what the calls of 2026-12-21/22 left: spheres4's row of the H200 seed table, the depth sweep
+# with the sustained-clock warm-up, and, for issue 7's performance work, before/after runs of new
+# builds against the current one (copy it to target/device/strahl-NAME and carry both):
+#   BENCH_SCENES=spheres4 CAP_bench=120 ci/device-run.sh bench
 #   SWEEPS=depth CAP_sweep=560 BUDGET=560 ci/device-run.sh sweep
-#   PEER_GLOBAL=0 PEER_ARGS="--accel faces" CAP_peer=170 CAP_effects=150 CAP_selftest=200 BUDGET=540 ci/device-run.sh effects peer selftest
+#   BINS_SCENES="spheres5 monkey" PEER_GLOBAL=0 ci/device-run.sh bins peer profile
 # The 18:21 results were made with leaf size 4, the default until that day (now 2):
 # BIH_ARGS="--leaf-size 4" passes it to every bench, trace and sweep command for rows that must
 # match them, BIH_ARGS_bench (say) to one part only (`strahl accuracy` always builds the default
