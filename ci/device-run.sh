@@ -9,7 +9,7 @@
 # SWEEP_ARGS their size, frames and scenes (default 960x540, 10 frames, the seed scenes),
 # EFFECTS_FRAMES and EFFECTS_REPEATS the effects bench's frames per render and repeats (defaults
 # 50 and 5).
-#   ci/device-run.sh verify trace peer peer1m seed before bins bench objleaf strategies effects sweep profile accuracy selftest
+#   ci/device-run.sh verify trace peer peer1m seed bins bench objleaf strategies effects sweep profile accuracy selftest
 # Parts run in the order named. Everything issues 4 and 7 name is measured (docs/results/README.md);
 # what the calls of 2026-12-21/22 left: spheres4's row of the H200 seed table, the depth sweep
 # with the sustained-clock warm-up, and, for issue 7's performance work, before/after runs of new
@@ -64,7 +64,7 @@ left() { (( SECONDS - start < budget )); }
 # Seconds a part may still run: its own cap (CAP_<part>, defaults below) or what is left of the
 # budget, whichever is less. A part that overruns is cut, so the archive is always written; the
 # multi-scene parts write one folder per scene, so a cut keeps the scenes done.
-declare -A caps=([bins]=120 [before]=120 [objleaf]=150 [verify]=30 [trace]=35 [peer]=50 [peer1m]=60 [bench]=200 [strategies]=180 [effects]=60 [profile]=25 [sweep]=150 [accuracy]=150 [seed]=40 [selftest]=300)
+declare -A caps=([bins]=120 [objleaf]=150 [verify]=30 [trace]=35 [peer]=50 [peer1m]=60 [bench]=200 [strategies]=180 [effects]=60 [profile]=25 [sweep]=150 [accuracy]=150 [seed]=40 [selftest]=300)
 # Extra BIH options for every bench, trace and sweep command (e.g. "--leaf-size 4"): BIH_ARGS,
 # or BIH_ARGS_<part> for one part (so one call can measure rows at two leaf sizes).
 part_bih_args() { local v; v=$(printenv "BIH_ARGS_$1" || echo "${BIH_ARGS:-}"); read -r -a bih_args <<< "$v"; }
@@ -104,14 +104,6 @@ for what in "$@"; do
         timeout $(prem) $bin bench --trace --backend both "${bih_args[@]}" --scenes scenes/base.toml --generated 1000000 --out "$out/peer-1m" --repeats 10 2>&1 | tail -12 ;;
     seed)
         timeout $(prem) env STRAHL=$bin LINEAR_FRAMES=16 ci/seed-times.sh > "$out/seed-times.md" 2>&1; cat "$out/seed-times.md" ;;
-    before)
-        # The seed table from a second binary carried as target/device/strahl-before (the build
-        # before a performance change), so before and after come from one machine and one call.
-        for s in ${BENCH_SCENES:-spheres5}; do
-            (( $(prem) > 1 )) || { echo "before: skipped $s"; continue; }
-            # (4) skipped and (6) at one frame: the BIH setups are what a before/after compares.
-            timeout $(prem) ./target/device/strahl-before bench --out "$out/bench-before/$s" --frames "${FRAMES:-50}" --repeats 3 --warmup 5 --slow-frames 1 --linear-limit 1 --scenes scenes/$s.toml > /dev/null 2>"$out/before-$s.err" || tail -2 "$out/before-$s.err"
-        done ;;
     bins)
         # Before/after on one machine in one call: setups (1) and (5) of the seed table on
         # BINS_SCENES (default spheres5) from every binary carried as target/device/strahl-NAME

@@ -669,12 +669,10 @@ impl SceneData {
         let triangle_lights: Vec<_> = self.lights.iter().filter(|l| l.kind == light::TRIANGLE).copied().collect();
         self.instances.clear();
         self.instance_order.clear();
-        self.instance_bounds.clear();
         for &k in &objects.order {
             let (index, inst, m) = &placed[k as usize];
             self.instances.push(placed_instance(m, inst.mesh, &boxes[k as usize]));
             self.instance_order.push(*index);
-            self.instance_bounds.push(boxes[k as usize]);
         }
 
         // Emissive triangles in the order `SceneData::build` emits them: by instance (new BIH

@@ -29,7 +29,7 @@ use glam::{Mat4, Vec3};
 use serde::Serialize;
 
 use super::{median, trace, Measurement, Provenance, SEED_SCENES};
-use crate::bih::{BihParams, Instances, Split};
+use crate::bih::{BihParams, Split};
 use crate::error::{Error, Result};
 use crate::gpu::Context;
 use crate::layout::{limits, GpuHit, GpuRay};
@@ -80,18 +80,11 @@ pub struct SweepOptions {
     pub scenes: Vec<PathBuf>,
     /// Max depths of the depth sweep.
     pub depths: Vec<u32>,
-    /// Leaf size of the depth and split sweeps.
-    pub depth_leaf_size: u32,
     /// Leaf sizes of the leaf sweep.
     pub leaf_sizes: Vec<u32>,
-    /// Max depth of the leaf and split sweeps.
-    pub leaf_max_depth: u32,
-    /// Split heuristic of the depth and leaf sweeps (the split sweep runs every one).
-    pub split: Split,
-    /// Instance flattening of the depth, leaf and split sweeps (`--bih-instances`).
-    pub instances: Instances,
-    /// Object-BIH leaf size of the depth, leaf and split sweeps (`--object-leaf-size`).
-    pub object_leaf_size: u32,
+    /// The tree of every depth, leaf and split point but for the one parameter its sweep varies
+    /// (max depth, face leaf size, split heuristic).
+    pub bih: BihParams,
     /// Triangle counts of the size sweep.
     pub sizes: Vec<u32>,
     /// Camera rays per size-sweep batch (a square grid of about this many).
@@ -115,12 +108,8 @@ impl SweepOptions {
             measure: Measurement { width: 1920, height: 1080, frames: 50, bounces: 5, repeats: 5, warmup_frames: 10 },
             scenes: SEED_SCENES.iter().map(|s| scene_dir.join(format!("{s}.toml"))).collect(),
             depths: (1..=24).collect(),
-            depth_leaf_size: p.leaf_size,
             leaf_sizes: vec![1, 2, 4, 8, 16],
-            leaf_max_depth: p.max_depth,
-            split: p.split,
-            instances: p.instances,
-            object_leaf_size: p.object_leaf_size,
+            bih: p,
             sizes: DEFAULT_SIZES.to_vec(),
             size_rays: 1 << 20,
             size_seed: 2015,
@@ -365,10 +354,10 @@ pub fn run(
 ) -> Result<SweepReport> {
     let o = options;
     o.measure.check()?;
-    if let Some(d) = o.depths.iter().chain([&o.leaf_max_depth]).find(|&&d| d == 0 || d > 64) {
+    if let Some(d) = o.depths.iter().chain([&o.bih.max_depth]).find(|&&d| d == 0 || d > 64) {
         return Err(Error::Invalid(format!("BIH max depth {d} is outside 1..=64")));
     }
-    if o.leaf_sizes.iter().chain([&o.depth_leaf_size]).any(|&l| l == 0) {
+    if o.leaf_sizes.iter().chain([&o.bih.leaf_size]).any(|&l| l == 0) {
         return Err(Error::Invalid("leaf sizes must be at least 1".into()));
     }
     if o.sizes.contains(&0) {
@@ -386,21 +375,21 @@ pub fn run(
             if o.kind.depth() {
                 for &d in &o.depths {
                     progress(done, total, &format!("depth sweep: {name}, max depth {d}"));
-                    depth.push(measure_hierarchy(ctx, o, &scene, &name, "depth", BihParams { max_depth: d, leaf_size: o.depth_leaf_size, split: o.split, instances: o.instances, object_leaf_size: o.object_leaf_size })?);
+                    depth.push(measure_hierarchy(ctx, o, &scene, &name, "depth", BihParams { max_depth: d, ..o.bih })?);
                     done += 1;
                 }
             }
             if o.kind.leaf() {
                 for &l in &o.leaf_sizes {
                     progress(done, total, &format!("leaf sweep: {name}, leaf size {l}"));
-                    leaf.push(measure_hierarchy(ctx, o, &scene, &name, "leaf", BihParams { max_depth: o.leaf_max_depth, leaf_size: l, split: o.split, instances: o.instances, object_leaf_size: o.object_leaf_size })?);
+                    leaf.push(measure_hierarchy(ctx, o, &scene, &name, "leaf", BihParams { leaf_size: l, ..o.bih })?);
                     done += 1;
                 }
             }
             if o.kind.split() {
                 for h in Split::ALL {
                     progress(done, total, &format!("split sweep: {name}, {}", h.name()));
-                    split.push(measure_hierarchy(ctx, o, &scene, &name, "split", BihParams { max_depth: o.leaf_max_depth, leaf_size: o.depth_leaf_size, split: h, instances: o.instances, object_leaf_size: o.object_leaf_size })?);
+                    split.push(measure_hierarchy(ctx, o, &scene, &name, "split", BihParams { split: h, ..o.bih })?);
                     done += 1;
                 }
             }
@@ -785,7 +774,7 @@ impl SweepReport {
     pub fn markdown(&self) -> String {
         let mut s = self.header();
         if !self.depth.is_empty() {
-            s += &format!("## BIH max depth\n\nLeaf size {}.\n\n", self.options.depth_leaf_size);
+            s += &format!("## BIH max depth\n\nLeaf size {}.\n\n", self.options.bih.leaf_size);
             s += &self.hierarchy_markdown(&self.depth, &self.best_depth, "depth", |r| r.max_depth);
             s += "\n";
             for (fit, what) in [(&self.depth_fit, "best depth"), (&self.depth_fit_within_5_percent, "smallest depth within 5% of the best"), (&self.depth_fit_work, "smallest depth within 5% of the least work per ray (exact)")] {
@@ -798,7 +787,7 @@ impl SweepReport {
             }
         }
         if !self.leaf.is_empty() {
-            s += &format!("## Leaf size\n\nMax depth {}.\n\n", self.options.leaf_max_depth);
+            s += &format!("## Leaf size\n\nMax depth {}.\n\n", self.options.bih.max_depth);
             s += &self.hierarchy_markdown(&self.leaf, &self.best_leaf, "leaf", |r| r.leaf_size);
             s += "\n";
         }
@@ -865,7 +854,7 @@ impl SweepReport {
              Build: both BIH levels on the CPU. Speedup and work ratio: global over sah (above 1: the SAH tree is better).\n\n\
              | scene | triangles | global ms/frame | sah ms/frame | speedup | global work/ray | sah work/ray | work ratio | global build ms | sah build ms | global nodes | sah nodes | global depth | sah depth |\n\
              |---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
-            o.leaf_max_depth, o.depth_leaf_size, o.measure.width, o.measure.height, o.measure.bounces, o.measure.frames, o.measure.repeats, o.measure.warmup_frames
+            o.bih.max_depth, o.bih.leaf_size, o.measure.width, o.measure.height, o.measure.bounces, o.measure.frames, o.measure.repeats, o.measure.warmup_frames
         );
         for name in scene_names(&self.split) {
             let row = |h: Split| self.split.iter().find(|r| r.scene == name && r.split == h);
@@ -972,7 +961,9 @@ pub fn draw_plots(report: &serde_json::Value, dir: &Path) -> Vec<PathBuf> {
     }
     let leaf = rows("leaf");
     if !leaf.is_empty() {
-        let title = format!("ms/frame vs BIH leaf size, depth {}, {}x{}, {} bounces — {device}", o["leaf_max_depth"], o["width"], o["height"], o["bounces"]);
+        // Reports written before the options held their tree (`bih`) named its depth `leaf_max_depth`.
+        let depth = if o["bih"].is_null() { &o["leaf_max_depth"] } else { &o["bih"]["max_depth"] };
+        let title = format!("ms/frame vs BIH leaf size, depth {depth}, {}x{}, {} bounces — {device}", o["width"], o["height"], o["bounces"]);
         plot("sweep-leaf.png", &title, "leaf size", "ms per frame", per_scene(leaf, "leaf_size", "ms_per_frame"), true);
     }
     let size = rows("size");

@@ -229,7 +229,7 @@ fn sweep(a: &BenchArgs, kind: SweepKind, command: &str) -> Result<(), strahl::Er
     if let Some(n) = a.max_depth {
         o.depths = (1..=n).collect();
     }
-    (o.leaf_max_depth, o.depth_leaf_size, o.split, o.instances, o.object_leaf_size) = (a.bih.depth, a.bih.leaf_size, a.bih.split, a.bih.instances, a.bih.object_leaf_size);
+    o.bih = a.bih.params();
     if !a.leaf_sizes.is_empty() {
         o.leaf_sizes = a.leaf_sizes.clone();
     }

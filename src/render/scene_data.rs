@@ -89,11 +89,10 @@ pub struct SceneData {
     pub triangles: Vec<GpuTriangle>,
     pub vertices: Vec<GpuVertex>,
     pub meshes: Vec<GpuMesh>,
-    /// In object-BIH order; `instance_order[i]` is the scene's index of instance `i`.
+    /// In object-BIH order, each with its world box; `instance_order[i]` is the scene's index of
+    /// instance `i`.
     pub instances: Vec<GpuInstance>,
     pub instance_order: Vec<u32>,
-    /// World bounds of every instance, same order.
-    pub instance_bounds: Vec<Aabb>,
     pub materials: Vec<GpuMaterial>,
     pub textures: Vec<GpuTexture>,
     pub texels: Vec<u32>,
@@ -254,7 +253,6 @@ impl SceneData {
             check_transform(index, &inst.object_to_world)?;
             data.instances.push(placed_instance(&inst.object_to_world, inst.mesh, &bounds));
             data.instance_order.push(index as u32);
-            data.instance_bounds.push(bounds);
         }
 
         data.materials = scene
