@@ -109,7 +109,7 @@ for what in "$@"; do
         # BINS_SCENES (default spheres5) from every binary carried as target/device/strahl-NAME
         # (builds of earlier commits, with `bench --setups`), then from this one; with each, the
         # render kernel's shader statistics (registers) from a small profile, and with BINS_TRACE=1
-        # strahl's trace throughput (`bench --trace --backend strahl`, to set against one peer run).
+        # strahl's trace throughput (`bench --trace --backend bih`, to set against one peer run).
         for b in target/device/strahl-* $bin; do
             n=$(basename "$b"); n=${n#strahl-}; [[ $b == "$bin" ]] && n=now
             for s in ${BINS_SCENES:-spheres5}; do
@@ -118,7 +118,7 @@ for what in "$@"; do
             done
             (( $(prem) > 1 )) && timeout $(prem) $b profile scenes/spheres5.toml --width 256 --height 256 --frames 1 --out "$out/bins/$n/profile" > /dev/null 2>"$out/bins-$n-profile.err"
             if [[ ${BINS_TRACE:-0} == 1 ]] && (( $(prem) > 1 )); then
-                timeout $(prem) $b bench --trace --backend strahl "${bih_args[@]}" --out "$out/bins/$n/trace" --repeats 10 > /dev/null 2>"$out/bins-$n-trace.err" || tail -2 "$out/bins-$n-trace.err"
+                timeout $(prem) $b bench --trace --backend bih "${bih_args[@]}" --out "$out/bins/$n/trace" --repeats 10 > /dev/null 2>"$out/bins-$n-trace.err" || tail -2 "$out/bins-$n-trace.err"
             fi
         done ;;
     objleaf)
