@@ -108,8 +108,9 @@ for what in "$@"; do
         # Before/after on one machine in one call: setups (1) and (5) of the seed table on
         # BINS_SCENES (default spheres5) from every binary carried as target/device/strahl-NAME
         # (builds of earlier commits, with `bench --setups`), then from this one; with each, the
-        # render kernel's shader statistics (registers) from a small profile, and with BINS_TRACE=1
-        # strahl's trace throughput (`bench --trace --backend bih`, to set against one peer run).
+        # render kernel's shader statistics (registers) from a small profile, and for the builds
+        # BINS_TRACE names (NAME, `now`, or `all`) strahl's trace throughput (`bench --trace
+        # --backend bih`, to set against one peer run).
         for b in target/device/strahl-* $bin; do
             n=$(basename "$b"); n=${n#strahl-}; [[ $b == "$bin" ]] && n=now
             for s in ${BINS_SCENES:-spheres5}; do
@@ -117,7 +118,7 @@ for what in "$@"; do
                 timeout $(prem) $b bench --setups 1,5 --out "$out/bins/$n/$s" "${bench_common[@]}" --scenes scenes/$s.toml > /dev/null 2>"$out/bins-$n-$s.err" || tail -2 "$out/bins-$n-$s.err"
             done
             (( $(prem) > 1 )) && timeout $(prem) $b profile scenes/spheres5.toml --width 256 --height 256 --frames 1 --out "$out/bins/$n/profile" > /dev/null 2>"$out/bins-$n-profile.err"
-            if [[ ${BINS_TRACE:-0} == 1 ]] && (( $(prem) > 1 )); then
+            if [[ " ${BINS_TRACE:-} " == *" $n "* || ${BINS_TRACE:-} == all ]] && (( $(prem) > 1 )); then
                 timeout $(prem) $b bench --trace --backend bih "${bih_args[@]}" --out "$out/bins/$n/trace" --repeats 10 > /dev/null 2>"$out/bins-$n-trace.err" || tail -2 "$out/bins-$n-trace.err"
             fi
         done ;;
