@@ -427,12 +427,15 @@ fn check_scene(tris: &[Tri], what: &str, seed: u64) -> RayCheck {
         for max_depth in DEPTHS {
             // 2 is the default leaf size (whose check the caller gets), 1 and 4 its neighbours.
             for leaf_size in [1, 2, 4] {
-                let params = BihParams { max_depth, leaf_size, split, ..BihParams::default() };
-                let bih = bih::build(&prim_boxes, &params);
-                check_structure(&bih, &prim_boxes, &params);
-                let check = check_rays(tris, &bih, &params, &rays, &expected, &format!("{what} {split:?} depth {max_depth} leaf {leaf_size}"));
-                if params == BihParams::default() {
-                    result = Some(check);
+                // With the SAH, with and without empty-space cuts.
+                for empty_cut in if split == Split::Sah { vec![1.0, 0.3] } else { vec![1.0] } {
+                    let params = BihParams { max_depth, leaf_size, split, empty_cut, ..BihParams::default() };
+                    let bih = bih::build(&prim_boxes, &params);
+                    check_structure(&bih, &prim_boxes, &params);
+                    let check = check_rays(tris, &bih, &params, &rays, &expected, &format!("{what} {split:?} depth {max_depth} leaf {leaf_size} empty cut {empty_cut}"));
+                    if params == BihParams::default() {
+                        result = Some(check);
+                    }
                 }
             }
         }
@@ -442,7 +445,7 @@ fn check_scene(tris: &[Tri], what: &str, seed: u64) -> RayCheck {
 
 #[test]
 fn params_and_constants() {
-    assert_eq!(BihParams::default(), BihParams { max_depth: 32, leaf_size: 2, object_leaf_size: 16, split: Split::Sah, instances: strahl::bih::Instances::Keep });
+    assert_eq!(BihParams::default(), BihParams { max_depth: 32, leaf_size: 2, object_leaf_size: 16, split: Split::Sah, instances: strahl::bih::Instances::Keep, empty_cut: 1.0 });
     assert_eq!(LEAF, 3);
     assert_eq!(std::mem::size_of::<BihNode>(), 16);
 }
@@ -647,6 +650,36 @@ fn sah_trees_cost_less_and_trace_the_same_hits() {
         // the middle split wastes levels (the cluster) or follows no shape (the mesh).
         assert!(es < eg, "{what}: the SAH tree's expected work {es} is not below the global tree's {eg}");
         assert!((ws as f64) <= at_most * wg as f64, "{what}: SAH closest-hit work {ws} above {at_most} × global's {wg}");
+    }
+}
+
+/// A sphere's shell (spheres1's first mesh) and the monkey: shapes whose BIH regions, clipped on
+/// one axis per level, stay far larger than their triangles on the other two. Empty-space cuts
+/// must appear there, leave every hit as it was, and cut the closest-hit work.
+#[test]
+fn empty_space_cuts_clip_empty_slabs_and_cut_the_work() {
+    let mesh = |scene: &str| {
+        let s = strahl::scene::Scene::load(std::path::Path::new(&format!("scenes/{scene}.toml"))).unwrap();
+        let m = s.meshes.iter().max_by_key(|m| m.triangles.len()).unwrap().clone();
+        m.triangles.iter().map(|t| t.map(|i| m.positions[i as usize])).collect::<Vec<Tri>>()
+    };
+    for (what, tris) in [("sphere", mesh("spheres1")), ("monkey", mesh("monkey"))] {
+        let prim_boxes = boxes(&tris);
+        let rays = rays(&tris, 77);
+        let expected: Vec<_> = rays.iter().map(|r| brute_force(&tris, r)).collect();
+        let build = |empty_cut| {
+            let params = BihParams { empty_cut, ..BihParams::default() };
+            let bih = bih::build(&prim_boxes, &params);
+            let walk = check_structure(&bih, &prim_boxes, &params);
+            check_rays(&tris, &bih, &params, &rays, &expected, &format!("{what} empty cut {empty_cut}"));
+            (closest_hit_work(&tris, &bih, &rays), walk.empty_leaves, bih.stats.depth)
+        };
+        let (plain, plain_empty, plain_depth) = build(1.0);
+        let (cut, cut_empty, cut_depth) = build(0.3);
+        eprintln!("{what}: closest-hit work {plain} without cuts, {cut} with ({:.3}); {cut_empty} cuts; depth {plain_depth} -> {cut_depth}", cut as f64 / plain as f64);
+        assert_eq!(plain_empty, 0, "{what}: without cuts no leaf is empty");
+        assert!(cut_empty > 0, "{what}: no empty-space cut");
+        assert!(cut < plain, "{what}: cuts did not lower the work ({cut} >= {plain})");
     }
 }
 

@@ -256,4 +256,8 @@ fn the_object_leaf_size_sets_how_many_instances_a_leaf_scans() {
     assert_eq!(tree.report.faces.nodes, one_leaf.report.faces.nodes, "the face BIHs don't depend on it");
     let err = SceneData::build(&scene, &BihParams { object_leaf_size: 0, ..BihParams::default() }).unwrap_err();
     assert!(err.to_string().contains("leaf sizes must be at least 1"), "{err}");
+    for bad in [0.0, -0.5, 1.5, f32::NAN] {
+        let err = SceneData::build(&scene, &BihParams { empty_cut: bad, ..BihParams::default() }).unwrap_err();
+        assert!(err.to_string().contains("empty cut"), "{err}");
+    }
 }

@@ -15,7 +15,12 @@
 //! differ from the global heuristic's in their planes only, not in their layout.
 //!
 //! Either way, the clip planes stored in a node are the tight extents of the primitives on each
-//! side, and a node with primitives on one side only is never stored.
+//! side. A split never leaves a side empty; the one node with an empty child is the SAH's
+//! optional *empty-space cut* ([`BihParams::empty_cut`]): where a node's primitives leave a large
+//! slab of its region empty, a node first clips that slab off (its other child an empty leaf
+//! that no ray enters), as kd-tree builders cut off empty space (Havran 2000; Wald & Havran
+//! 2006). A BIH child's region is clipped on one axis only, so deep in a tree a node's region can
+//! be far larger than its primitives on the other two.
 //!
 //! The tree is built recursively; large nodes build their two children with `rayon::join`. Each
 //! parallel child is built into a `Vec` of its own and appended in a fixed order, so the nodes
@@ -105,6 +110,27 @@ fn build_node(input: &Input, out: &mut Vec<BihNode>, slot: usize, prims: &mut [u
         return;
     }
 
+    if params.split == Split::Sah && depth + 1 < params.max_depth {
+        if let Some((axis, low)) = empty_slab(node_box, prim_box, params.empty_cut) {
+            // Children: an empty leaf (planes at -inf / +inf: no ray enters it) and all of this
+            // node's primitives, under a plane at their tight extent.
+            let pair = out.len();
+            let (left_max, right_min) = if low { (f32::NEG_INFINITY, prim_box.min[axis]) } else { (prim_box.max[axis], f32::INFINITY) };
+            out[slot] = BihNode::inner(axis as u32, pair as u32, left_max, right_min);
+            out.push(BihNode::default());
+            out.push(BihNode::default());
+            let (left_box, right_box) = clip(node_box, axis, left_max, right_min);
+            if low {
+                out[pair] = BihNode::leaf(first, 0);
+                build_node(input, out, pair + 1, prims, first, right_box, depth + 1);
+            } else {
+                out[pair + 1] = BihNode::leaf(first + count as u32, 0);
+                build_node(input, out, pair, prims, first, left_box, depth + 1);
+            }
+            return;
+        }
+    }
+
     let chosen = match params.split {
         Split::Global => split_global(input, prims, node_box, prim_box, center_box),
         Split::Sah => split_sah(input, prims, node_box, center_box),
@@ -150,6 +176,29 @@ fn build_node(input: &Input, out: &mut Vec<BihNode>, slot: usize, prims: &mut [u
         build_node(input, out, pair, left, first, left_box, depth + 1);
         build_node(input, out, pair + 1, right, right_first, right_box, depth + 1);
     }
+}
+
+/// The side of `region` that an empty-space cut should clip off, as (axis, low side?): the
+/// largest empty slab between the region and the primitives' box `prim_box`, measured as a
+/// fraction of the region's extent on its axis, if it exceeds `fraction` (ties go to the lower
+/// axis, then the low side).
+fn empty_slab(region: Aabb, prim_box: Aabb, fraction: f32) -> Option<(usize, bool)> {
+    let mut best: Option<(f32, usize, bool)> = None;
+    for axis in 0..3 {
+        let extent = region.max[axis] - region.min[axis];
+        if !(extent > 0.0 && extent.is_finite()) {
+            continue;
+        }
+        let low = (prim_box.min[axis] - region.min[axis]) / extent;
+        let high = (region.max[axis] - prim_box.max[axis]) / extent;
+        if low > fraction && best.map_or(true, |b| low > b.0) {
+            best = Some((low, axis, true));
+        }
+        if high > fraction && best.map_or(true, |b| high > b.0) {
+            best = Some((high, axis, false));
+        }
+    }
+    best.map(|(_, axis, low)| (axis, low))
 }
 
 /// `b`'s two sides on `axis`: below `left_max` and above `right_min`.

@@ -48,13 +48,23 @@ pub struct BihParams {
     pub split: Split,
     /// Whether a scene keeps its two levels or is flattened into one face BIH in world space.
     pub instances: Instances,
+    /// SAH split only: a node whose primitives leave more than this fraction of its region's
+    /// extent empty on one side of an axis first gets an empty-space cut there (src/bih/build.rs);
+    /// 1 never cuts. Exact traversal work per ray at 0.3, against none (CPU reference, 160×90
+    /// camera, diffuse and AO rays): spheres5 −10%, −9%, −8%; spheres1 −5%, −6%, −4%; monkey
+    /// −4%, −5%, −4%; a room with 100k random triangles −3%, −2%, −2%; cube unchanged.
+    pub empty_cut: f32,
 }
 
 /// "max depth 32, leaf size 2, object leaf size 16, sah split, instances keep": every
 /// parameter, as the reports print them.
 impl std::fmt::Display for BihParams {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(f, "max depth {}, leaf size {}, object leaf size {}, {} split, instances {}", self.max_depth, self.leaf_size, self.object_leaf_size, self.split.name(), self.instances.name())
+        write!(f, "max depth {}, leaf size {}, object leaf size {}, {} split, instances {}", self.max_depth, self.leaf_size, self.object_leaf_size, self.split.name(), self.instances.name())?;
+        if self.split == Split::Sah && self.empty_cut < 1.0 {
+            write!(f, ", empty cut {}", self.empty_cut)?;
+        }
+        Ok(())
     }
 }
 
@@ -71,7 +81,7 @@ impl Default for BihParams {
     /// docs/results/sweep-h100), and `strahl accuracy` renders cube, Duck and spheres1 14–18%
     /// faster (2CylinderEngine the same).
     fn default() -> Self {
-        BihParams { max_depth: 32, leaf_size: 2, object_leaf_size: 16, split: Split::Sah, instances: Instances::Keep }
+        BihParams { max_depth: 32, leaf_size: 2, object_leaf_size: 16, split: Split::Sah, instances: Instances::Keep, empty_cut: 1.0 }
     }
 }
 

@@ -43,11 +43,15 @@ pub struct BihArgs {
     /// one face BIH (`flatten`; slower on every seed scene: see the README).
     #[arg(long = "bih-instances", value_enum, default_value_t = BihParams::default().instances)]
     pub instances: Instances,
+    /// With the SAH split: clip off a slab of a node's region that its triangles leave empty
+    /// when it exceeds this fraction of the region's extent on its axis (in (0, 1]; 1: never).
+    #[arg(long = "bih-empty-cut", default_value_t = BihParams::default().empty_cut)]
+    pub empty_cut: f32,
 }
 
 impl BihArgs {
     pub fn params(&self) -> BihParams {
-        BihParams { max_depth: self.depth, leaf_size: self.leaf_size, object_leaf_size: self.object_leaf_size, split: self.split, instances: self.instances }
+        BihParams { max_depth: self.depth, leaf_size: self.leaf_size, object_leaf_size: self.object_leaf_size, split: self.split, instances: self.instances, empty_cut: self.empty_cut }
     }
 }
 

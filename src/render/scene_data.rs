@@ -161,6 +161,9 @@ impl SceneData {
         if params.leaf_size == 0 || params.object_leaf_size == 0 {
             return Err(Error::Invalid("BIH leaf sizes must be at least 1".into()));
         }
+        if !(params.empty_cut > 0.0 && params.empty_cut <= 1.0) {
+            return Err(Error::Invalid(format!("BIH empty cut {} is outside (0, 1]", params.empty_cut)));
+        }
         scene.validate()?;
         if params.instances == Instances::Flatten && !(scene.instances.len() == 1 && scene.instances[0].object_to_world == Mat4::IDENTITY) {
             let mut data = SceneData::build(&scene.flattened(), &BihParams { instances: Instances::Keep, ..*params })?;
