@@ -50,9 +50,9 @@ pub struct BihParams {
     pub instances: Instances,
     /// SAH split only: a node whose primitives leave more than this fraction of its region's
     /// extent empty on one side of an axis first gets an empty-space cut there (src/bih/build.rs);
-    /// 1 never cuts. Exact traversal work per ray at 0.3, against none (CPU reference, 160×90
-    /// camera, diffuse and AO rays): spheres5 −10%, −9%, −8%; spheres1 −5%, −6%, −4%; monkey
-    /// −4%, −5%, −4%; a room with 100k random triangles −3%, −2%, −2%; cube unchanged.
+    /// 1 never cuts (the default: GPU timings are not measured yet). At 0.3 the exact traversal
+    /// work per ray drops 8.4–10.9% on spheres2–5, 5.4% on spheres1 and 4.6% on monkey, for
+    /// about 1.4× the nodes (docs/results/empty-cut-lavapipe).
     pub empty_cut: f32,
 }
 
