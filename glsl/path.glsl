@@ -439,10 +439,16 @@ vec3 trace_path(vec3 origin, vec3 direction, inout uint rng) {
         if (depth >= params.bounces) {
             break;
         }
-        if (diffuse_vertex(s)) {
-            radiance += p.throughput * direct_light(s, rng);
-        }
+        // Next-event estimation's light sample first (its random numbers come before scatter's),
+        // but its shadow ray is traced after scatter: the surface is dead by then, so the
+        // shadow ray's traversal runs beside the path state alone, not beside the surface too.
+        ShadowRay shadow;
+        bool has_shadow = diffuse_vertex(s) && sample_light(s, rng, shadow);
+        vec3 shadow_weight = p.throughput * shadow.contribution;
         uint step = scatter(s, depth, p, rng);
+        if (has_shadow && !occluded(shadow.origin, shadow.direction, shadow.tmax)) {
+            radiance += shadow_weight;
+        }
         if (step == PATH_PROBE) {
             return vec3(uintBitsToFloat(0x7fc00000u));
         }
