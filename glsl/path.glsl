@@ -182,7 +182,7 @@ float light_pdf(vec3 emission, float dist, float cos_light) {
 // Next-event estimation, light-sampling half: one light sample at a diffuse surface, MIS-weighted
 // against BSDF sampling, returned as the shadow ray that must be unoccluded for it to count and
 // the contribution it then adds (before the path's throughput). Both execution models call it:
-// the megakernel tests the ray after scatter (trace_path), the wavefront appends it to its shadow
+// the megakernel tests the ray at once (direct_light), the wavefront appends it to its shadow
 // queue and tests it in a later pass (glsl/wavefront_connect.comp; Laine, Karras & Aila 2013).
 // False: no shadow ray is cast (no light to sample, or the sample faces away).
 struct ShadowRay {
@@ -263,6 +263,16 @@ bool sample_light(Surface s, inout uint rng, out ShadowRay ray) {
     // A delta light can't be hit by BSDF sampling: no MIS weight.
     ray = ShadowRay(origin, wi, tmax, f * radiance * cos_surface / light.select_pdf);
     return true;
+}
+
+// Direct light at a diffuse surface (the megakernel's next-event estimate): the light sample,
+// counted where its shadow ray is unoccluded.
+vec3 direct_light(Surface s, inout uint rng) {
+    ShadowRay ray;
+    if (!sample_light(s, rng, ray) || occluded(ray.origin, ray.direction, ray.tmax)) {
+        return vec3(0.0);
+    }
+    return ray.contribution;
 }
 
 // The camera ray's direction through a uniform point of `pixel` (y down the image); draws the
@@ -429,16 +439,10 @@ vec3 trace_path(vec3 origin, vec3 direction, inout uint rng) {
         if (depth >= params.bounces) {
             break;
         }
-        // Next-event estimation's light sample first (its random numbers come before scatter's),
-        // but its shadow ray is traced after scatter: the surface is dead by then, so the
-        // shadow ray's traversal runs beside the path state alone, not beside the surface too.
-        ShadowRay shadow;
-        bool has_shadow = diffuse_vertex(s) && sample_light(s, rng, shadow);
-        vec3 shadow_weight = p.throughput * shadow.contribution;
-        uint step = scatter(s, depth, p, rng);
-        if (has_shadow && !occluded(shadow.origin, shadow.direction, shadow.tmax)) {
-            radiance += shadow_weight;
+        if (diffuse_vertex(s)) {
+            radiance += p.throughput * direct_light(s, rng);
         }
+        uint step = scatter(s, depth, p, rng);
         if (step == PATH_PROBE) {
             return vec3(uintBitsToFloat(0x7fc00000u));
         }

@@ -9,9 +9,7 @@ layout(local_size_x = LIMIT_GROUP_1D) in;
 layout(set = 0, binding = BINDING_RAYS, scalar) readonly buffer Rays { GpuRay rays[]; };
 layout(set = 0, binding = BINDING_HITS, scalar) writeonly buffer Hits { GpuHit hits[]; };
 
-layout(constant_id = SPEC_TRACE_ANY_HIT) const bool ANY_HIT = false;
-
-layout(push_constant) uniform Push { uint ray_count; } push;
+layout(push_constant) uniform Push { uint ray_count; uint any_hit; } push;
 
 void main() {
     uint index = gl_GlobalInvocationID.x;
@@ -19,7 +17,7 @@ void main() {
         return;
     }
     GpuRay ray = rays[index];
-    Hit hit = hit_init(ray.tmax, ANY_HIT);
+    Hit hit = hit_init(ray.tmax, push.any_hit != 0u);
     trace_scene(ray.origin, ray.direction, ray.tmin, hit);
     hits[index] = GpuHit(hit.t, hit.triangle, hit.instance, hit.work);
     count_loops_cut();

@@ -317,11 +317,6 @@ gpu_constants! {
         /// 1: every kernel checks at its end whether the driver's loop limiter ended its loops
         /// (`DeviceInfo::loop_iteration_limit`; glsl/common.glsl), counting `loops_cut`.
         LOOP_PROBE = 8,
-        /// Trace kernel only: 1 answers any-hit (shadow) queries, 0 closest-hit ones. A constant,
-        /// not a push constant, so each query kind gets its own pipeline with the other's code
-        /// (and the runtime branch between them) compiled away, as in the render kernel, whose
-        /// shadow and bounce rays trace through separate inlined copies.
-        TRACE_ANY_HIT = 9,
         // Robustness knobs (ids 32..47; see src/robust/mod.rs).
         /// 1: watertight ray/triangle test (Woop et al. 2013); 0: Möller–Trumbore.
         WATERTIGHT = 32,

@@ -83,8 +83,7 @@ impl RayTotals {
 #[derive(Clone, Copy, PartialEq, Eq, Hash)]
 pub(crate) enum Kernel {
     Render,
-    /// Batch ray casting (glsl/trace.comp): closest-hit, or any-hit queries.
-    Trace { any_hit: bool },
+    Trace,
     LayoutProbe,
     /// A pass of the wavefront execution model (src/render/wavefront.rs).
     Wavefront(super::wavefront::Pass),
@@ -593,7 +592,7 @@ impl<'c> Renderer<'c> {
         // probe uses no subgroup operation.
         let local = match key.kernel {
             Kernel::Render => Some((key.variant.tile.0, key.variant.tile.1, 1)),
-            Kernel::Trace { .. } => Some((limits::GROUP_1D, 1, 1)),
+            Kernel::Trace => Some((limits::GROUP_1D, 1, 1)),
             Kernel::LayoutProbe => None,
             Kernel::Wavefront(pass) => Some(pass.local_size(key.variant.tile)),
         };
@@ -612,14 +611,11 @@ impl<'c> Renderer<'c> {
         }
         let (name, code) = match key.kernel {
             Kernel::Render => ("render", key.variant.module(spirv::RENDER, spirv::RENDER_NO_FLOAT64, spirv::RENDER_CLOCK)),
-            Kernel::Trace { any_hit } => (if any_hit { "trace any-hit" } else { "trace" }, key.variant.module(spirv::TRACE, spirv::TRACE_NO_FLOAT64, spirv::TRACE_CLOCK)),
+            Kernel::Trace => ("trace", key.variant.module(spirv::TRACE, spirv::TRACE_NO_FLOAT64, spirv::TRACE_CLOCK)),
             Kernel::LayoutProbe => ("layout_probe", spirv::LAYOUT_PROBE),
             Kernel::Wavefront(pass) => (pass.name(), pass.spirv(&key.variant)),
         };
-        let mut spec = key.variant.specialization(self.data.max_depth);
-        if let Kernel::Trace { any_hit } = key.kernel {
-            spec.push((spec::TRACE_ANY_HIT, any_hit as u32));
-        }
+        let spec = key.variant.specialization(self.data.max_depth);
         let v = &key.variant;
         let effects = if key.kernel.shades() { v.effects.names().join(" ") } else { "-".into() };
         let label = format!("{name}{} {:?} {:?} tile {:?}, depth {}, effects {effects}{}", if v.float64_free { " (f64-free module)" } else { "" }, v.accel, v.nodes, v.tile, self.data.max_depth,
@@ -975,7 +971,7 @@ impl<'c> Renderer<'c> {
                 return Err(Error::TooBig(format!("{} ends shader loops after {limit} iterations; a linear scan of {worst} triangles exceeds it", self.ctx.info.name)));
             }
         }
-        let pipeline = self.pipeline(PipelineKey { kernel: Kernel::Trace { any_hit }, variant: Variant { accel, nodes, tile: (1, 1), ..Variant::default() } })?;
+        let pipeline = self.pipeline(PipelineKey { kernel: Kernel::Trace, variant: Variant { accel, nodes, tile: (1, 1), ..Variant::default() } })?;
         // Only the scene constants matter to the trace kernel; the camera part is unused.
         let camera = Camera { position: glam::Vec3::ZERO, forward: glam::Vec3::NEG_Z, up: glam::Vec3::Y, yfov: 1.0 };
         let params = self.data.frame_params(&camera, 1, 1, 0, 0);
@@ -998,7 +994,7 @@ impl<'c> Renderer<'c> {
             self.ctx.device.cmd_pipeline_barrier(cmd, vk::PipelineStageFlags::TRANSFER, vk::PipelineStageFlags::COMPUTE_SHADER,
                 vk::DependencyFlags::empty(), &barrier, &[], &[]);
             self.bind(cmd, pipeline);
-            self.push(cmd, &[rays.len() as u32]);
+            self.push(cmd, &[rays.len() as u32, any_hit as u32]);
             self.ctx.device.cmd_dispatch(cmd, groups, 1, 1);
         })?;
         let cut = self.read_counters()?.loops_cut;
@@ -1017,22 +1013,22 @@ impl<'c> Renderer<'c> {
             return Err(Error::NoDevice(format!("{} has no timestamp queries on its compute queue", self.ctx.info.name)));
         }
         let hits = self.trace(rays, accel, nodes, any_hit)?;
-        let pipeline = self.pipeline(PipelineKey { kernel: Kernel::Trace { any_hit }, variant: Variant { accel, nodes, tile: (1, 1), ..Variant::default() } })?;
+        let pipeline = self.pipeline(PipelineKey { kernel: Kernel::Trace, variant: Variant { accel, nodes, tile: (1, 1), ..Variant::default() } })?;
         let groups = (rays.len() as u32).div_ceil(limits::GROUP_1D);
         let count = rays.len() as u32;
-        let times = time_at_sustained_clock(self.ctx.info.clock_lead_seconds, repeats, |lead| self.time_trace_dispatch(pipeline, groups, count, lead))?;
+        let times = time_at_sustained_clock(self.ctx.info.clock_lead_seconds, repeats, |lead| self.time_trace_dispatch(pipeline, groups, count, any_hit, lead))?;
         Ok((hits, times))
     }
 
     /// GPU seconds of one trace dispatch over the uploaded batch, recorded after `lead` untimed
     /// ones in the same command buffer (they keep the clocks up: `time_at_sustained_clock`).
-    fn time_trace_dispatch(&self, pipeline: vk::Pipeline, groups: u32, count: u32, lead: u32) -> Result<f64> {
+    fn time_trace_dispatch(&self, pipeline: vk::Pipeline, groups: u32, count: u32, any_hit: bool, lead: u32) -> Result<f64> {
         let ts = self.timestamps;
         self.ctx.submit_and_wait("trace rays (timed)", |cmd| unsafe {
             let d = &self.ctx.device;
             d.cmd_reset_query_pool(cmd, ts, 0, 2);
             self.bind(cmd, pipeline);
-            self.push(cmd, &[count]);
+            self.push(cmd, &[count, any_hit as u32]);
             // Each dispatch rewrites the hits: write-after-write between them.
             let order = [vk::MemoryBarrier::default().src_access_mask(vk::AccessFlags::SHADER_WRITE).dst_access_mask(vk::AccessFlags::SHADER_WRITE)];
             for _ in 0..lead {
