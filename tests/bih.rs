@@ -408,6 +408,15 @@ fn check_structure(bih: &Bih, prim_boxes: &[Aabb], params: &BihParams) -> Walk {
     w
 }
 
+/// Builds a tree over `tris` with `params`, checks every structural invariant and every ray
+/// against `expected`; returns the tree, its walk and the rays' check.
+fn checked_build(tris: &[Tri], prim_boxes: &[Aabb], params: &BihParams, rays: &[Ray], expected: &[Option<(u32, TriangleHit)>], what: &str) -> (Bih, Walk, RayCheck) {
+    let bih = bih::build(prim_boxes, params);
+    let walk = check_structure(&bih, prim_boxes, params);
+    let check = check_rays(tris, &bih, params, rays, expected, what);
+    (bih, walk, check)
+}
+
 fn node_bytes(nodes: &[BihNode]) -> &[u8] {
     bytemuck::cast_slice(nodes)
 }
@@ -430,9 +439,7 @@ fn check_scene(tris: &[Tri], what: &str, seed: u64) -> RayCheck {
                 // With the SAH, with and without empty-space cuts.
                 for empty_cut in if split == Split::Sah { vec![1.0, 0.3] } else { vec![1.0] } {
                     let params = BihParams { max_depth, leaf_size, split, empty_cut, ..BihParams::default() };
-                    let bih = bih::build(&prim_boxes, &params);
-                    check_structure(&bih, &prim_boxes, &params);
-                    let check = check_rays(tris, &bih, &params, &rays, &expected, &format!("{what} {split:?} depth {max_depth} leaf {leaf_size} empty cut {empty_cut}"));
+                    let (_, _, check) = checked_build(tris, &prim_boxes, &params, &rays, &expected, &format!("{what} {split:?} depth {max_depth} leaf {leaf_size} empty cut {empty_cut}"));
                     if params == BihParams::default() {
                         result = Some(check);
                     }
@@ -634,13 +641,7 @@ fn sah_trees_cost_less_and_trace_the_same_hits() {
         let prim_boxes = boxes(&tris);
         let rays = rays(&tris, 401);
         let expected: Vec<_> = rays.iter().map(|r| brute_force(&tris, r)).collect();
-        let build = |split| {
-            let params = BihParams { split, ..BihParams::default() };
-            let bih = bih::build(&prim_boxes, &params);
-            check_structure(&bih, &prim_boxes, &params);
-            check_rays(&tris, &bih, &params, &rays, &expected, &format!("{what} {split:?}"));
-            bih
-        };
+        let build = |split| checked_build(&tris, &prim_boxes, &BihParams { split, ..BihParams::default() }, &rays, &expected, &format!("{what} {split:?}")).0;
         let (global, sah) = (build(Split::Global), build(Split::Sah));
         let (eg, es) = (global.expected_work(), sah.expected_work());
         let (wg, ws) = (closest_hit_work(&tris, &global, &rays), closest_hit_work(&tris, &sah, &rays));
@@ -653,7 +654,7 @@ fn sah_trees_cost_less_and_trace_the_same_hits() {
     }
 }
 
-/// A sphere's shell (spheres1's first mesh) and the monkey: shapes whose BIH regions, clipped on
+/// A sphere's shell (spheres1's largest mesh) and the monkey: shapes whose BIH regions, clipped on
 /// one axis per level, stay far larger than their triangles on the other two. Empty-space cuts
 /// must appear there, leave every hit as it was, and cut the closest-hit work.
 #[test]
@@ -668,10 +669,7 @@ fn empty_space_cuts_clip_empty_slabs_and_cut_the_work() {
         let rays = rays(&tris, 77);
         let expected: Vec<_> = rays.iter().map(|r| brute_force(&tris, r)).collect();
         let build = |empty_cut| {
-            let params = BihParams { empty_cut, ..BihParams::default() };
-            let bih = bih::build(&prim_boxes, &params);
-            let walk = check_structure(&bih, &prim_boxes, &params);
-            check_rays(&tris, &bih, &params, &rays, &expected, &format!("{what} empty cut {empty_cut}"));
+            let (bih, walk, _) = checked_build(&tris, &prim_boxes, &BihParams { empty_cut, ..BihParams::default() }, &rays, &expected, &format!("{what} empty cut {empty_cut}"));
             (closest_hit_work(&tris, &bih, &rays), walk.empty_leaves, bih.stats.depth)
         };
         let (plain, plain_empty, plain_depth) = build(1.0);
