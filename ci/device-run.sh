@@ -13,10 +13,16 @@
 # Parts run in the order named. Everything issues 4 and 7 name is measured (docs/results/README.md);
 # what the calls of 2026-12-21/22 left: spheres4's row of the H200 seed table, the depth sweep
 # with the sustained-clock warm-up, and, for issue 7's performance work, before/after runs of new
-# builds against the current one (copy it to target/device/strahl-NAME and carry both):
+# builds against the current one (copy it to target/device/strahl-NAME and carry both; more
+# than about four stripped builds exceed the 64 MiB the device tool carries, so carry them as one
+# tar.gz and unpack it first; a build can also be a two-line script that runs the current one
+# with options, e.g. `exec ./target/device/strahl "$@" --bih-empty-cut 0.3`). On 2026-12-22 no
+# machine could be had, so three changes wait in main's history for their first measurement:
+# 084fac3 (uvec4 stack), 84ebd26 (trace any-hit as a specialization constant), ca61cf5 + 204282b
+# (the megakernel's shadow ray after scatter), and the option --bih-empty-cut 0.3:
+#   BINS_SCENES=spheres5 BINS_TRACE="now stack anyspec" PEER_GLOBAL=0 ci/device-run.sh bins peer peer1m
 #   BENCH_SCENES=spheres4 CAP_bench=120 ci/device-run.sh bench
 #   SWEEPS=depth CAP_sweep=560 BUDGET=560 ci/device-run.sh sweep
-#   BINS_SCENES="spheres5 monkey" PEER_GLOBAL=0 ci/device-run.sh bins peer profile
 # The 18:21 results were made with leaf size 4, the default until that day (now 2):
 # BIH_ARGS="--leaf-size 4" passes it to every bench, trace and sweep command for rows that must
 # match them, BIH_ARGS_bench (say) to one part only (`strahl accuracy` always builds the default

@@ -43,7 +43,7 @@ pub struct BihArgs {
     /// one face BIH (`flatten`; slower on every seed scene: see the README).
     #[arg(long = "bih-instances", value_enum, default_value_t = BihParams::default().instances)]
     pub instances: Instances,
-    /// With the SAH split: clip off a slab of a node's region that its triangles leave empty
+    /// With the SAH split: clip off a slab of a node's region that its primitives leave empty
     /// when it exceeds this fraction of the region's extent on its axis (in (0, 1]; 1: never).
     #[arg(long = "bih-empty-cut", default_value_t = BihParams::default().empty_cut)]
     pub empty_cut: f32,
