@@ -622,6 +622,11 @@ fn closest_hit_work(tris: &[Tri], bih: &Bih, rays: &[Ray]) -> u64 {
     work
 }
 
+/// A mesh's triangles as corner positions.
+fn mesh_triangles(m: &strahl::scene::Mesh) -> impl Iterator<Item = Tri> + '_ {
+    m.triangles.iter().map(|t| t.map(|i| m.positions[i as usize]))
+}
+
 /// The "teapot in a stadium": a dense cluster of small triangles inside a large, sparse room,
 /// where splitting the middle of space wastes levels on empty room and the SAH should not.
 fn cluster_in_a_room() -> Vec<Tri> {
@@ -636,7 +641,7 @@ fn cluster_in_a_room() -> Vec<Tri> {
 #[test]
 fn sah_trees_cost_less_and_trace_the_same_hits() {
     let monkey = strahl::scene::Scene::load(std::path::Path::new("scenes/monkey.toml")).unwrap();
-    let monkey: Vec<Tri> = monkey.meshes.iter().flat_map(|m| m.triangles.iter().map(|t| t.map(|i| m.positions[i as usize]))).collect();
+    let monkey: Vec<Tri> = monkey.meshes.iter().flat_map(mesh_triangles).collect();
     for (tris, what, at_most) in [(soup(20000, 5), "soup 20000", 0.95), (cluster_in_a_room(), "cluster in a room", 0.8), (monkey, "monkey", 0.7)] {
         let prim_boxes = boxes(&tris);
         let rays = rays(&tris, 401);
@@ -661,8 +666,7 @@ fn sah_trees_cost_less_and_trace_the_same_hits() {
 fn empty_space_cuts_clip_empty_slabs_and_cut_the_work() {
     let mesh = |scene: &str| {
         let s = strahl::scene::Scene::load(std::path::Path::new(&format!("scenes/{scene}.toml"))).unwrap();
-        let m = s.meshes.iter().max_by_key(|m| m.triangles.len()).unwrap().clone();
-        m.triangles.iter().map(|t| t.map(|i| m.positions[i as usize])).collect::<Vec<Tri>>()
+        mesh_triangles(s.meshes.iter().max_by_key(|m| m.triangles.len()).unwrap()).collect::<Vec<Tri>>()
     };
     for (what, tris) in [("sphere", mesh("spheres1")), ("monkey", mesh("monkey"))] {
         let prim_boxes = boxes(&tris);

@@ -104,6 +104,27 @@ fn gpu_hits_equal_cpu_hits_in_every_seed_scene_and_accel_mode() {
     common::assert_validation_clean(&ctx);
 }
 
+/// Trees with empty-space cuts (`--bih-empty-cut`): their empty leaves and one-sided planes go
+/// through the shaders' traversal too, at both levels (object leaves of one instance, so the
+/// object BIH has inner nodes to cut), and the GPU must still find the CPU's hits.
+#[test]
+fn gpu_hits_equal_cpu_hits_with_empty_space_cuts() {
+    let ctx = common::context();
+    for name in ["monkey", "spheres5"] {
+        let path = format!("{}/scenes/{name}.toml", env!("CARGO_MANIFEST_DIR"));
+        let scene = Scene::load(path.as_ref()).unwrap();
+        let camera = scene.camera(None).unwrap();
+        let data = SceneData::build(&scene, &BihParams { empty_cut: 0.3, object_leaf_size: 1, ..BihParams::default() }).unwrap();
+        assert!(data.report.faces.empty_leaves > 0, "{name}: no empty-space cut in the face BIHs");
+        let rays = random_rays(&data, camera.position, 4096, 0xc07 ^ name.len() as u32);
+        let mut renderer = Renderer::new(&ctx, data).unwrap();
+        for accel in [Accel::Bih, Accel::Faces, Accel::Objects] {
+            compare(name, &mut renderer, &rays, accel, NodeMemory::Storage);
+        }
+    }
+    common::assert_validation_clean(&ctx);
+}
+
 #[test]
 fn every_accel_mode_finds_the_same_closest_hits_on_the_cpu() {
     // BIH equals brute force at the scene level: the `linear` mode is the brute force.
@@ -111,7 +132,7 @@ fn every_accel_mode_finds_the_same_closest_hits_on_the_cpu() {
         let path = format!("{}/scenes/{name}.toml", env!("CARGO_MANIFEST_DIR"));
         let scene = Scene::load(path.as_ref()).unwrap();
         let sah = BihParams { split: strahl::bih::Split::Sah, ..BihParams::default() };
-        for params in [BihParams::default(), BihParams { max_depth: 3, leaf_size: 1, object_leaf_size: 1, ..sah }, BihParams { instances: strahl::bih::Instances::Flatten, ..BihParams::default() }, BihParams { max_depth: 12, leaf_size: 16, ..BihParams::default() }, sah] {
+        for params in [BihParams::default(), BihParams { max_depth: 3, leaf_size: 1, object_leaf_size: 1, ..sah }, BihParams { instances: strahl::bih::Instances::Flatten, ..BihParams::default() }, BihParams { max_depth: 12, leaf_size: 16, ..BihParams::default() }, sah, BihParams { empty_cut: 0.3, object_leaf_size: 1, ..sah }] {
             let data = SceneData::build(&scene, &params).unwrap();
             let rays = random_rays(&data, scene.camera(None).unwrap().position, 2000, 99);
             for ray in &rays {
