@@ -116,7 +116,9 @@ for what in "$@"; do
         # (builds of earlier commits, with `bench --setups`), then from this one; with each, the
         # render kernel's shader statistics (registers) from a small profile, and for the builds
         # BINS_TRACE names (NAME, `now`, or `all`) strahl's trace throughput (`bench --trace
-        # --backend bih`, to set against one peer run).
+        # --backend bih`, to set against one peer run; BINS_TRACE_ARGS adds options to it, e.g.
+        # "--generated 1000000" for the 1M-triangle room).
+        read -r -a bins_trace_args <<< "${BINS_TRACE_ARGS:-}"
         for b in target/device/strahl-* $bin; do
             n=$(basename "$b"); n=${n#strahl-}; [[ $b == "$bin" ]] && n=now
             for s in ${BINS_SCENES:-spheres5}; do
@@ -125,7 +127,7 @@ for what in "$@"; do
             done
             (( $(prem) > 1 )) && timeout $(prem) $b profile scenes/spheres5.toml --width 256 --height 256 --frames 1 --out "$out/bins/$n/profile" > /dev/null 2>"$out/bins-$n-profile.err"
             if [[ " ${BINS_TRACE:-} " == *" $n "* || ${BINS_TRACE:-} == all ]] && (( $(prem) > 1 )); then
-                timeout $(prem) $b bench --trace --backend bih "${bih_args[@]}" --out "$out/bins/$n/trace" --repeats 10 > /dev/null 2>"$out/bins-$n-trace.err" || tail -2 "$out/bins-$n-trace.err"
+                timeout $(prem) $b bench --trace --backend bih "${bih_args[@]}" "${bins_trace_args[@]}" --out "$out/bins/$n/trace" --repeats 10 > /dev/null 2>"$out/bins-$n-trace.err" || tail -2 "$out/bins-$n-trace.err"
             fi
         done ;;
     objleaf)
