@@ -11,18 +11,17 @@
 # 50 and 5).
 #   ci/device-run.sh verify trace peer peer1m seed bins bench objleaf strategies effects sweep profile accuracy selftest
 # Parts run in the order named. Everything issues 4 and 7 name is measured (docs/results/README.md);
-# what the calls of 2026-12-21/22 left: spheres4's row of the H200 seed table, the depth sweep
-# with the sustained-clock warm-up, and, for issue 7's performance work, before/after runs of new
-# builds against the current one (copy it to target/device/strahl-NAME and carry both; more
-# than about four stripped builds exceed the 64 MiB the device tool carries, so carry them as one
-# tar.gz and unpack it first; a build can also be a two-line script that runs the current one
-# with options, e.g. `exec ./target/device/strahl "$@" --bih-empty-cut 0.3`). On 2026-12-22 no
-# machine could be had, so three changes wait in main's history for their first measurement:
-# 084fac3 (uvec4 stack), 84ebd26 (trace any-hit as a specialization constant), ca61cf5 + 204282b
-# (the megakernel's shadow ray after scatter), and the option --bih-empty-cut 0.3:
-#   BINS_SCENES=spheres5 BINS_TRACE="now stack anyspec" PEER_GLOBAL=0 ci/device-run.sh bins peer peer1m
-#   BENCH_SCENES=spheres4 CAP_bench=120 ci/device-run.sh bench
+# what the calls of 2026-12-22 left: the whole seed table with the empty-space cuts (the default
+# since then; only spheres5's and spheres4's rows have them), the depth sweep with the
+# sustained-clock warm-up, and, for issue 7's performance work, before/after runs of new builds
+# against the current one (copy it to target/device/strahl-NAME and carry both; more than about
+# four stripped builds exceed the 64 MiB the device tool carries, so carry them as one tar.gz and
+# unpack it first; a build can also be a two-line script that runs the current one with options,
+# e.g. `exec ./target/device/strahl "$@" --bih-empty-cut 1`):
+#   BINS_SCENES=spheres5 BINS_TRACE="all" BINS_TRACE_ARGS="--generated 1000000" PEER_GLOBAL=0 ci/device-run.sh bins peer
+#   CAP_bench=400 BUDGET=560 ci/device-run.sh bench
 #   SWEEPS=depth CAP_sweep=560 BUDGET=560 ci/device-run.sh sweep
+# (`peer` over the seed scenes took 139 s on the H100 on 2026-12-22, so its cap is 150 s.)
 # The 18:21 results were made with leaf size 4, the default until that day (now 2):
 # BIH_ARGS="--leaf-size 4" passes it to every bench, trace and sweep command for rows that must
 # match them, BIH_ARGS_bench (say) to one part only (`strahl accuracy` always builds the default
@@ -70,7 +69,7 @@ left() { (( SECONDS - start < budget )); }
 # Seconds a part may still run: its own cap (CAP_<part>, defaults below) or what is left of the
 # budget, whichever is less. A part that overruns is cut, so the archive is always written; the
 # multi-scene parts write one folder per scene, so a cut keeps the scenes done.
-declare -A caps=([bins]=120 [objleaf]=150 [verify]=30 [trace]=35 [peer]=50 [peer1m]=60 [bench]=200 [strategies]=180 [effects]=60 [profile]=25 [sweep]=150 [accuracy]=150 [seed]=40 [selftest]=300)
+declare -A caps=([bins]=120 [objleaf]=150 [verify]=30 [trace]=35 [peer]=150 [peer1m]=60 [bench]=200 [strategies]=180 [effects]=60 [profile]=25 [sweep]=150 [accuracy]=150 [seed]=40 [selftest]=300)
 # Extra BIH options for every bench, trace and sweep command (e.g. "--leaf-size 4"): BIH_ARGS,
 # or BIH_ARGS_<part> for one part (so one call can measure rows at two leaf sizes).
 part_bih_args() { local v; v=$(printenv "BIH_ARGS_$1" || echo "${BIH_ARGS:-}"); read -r -a bih_args <<< "$v"; }

@@ -104,18 +104,19 @@ fn gpu_hits_equal_cpu_hits_in_every_seed_scene_and_accel_mode() {
     common::assert_validation_clean(&ctx);
 }
 
-/// Trees with empty-space cuts (`--bih-empty-cut`): their empty leaves and one-sided planes go
-/// through the shaders' traversal too, at both levels (object leaves of one instance, so the
-/// object BIH has inner nodes to cut), and the GPU must still find the CPU's hits.
+/// Trees with empty-space cuts (`--bih-empty-cut`, 0.3 by default) and without (1): the cuts'
+/// empty leaves and one-sided planes go through the shaders' traversal too, at both levels
+/// (object leaves of one instance, so the object BIH has inner nodes to cut), and the GPU must
+/// still find the CPU's hits.
 #[test]
-fn gpu_hits_equal_cpu_hits_with_empty_space_cuts() {
+fn gpu_hits_equal_cpu_hits_with_and_without_empty_space_cuts() {
     let ctx = common::context();
-    for name in ["monkey", "spheres5"] {
+    for (name, empty_cut) in [("monkey", 0.3), ("spheres5", 0.3), ("spheres5", 1.0)] {
         let path = format!("{}/scenes/{name}.toml", env!("CARGO_MANIFEST_DIR"));
         let scene = Scene::load(path.as_ref()).unwrap();
         let camera = scene.camera(None).unwrap();
-        let data = SceneData::build(&scene, &BihParams { empty_cut: 0.3, object_leaf_size: 1, ..BihParams::default() }).unwrap();
-        assert!(data.report.faces.empty_leaves > 0, "{name}: no empty-space cut in the face BIHs");
+        let data = SceneData::build(&scene, &BihParams { empty_cut, object_leaf_size: 1, ..BihParams::default() }).unwrap();
+        assert_eq!(data.report.faces.empty_leaves > 0, empty_cut < 1.0, "{name}: empty cut {empty_cut}, {} empty leaves in the face BIHs", data.report.faces.empty_leaves);
         let rays = random_rays(&data, camera.position, 4096, 0xc07 ^ name.len() as u32);
         let mut renderer = Renderer::new(&ctx, data).unwrap();
         for accel in [Accel::Bih, Accel::Faces, Accel::Objects] {

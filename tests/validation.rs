@@ -19,9 +19,9 @@ fn render_and_teardown_are_validation_clean() {
     }
     let scene = Scene::load(format!("{}/scenes/spheres1.toml", env!("CARGO_MANIFEST_DIR")).as_ref()).unwrap();
     let camera = scene.camera(None).unwrap();
-    // spheres1's SAH tree at leaf size 3 (3987 nodes) nearly fills the 64 KiB uniform buffer
-    // (4095 nodes), so the uniform path runs close to its limit.
-    let params = BihParams { split: Split::Sah, leaf_size: 3, ..BihParams::default() };
+    // spheres1's SAH tree at leaf size 3 without empty-space cuts (3987 nodes) nearly fills the
+    // 64 KiB uniform buffer (4095 nodes), so the uniform path runs close to its limit.
+    let params = BihParams { split: Split::Sah, leaf_size: 3, empty_cut: 1.0, ..BihParams::default() };
     let data = SceneData::build(&scene, &params).unwrap();
     assert!((3900..=limits::UNIFORM_NODES as usize).contains(&data.nodes.len()), "{} nodes", data.nodes.len());
     let mut renderer = Renderer::new(&ctx, data).unwrap();

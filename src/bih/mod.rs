@@ -50,13 +50,16 @@ pub struct BihParams {
     pub instances: Instances,
     /// SAH split only: a node whose primitives leave more than this fraction of its region's
     /// extent empty on one side of an axis first gets an empty-space cut there (src/bih/build.rs);
-    /// 1 never cuts (the default: GPU timings are not measured yet). At 0.3 the exact traversal
-    /// work per ray drops 8.4–10.9% on spheres2–5, 5.4% on spheres1 and 4.6% on monkey, for
-    /// about 1.4× the nodes (docs/results/empty-cut-lavapipe).
+    /// 1 never cuts. 0.3 is the default: the exact traversal work per ray drops 8.4–10.9% on
+    /// spheres2–5, 5.4% on spheres1 and 4.6% on monkey, for about 1.4× the nodes
+    /// (docs/results/empty-cut-lavapipe), and on the NVIDIA H100 spheres5 renders 12.6% faster
+    /// (11.40 → 9.96 ms/frame) and the trace kernel gains 12–20% on spheres1–5, 1–5% on
+    /// monkey, nothing on base and cube and loses 2–5% on the 1M-triangle room
+    /// (docs/results/h100-empty-cut).
     pub empty_cut: f32,
 }
 
-/// "max depth 32, leaf size 2, object leaf size 16, sah split, instances keep": every
+/// "max depth 32, leaf size 2, object leaf size 16, sah split, instances keep, empty cut 0.3": every
 /// parameter, as the reports print them.
 impl std::fmt::Display for BihParams {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
@@ -79,9 +82,9 @@ impl Default for BihParams {
     /// Leaf size 2: on the NVIDIA H100 it rendered monkey and spheres1–5 11–16% faster than
     /// leaf 4 (and did the least traversal work per ray of 1–16 in every seed scene;
     /// docs/results/sweep-h100), and `strahl accuracy` renders cube, Duck and spheres1 14–18%
-    /// faster (2CylinderEngine the same).
+    /// faster (2CylinderEngine the same). Empty-space cuts at 0.3: see `empty_cut`.
     fn default() -> Self {
-        BihParams { max_depth: 32, leaf_size: 2, object_leaf_size: 16, split: Split::Sah, instances: Instances::Keep, empty_cut: 1.0 }
+        BihParams { max_depth: 32, leaf_size: 2, object_leaf_size: 16, split: Split::Sah, instances: Instances::Keep, empty_cut: 0.3 }
     }
 }
 
