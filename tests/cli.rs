@@ -73,7 +73,9 @@ fn info_lists_devices_and_scene_statistics() {
     assert!(text.contains("device 0:"), "{text}");
     assert!(text.contains("9990"), "vertex count of spheres5: {text}");
     assert!(text.contains("BIH over faces"), "{text}");
-    assert!(text.contains("BIH max depth 32, leaf size 2, object leaf size 16, sah split, instances keep"), "{text}");
+    assert!(text.contains("BIH max depth 32, leaf size 2, object leaf size 16, sah split, instances keep, empty cut 0.3"), "{text}");
+    let uncut = common::strahl(&["info", &common::scene_file("spheres5"), "--bih-empty-cut", "1"]);
+    assert!(String::from_utf8_lossy(&uncut.stdout).contains("sah split, instances keep, empty cut 1\n"), "{}", String::from_utf8_lossy(&uncut.stdout));
     let global = common::strahl(&["info", &common::scene_file("spheres5"), "--bih-split", "global"]);
     assert!(String::from_utf8_lossy(&global.stdout).contains("BIH max depth 32, leaf size 2, object leaf size 16, global split, instances keep"));
     let unknown = common::strahl(&["info", &common::scene_file("spheres5"), "--bih-split", "median"]);

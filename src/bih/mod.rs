@@ -53,7 +53,7 @@ pub struct BihParams {
     /// 1 never cuts. 0.3 is the default: the exact traversal work per ray drops 8.4–10.9% on
     /// spheres2–5, 5.4% on spheres1 and 4.6% on monkey, for about 1.4× the nodes
     /// (docs/results/empty-cut-lavapipe), and on the NVIDIA H100 spheres5 renders 12.6% faster
-    /// (11.40 → 9.96 ms/frame) and the trace kernel gains 12–20% on spheres1–5, 1–5% on
+    /// (11.40 → 9.96 ms/frame) and the trace kernel gains 4–20% on spheres1–5, 1–5% on
     /// monkey, nothing on base and cube and loses 2–5% on the 1M-triangle room
     /// (docs/results/h100-empty-cut).
     pub empty_cut: f32,
@@ -64,7 +64,8 @@ pub struct BihParams {
 impl std::fmt::Display for BihParams {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         write!(f, "max depth {}, leaf size {}, object leaf size {}, {} split, instances {}", self.max_depth, self.leaf_size, self.object_leaf_size, self.split.name(), self.instances.name())?;
-        if self.split == Split::Sah && self.empty_cut < 1.0 {
+        // Always named with the SAH (the default cuts, so a report must say when a run did not).
+        if self.split == Split::Sah {
             write!(f, ", empty cut {}", self.empty_cut)?;
         }
         Ok(())
