@@ -291,3 +291,39 @@ fn the_generated_room_holds_the_cloud_it_asks_for() {
     // Deterministic for its seed.
     assert_eq!(room_with_cloud(&dir, 3000, 1).unwrap().meshes.last().unwrap().positions, cloud.positions);
 }
+
+#[test]
+fn the_leaf_sweep_measures_the_generated_room_after_the_files() {
+    let dir = common::temp_dir("generated-leaf");
+    let out = Command::new(env!("CARGO_BIN_EXE_strahl"))
+        .args(["bench", "--sweep", "leaf", "--quick", "--leaf-sizes", "1,8", "--generated", "20000", "--width", "16", "--height", "16"])
+        .args(["--frames", "1", "--bounces", "2", "--repeats", "1", "--scenes"])
+        .arg(scene("cube"))
+        .arg("--out")
+        .arg(&dir)
+        .env("STRAHL_CACHE_DIR", "")
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "strahl bench --sweep leaf --generated failed: {}", String::from_utf8_lossy(&out.stderr));
+    let json: Value = serde_json::from_str(&std::fs::read_to_string(dir.join("sweep.json")).unwrap()).unwrap();
+    let leaf = json["leaf"].as_array().unwrap();
+    let names: Vec<&str> = leaf.iter().map(|r| r["scene"].as_str().unwrap()).collect();
+    assert_eq!(names, ["cube", "cube", "room+20000", "room+20000"], "the files first, then the room, one row per leaf size");
+    let base = strahl::scene::Scene::load(&scene("base")).unwrap().stats().triangles;
+    let room = |l: u64| leaf.iter().find(|r| r["scene"] == "room+20000" && r["leaf_size"].as_u64() == Some(l)).unwrap();
+    for l in [1, 8] {
+        assert_eq!(room(l)["triangles"].as_u64(), Some(base + 20_000), "the room's triangles: base's and the cloud's");
+        assert!(positive_finite(&room(l)["ms_per_frame"]) && positive_finite(&room(l)["mean_work"]));
+    }
+    // Leaves of up to 8 triangles need far fewer nodes than leaves of one.
+    let nodes = |l: u64| room(l)["bih_nodes"].as_u64().unwrap();
+    assert!(nodes(8) * 3 < nodes(1), "room+20000: {} nodes at leaf 8, {} at leaf 1", nodes(8), nodes(1));
+    assert_eq!(json["options"]["generated"].as_array().unwrap().len(), 1);
+    let _ = std::fs::remove_dir_all(&dir);
+
+    // The size sweep has its own generated scenes: --generated there is an error, not ignored.
+    let out = Command::new(env!("CARGO_BIN_EXE_strahl")).args(["bench", "--sweep", "size", "--generated", "10", "--out"]).arg(&dir).output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && stderr.lines().count() == 1 && stderr.contains("--generated applies to"), "{stderr}");
+    assert!(!dir.exists(), "a refused sweep writes nothing");
+}

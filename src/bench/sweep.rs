@@ -76,8 +76,14 @@ pub struct SweepOptions {
     /// sweep, per point).
     #[serde(flatten)]
     pub measure: Measurement,
-    /// Scenes of the depth and leaf sweeps.
+    /// Scenes of the depth, leaf and split sweeps.
     pub scenes: Vec<PathBuf>,
+    /// After the files, the same sweeps over `generated::room_with_cloud` scenes of these many
+    /// extra triangles (`room+N`, as in the seed table and `--trace`): the 1M-triangle room's
+    /// best leaf size and depth, with its exact work per ray.
+    pub generated: Vec<u32>,
+    /// Where the generated rooms' `base.toml` is.
+    pub scene_dir: PathBuf,
     /// Max depths of the depth sweep.
     pub depths: Vec<u32>,
     /// Leaf sizes of the leaf sweep.
@@ -107,6 +113,8 @@ impl SweepOptions {
             kind,
             measure: Measurement { width: 1920, height: 1080, frames: 50, bounces: 5, repeats: 5, warmup_frames: 10 },
             scenes: SEED_SCENES.iter().map(|s| scene_dir.join(format!("{s}.toml"))).collect(),
+            generated: Vec::new(),
+            scene_dir: scene_dir.to_path_buf(),
             depths: (1..=24).collect(),
             leaf_sizes: vec![1, 2, 4, 8, 16],
             bih: p,
@@ -290,10 +298,6 @@ pub struct SweepReport {
     pub notes: Vec<String>,
 }
 
-fn scene_name(path: &Path) -> String {
-    path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default()
-}
-
 /// The size sweep's scene: `triangles` random triangles in the unit box (see
 /// [`shapes::random_triangles`]), one diffuse material, lit by the default white environment,
 /// and a camera on +Z whose view is exactly the box's front face, so every camera ray enters it.
@@ -363,15 +367,16 @@ pub fn run(
     if o.sizes.contains(&0) {
         return Err(Error::Invalid("scene sizes must be at least 1 triangle".into()));
     }
-    let hierarchy_points = o.scenes.len()
+    let sources = super::scene_sources(&o.scenes, &o.generated, &o.scene_dir);
+    let hierarchy_points = sources.len()
         * (if o.kind.depth() { o.depths.len() } else { 0 } + if o.kind.leaf() { o.leaf_sizes.len() } else { 0 } + if o.kind.split() { Split::ALL.len() } else { 0 });
     let total = hierarchy_points + if o.kind.size() { o.sizes.len() } else { 0 };
     let mut done = 0;
     let (mut depth, mut leaf, mut split) = (Vec::new(), Vec::new(), Vec::new());
     if o.kind.depth() || o.kind.leaf() || o.kind.split() {
-        for (i, path) in o.scenes.iter().enumerate() {
-            let scene = Scene::load(path)?;
-            let name = scene_name(path);
+        for (i, source) in sources.iter().enumerate() {
+            let scene = source.load()?;
+            let name = source.name();
             if o.kind.depth() {
                 for &d in &o.depths {
                     progress(done, total, &format!("depth sweep: {name}, max depth {d}"));
@@ -393,8 +398,8 @@ pub fn run(
                     done += 1;
                 }
             }
-            if i + 1 < o.scenes.len() || o.kind.size() {
-                let partial = format!("{} of {} scenes{}", i + 1, o.scenes.len(), if o.kind.size() { ", the size sweep not yet run" } else { "" });
+            if i + 1 < sources.len() || o.kind.size() {
+                let partial = format!("{} of {} scenes{}", i + 1, sources.len(), if o.kind.size() { ", the size sweep not yet run" } else { "" });
                 checkpoint(&report(ctx, o, command, (depth.clone(), leaf.clone(), split.clone()), Vec::new(), Vec::new(), Some(partial)))?;
             }
         }

@@ -40,9 +40,9 @@ pub struct BenchArgs {
     /// Where the seed scenes are.
     #[arg(long, default_value = "scenes")]
     scene_dir: PathBuf,
-    /// Also bench (with --trace: trace) generated scenes after the scene files: the `base` room
-    /// with a cloud of N random triangles (a third glass, a sixth mirror), named room+N, for
-    /// each N given (e.g. 1000000).
+    /// Also bench (with --trace: trace; with --sweep depth, leaf or split: sweep) generated
+    /// scenes after the scene files: the `base` room with a cloud of N random triangles (a third
+    /// glass, a sixth mirror), named room+N, for each N given (e.g. 1000000).
     #[arg(long, value_delimiter = ',')]
     generated: Vec<u32>,
     /// Skip linear-scan setups above this many triangles (0: never).
@@ -242,6 +242,10 @@ fn sweep(a: &BenchArgs, kind: SweepKind, command: &str) -> Result<(), strahl::Er
     if !a.scenes.is_empty() {
         o.scenes = a.scenes.clone();
     }
+    if kind == SweepKind::Size && !a.generated.is_empty() {
+        return Err(strahl::Error::Invalid("--generated applies to the depth, leaf and split sweeps; the size sweep's scenes are its --sizes".into()));
+    }
+    o.generated = a.generated.clone();
     if kind != SweepKind::Size {
         for s in &o.scenes {
             if !s.exists() {
