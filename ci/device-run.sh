@@ -9,7 +9,7 @@
 # SWEEP_ARGS their size, frames and scenes (default 960x540, 10 frames, the seed scenes),
 # EFFECTS_FRAMES and EFFECTS_REPEATS the effects bench's frames per render and repeats (defaults
 # 50 and 5).
-#   ci/device-run.sh verify trace peer peer1m seed bins bench objleaf strategies effects sweep profile accuracy selftest
+#   ci/device-run.sh verify trace peer peer1m room seed bins bench objleaf strategies effects sweep profile accuracy selftest
 # Parts run in the order named. Everything issues 4 and 7 name is measured (docs/results/README.md);
 # what the calls of 2026-12-22 left: the whole seed table with the empty-space cuts (the default
 # since then; only spheres5's and spheres4's rows have them), the depth sweep with the
@@ -21,6 +21,7 @@
 #   BINS_SCENES=spheres5 BINS_TRACE="all" BINS_TRACE_ARGS="--generated 1000000" PEER_GLOBAL=0 ci/device-run.sh bins peer
 #   CAP_bench=400 BUDGET=560 ci/device-run.sh bench
 #   SWEEPS=depth CAP_sweep=560 BUDGET=560 ci/device-run.sh sweep
+#   ci/device-run.sh room          (the 1M room by leaf size and cut, then the driver; cap 200 s)
 # (`peer` over the seed scenes took 139 s on the H100 on 2026-12-22, so its cap is 150 s.)
 # The 18:21 results were made with leaf size 4, the default until that day (now 2):
 # BIH_ARGS="--leaf-size 4" passes it to every bench, trace and sweep command for rows that must
@@ -69,7 +70,7 @@ left() { (( SECONDS - start < budget )); }
 # Seconds a part may still run: its own cap (CAP_<part>, defaults below) or what is left of the
 # budget, whichever is less. A part that overruns is cut, so the archive is always written; the
 # multi-scene parts write one folder per scene, so a cut keeps the scenes done.
-declare -A caps=([bins]=120 [objleaf]=150 [verify]=30 [trace]=35 [peer]=150 [peer1m]=60 [bench]=200 [strategies]=180 [effects]=60 [profile]=25 [sweep]=150 [accuracy]=150 [seed]=40 [selftest]=300)
+declare -A caps=([bins]=120 [objleaf]=150 [verify]=30 [trace]=35 [peer]=150 [peer1m]=60 [room]=200 [bench]=200 [strategies]=180 [effects]=60 [profile]=25 [sweep]=150 [accuracy]=150 [seed]=40 [selftest]=300)
 # Extra BIH options for every bench, trace and sweep command (e.g. "--leaf-size 4"): BIH_ARGS,
 # or BIH_ARGS_<part> for one part (so one call can measure rows at two leaf sizes).
 part_bih_args() { local v; v=$(printenv "BIH_ARGS_$1" || echo "${BIH_ARGS:-}"); read -r -a bih_args <<< "$v"; }
@@ -107,6 +108,18 @@ for what in "$@"; do
     peer1m)
         # The room with 1M random triangles (`--generated`), both backends: the ≥1M-triangle peer.
         timeout $(prem) $bin bench --trace --backend both "${bih_args[@]}" --scenes scenes/base.toml --generated 1000000 --out "$out/peer-1m" --repeats 10 2>&1 | tail -12 ;;
+    room)
+        # The 1M-triangle room's trace throughput (strahl's traversal) at each leaf size of
+        # ROOM_LEAVES (default "2 4 8") with each empty cut of ROOM_CUTS (default "0.3 1": the
+        # default and none), then the driver's once on the same rays: whether the room's gap to
+        # the driver follows traversal work or memory footprint (docs/results/room-1m-work-lavapipe).
+        for l in ${ROOM_LEAVES:-2 4 8}; do
+            for c in ${ROOM_CUTS:-0.3 1}; do
+                (( $(prem) > 1 )) || { echo "room: skipped leaf $l cut $c"; continue; }
+                timeout $(prem) $bin bench --trace --backend bih --leaf-size $l --bih-empty-cut $c --scenes scenes/base.toml --generated 1000000 --out "$out/room/leaf$l-cut$c" --repeats 10 > /dev/null 2>"$out/room-$l-$c.err" || tail -2 "$out/room-$l-$c.err"
+            done
+        done
+        (( $(prem) > 1 )) && timeout $(prem) $bin bench --trace --backend rtpipeline --scenes scenes/base.toml --generated 1000000 --out "$out/room/driver" --repeats 10 > /dev/null 2>"$out/room-driver.err" || tail -2 "$out/room-driver.err" ;;
     seed)
         timeout $(prem) env STRAHL=$bin LINEAR_FRAMES=16 ci/seed-times.sh > "$out/seed-times.md" 2>&1; cat "$out/seed-times.md" ;;
     bins)
