@@ -21,7 +21,7 @@
 #   BINS_SCENES=spheres5 BINS_TRACE="all" BINS_TRACE_ARGS="--generated 1000000" PEER_GLOBAL=0 ci/device-run.sh bins peer
 #   CAP_bench=400 BUDGET=560 ci/device-run.sh bench
 #   SWEEPS=depth CAP_sweep=560 BUDGET=560 ci/device-run.sh sweep
-#   ci/device-run.sh room          (the 1M room by leaf size and cut, then the driver; cap 200 s)
+#   ci/device-run.sh room          (the 1M room by leaf size, cut and triangle layout, then the driver; cap 200 s)
 # (`peer` over the seed scenes took 139 s on the H100 on 2026-12-22, so its cap is 150 s.)
 # The 18:21 results were made with leaf size 4, the default until that day (now 2):
 # BIH_ARGS="--leaf-size 4" passes it to every bench, trace and sweep command for rows that must
@@ -110,13 +110,16 @@ for what in "$@"; do
         timeout $(prem) $bin bench --trace --backend both "${bih_args[@]}" --scenes scenes/base.toml --generated 1000000 --out "$out/peer-1m" --repeats 10 2>&1 | tail -12 ;;
     room)
         # The 1M-triangle room's trace throughput (strahl's traversal) at each leaf size of
-        # ROOM_LEAVES (default "2 4 8") with each empty cut of ROOM_CUTS (default "0.3 1": the
-        # default and none), then the driver's once on the same rays: whether the room's gap to
-        # the driver follows traversal work or memory footprint (docs/results/room-1m-work-lavapipe).
-        for l in ${ROOM_LEAVES:-2 4 8}; do
+        # ROOM_LEAVES (default "2 4") with each empty cut of ROOM_CUTS (default "0.3 1": the
+        # default and none) and each triangle layout of ROOM_LAYOUTS (default "padded packed"),
+        # then the driver's once on the same rays: whether the room's gap to the driver follows
+        # traversal work or memory footprint (docs/results/room-1m-work-lavapipe).
+        for l in ${ROOM_LEAVES:-2 4}; do
             for c in ${ROOM_CUTS:-0.3 1}; do
-                (( $(prem) > 1 )) || { echo "room: skipped leaf $l cut $c"; continue; }
-                timeout $(prem) $bin bench --trace --backend bih --leaf-size $l --bih-empty-cut $c --scenes scenes/base.toml --generated 1000000 --out "$out/room/leaf$l-cut$c" --repeats 10 > /dev/null 2>"$out/room-$l-$c.err" || tail -2 "$out/room-$l-$c.err"
+                for t in ${ROOM_LAYOUTS:-padded packed}; do
+                    (( $(prem) > 1 )) || { echo "room: skipped leaf $l cut $c $t"; continue; }
+                    timeout $(prem) $bin bench --trace --backend bih --leaf-size $l --bih-empty-cut $c --triangle-layout $t --scenes scenes/base.toml --generated 1000000 --out "$out/room/leaf$l-cut$c-$t" --repeats 10 > /dev/null 2>"$out/room-$l-$c-$t.err" || tail -2 "$out/room-$l-$c-$t.err"
+                done
             done
         done
         (( $(prem) > 1 )) && timeout $(prem) $bin bench --trace --backend rtpipeline --scenes scenes/base.toml --generated 1000000 --out "$out/room/driver" --repeats 10 > /dev/null 2>"$out/room-driver.err" || tail -2 "$out/room-driver.err" ;;

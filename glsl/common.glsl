@@ -13,6 +13,8 @@ layout(constant_id = SPEC_MAX_DEPTH) const uint MAX_DEPTH = 32;
 layout(constant_id = SPEC_OBJECT_BIH) const bool OBJECT_BIH = true;
 layout(constant_id = SPEC_FACE_BIH) const bool FACE_BIH = true;
 layout(constant_id = SPEC_NODES_IN_UNIFORM) const bool NODES_IN_UNIFORM = false;
+// Which record the corner buffer holds (`TriangleLayout` in src/bih/mod.rs).
+layout(constant_id = SPEC_PACKED_CORNERS) const bool PACKED_CORNERS = false;
 
 // Scene effects (src/scene/effects.rs). The defaults are the über-kernel: every effect compiled
 // in. The renderer turns off what the scene lacks; being constants at pipeline creation, the
@@ -42,6 +44,8 @@ layout(set = 0, binding = BINDING_NODES, scalar) readonly buffer NodeBuffer { Bi
 // 65532 bytes: fits the 64 KiB uniform range of every device (the seed kept its tree in constant memory).
 layout(set = 0, binding = BINDING_NODES_UNIFORM, scalar) uniform NodeUniform { BihNode nodes_uniform[LIMIT_UNIFORM_NODES]; };
 layout(set = 0, binding = BINDING_TRIANGLE_POSITIONS, scalar) readonly buffer TrianglePositionBuffer { TrianglePositions triangle_positions[]; };
+// The same binding read as packed 36-byte records (Vulkan lets two variables share a binding).
+layout(set = 0, binding = BINDING_TRIANGLE_POSITIONS, scalar) readonly buffer PackedCornerBuffer { PackedCorners packed_corners[]; };
 layout(set = 0, binding = BINDING_TRIANGLES, scalar) readonly buffer TriangleBuffer { GpuTriangle triangles[]; };
 layout(set = 0, binding = BINDING_VERTICES, scalar) readonly buffer VertexBuffer { GpuVertex vertices[]; };
 layout(set = 0, binding = BINDING_MESHES, scalar) readonly buffer MeshBuffer { GpuMesh meshes[]; };
@@ -51,7 +55,8 @@ layout(set = 0, binding = BINDING_TEXTURES, scalar) readonly buffer TextureBuffe
 layout(set = 0, binding = BINDING_TEXELS, scalar) readonly buffer TexelBuffer { uint texels[]; };
 layout(set = 0, binding = BINDING_LIGHTS, scalar) readonly buffer LightBuffer { GpuLight lights[]; };
 
-// A triangle's corners (the buffer pads each to a vec4, so a test loads three aligned words).
+// A triangle's corners (the padded buffer pads each to a vec4, so a test loads three aligned
+// words; the packed one holds nine floats per triangle).
 struct Corners {
     vec3 p0;
     vec3 p1;
@@ -59,6 +64,10 @@ struct Corners {
 };
 
 Corners load_corners(uint index) {
+    if (PACKED_CORNERS) {
+        PackedCorners c = packed_corners[index];
+        return Corners(c.p0, c.p1, c.p2);
+    }
     TrianglePositions t = triangle_positions[index];
     return Corners(t.p0.xyz, t.p1.xyz, t.p2.xyz);
 }

@@ -79,6 +79,15 @@ gpu_structs! {
         p2: [f32; 4] => "vec4",
     }
 
+    /// The same corners packed (`TriangleLayout::Packed`, `--triangle-layout packed`): 36 bytes,
+    /// three quarters of the padded record's memory, read as nine 4-byte words. The buffer at
+    /// `TRIANGLE_POSITIONS` holds one form or the other, as the `PACKED_CORNERS` constant says.
+    struct PackedCorners (36 bytes) {
+        p0: [f32; 3] => "vec3",
+        p1: [f32; 3] => "vec3",
+        p2: [f32; 3] => "vec3",
+    }
+
     /// A triangle's shading data, same index as its `TrianglePositions`.
     struct GpuTriangle (16 bytes) {
         /// Global indices into the vertex buffer.
@@ -317,6 +326,8 @@ gpu_constants! {
         /// 1: every kernel checks at its end whether the driver's loop limiter ended its loops
         /// (`DeviceInfo::loop_iteration_limit`; glsl/common.glsl), counting `loops_cut`.
         LOOP_PROBE = 8,
+        /// 1: the triangle corners are `PackedCorners` (36 bytes); 0: `TrianglePositions` (48).
+        PACKED_CORNERS = 9,
         // Robustness knobs (ids 32..47; see src/robust/mod.rs).
         /// 1: watertight ray/triangle test (Woop et al. 2013); 0: Möller–Trumbore.
         WATERTIGHT = 32,

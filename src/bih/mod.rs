@@ -57,16 +57,21 @@ pub struct BihParams {
     /// monkey, nothing on base and cube and loses 2–5% on the 1M-triangle room
     /// (docs/results/h100-empty-cut).
     pub empty_cut: f32,
+    /// How the leaves' triangle corners are stored for the GPU (`--triangle-layout`).
+    pub triangle_layout: TriangleLayout,
 }
 
 /// "max depth 32, leaf size 2, object leaf size 16, sah split, instances keep, empty cut 0.3": every
-/// parameter, as the reports print them.
+/// parameter, as the reports print them (", packed triangles" added when they are).
 impl std::fmt::Display for BihParams {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         write!(f, "max depth {}, leaf size {}, object leaf size {}, {} split, instances {}", self.max_depth, self.leaf_size, self.object_leaf_size, self.split.name(), self.instances.name())?;
         // Always named with the SAH (the default cuts, so a report must say when a run did not).
         if self.split == Split::Sah {
             write!(f, ", empty cut {}", self.empty_cut)?;
+        }
+        if self.triangle_layout == TriangleLayout::Packed {
+            write!(f, ", packed triangles")?;
         }
         Ok(())
     }
@@ -85,8 +90,26 @@ impl Default for BihParams {
     /// docs/results/sweep-h100), and `strahl accuracy` renders cube, Duck and spheres1 14–18%
     /// faster (2CylinderEngine the same). Empty-space cuts at 0.3: see `empty_cut`.
     fn default() -> Self {
-        BihParams { max_depth: 32, leaf_size: 2, object_leaf_size: 16, split: Split::Sah, instances: Instances::Keep, empty_cut: 0.3 }
+        BihParams { max_depth: 32, leaf_size: 2, object_leaf_size: 16, split: Split::Sah, instances: Instances::Keep, empty_cut: 0.3, triangle_layout: TriangleLayout::Padded }
     }
+}
+
+/// How the GPU's copy of the triangle corners is laid out (`--triangle-layout`), in BIH order
+/// either way: what a leaf test reads. Traversal, hits and images are the same for both (the
+/// same floats); only the memory a ray's leaves touch differs. Padded is the default.
+///
+/// The 1M-triangle room's corners take 45.8 MiB padded, 34.3 MiB packed, beside 19.4–28.4 MiB of
+/// nodes, where the H100's L2 holds 50 MB (docs/results/room-1m-work-lavapipe): packing tests
+/// whether the room's gap to the driver's ray tracing pipeline follows its footprint.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum TriangleLayout {
+    /// `layout::TrianglePositions`: each corner padded to 16 bytes, 48 per triangle, so a test
+    /// loads three aligned 16-byte words.
+    #[default]
+    Padded,
+    /// `layout::PackedCorners`: nine floats, 36 bytes per triangle, 4-byte aligned.
+    Packed,
 }
 
 /// How the builder chooses a node's split (`--bih-split`). Both build the same kind of tree, so

@@ -14,7 +14,7 @@ mod accuracy;
 mod view;
 
 use clap::{Parser, Subcommand};
-use strahl::bih::{BihParams, Instances, Split};
+use strahl::bih::{BihParams, Instances, Split, TriangleLayout};
 
 #[derive(Parser)]
 #[command(name = "strahl", version, about = "A Vulkan compute path tracer over a bounding interval hierarchy")]
@@ -47,11 +47,15 @@ pub struct BihArgs {
     /// when it exceeds this fraction of the region's extent on its axis (in (0, 1]; 1: never).
     #[arg(long = "bih-empty-cut", default_value_t = BihParams::default().empty_cut)]
     pub empty_cut: f32,
+    /// The GPU's triangle corners: `padded` (48 bytes per triangle, aligned 16-byte loads) or
+    /// `packed` (36 bytes): the same hits and images, less memory.
+    #[arg(long = "triangle-layout", value_enum, default_value_t = BihParams::default().triangle_layout)]
+    pub triangle_layout: TriangleLayout,
 }
 
 impl BihArgs {
     pub fn params(&self) -> BihParams {
-        BihParams { max_depth: self.depth, leaf_size: self.leaf_size, object_leaf_size: self.object_leaf_size, split: self.split, instances: self.instances, empty_cut: self.empty_cut }
+        BihParams { max_depth: self.depth, leaf_size: self.leaf_size, object_leaf_size: self.object_leaf_size, split: self.split, instances: self.instances, empty_cut: self.empty_cut, triangle_layout: self.triangle_layout }
     }
 }
 

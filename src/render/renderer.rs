@@ -153,10 +153,12 @@ impl Variant {
         Variant { accel: settings.accel, nodes: settings.nodes, tile: settings.tile, ..Variant::default() }
     }
 
-    /// `(constant id, value)` pairs for a scene whose BIH has `max_depth`.
-    pub fn specialization(&self, max_depth: u32) -> Vec<(u32, u32)> {
+    /// `(constant id, value)` pairs for a scene whose BIH has `max_depth` and whose corners are
+    /// packed or not (`SceneData::packed_corners`).
+    pub fn specialization(&self, max_depth: u32, packed_corners: bool) -> Vec<(u32, u32)> {
         vec![
             (spec::MAX_DEPTH, max_depth),
+            (spec::PACKED_CORNERS, packed_corners as u32),
             (spec::OBJECT_BIH, self.accel.object_bih() as u32),
             (spec::FACE_BIH, self.accel.face_bih() as u32),
             (spec::NODES_IN_UNIFORM, (self.nodes == NodeMemory::Uniform) as u32),
@@ -255,7 +257,7 @@ impl<'c> Renderer<'c> {
         let limit = ctx.info.max_storage_range as u64;
         let arrays: [(&str, u64); 9] = [
             ("BIH nodes", std::mem::size_of_val(&data.nodes[..]) as u64),
-            ("triangle positions", std::mem::size_of_val(&data.triangle_positions[..]) as u64),
+            ("triangle positions", data.corner_buffer_bytes()),
             ("triangles", std::mem::size_of_val(&data.triangles[..]) as u64),
             ("vertices", std::mem::size_of_val(&data.vertices[..]) as u64),
             ("meshes", std::mem::size_of_val(&data.meshes[..]) as u64),
@@ -330,7 +332,7 @@ impl<'c> Renderer<'c> {
             (binding::PARAMS, "frame params", bytemuck::bytes_of(&FrameParams::default()).to_vec()),
             (binding::NODES, "BIH nodes", bytemuck::cast_slice(&d.nodes).to_vec()),
             (binding::NODES_UNIFORM, "BIH nodes (uniform)", bytemuck::cast_slice(&uniform_nodes).to_vec()),
-            (binding::TRIANGLE_POSITIONS, "triangle positions", bytemuck::cast_slice(&d.triangle_positions).to_vec()),
+            (binding::TRIANGLE_POSITIONS, "triangle positions", d.corner_bytes()),
             (binding::TRIANGLES, "triangles", bytemuck::cast_slice(&d.triangles).to_vec()),
             (binding::VERTICES, "vertices", bytemuck::cast_slice(&d.vertices).to_vec()),
             (binding::MESHES, "meshes", bytemuck::cast_slice(&d.meshes).to_vec()),
@@ -615,11 +617,12 @@ impl<'c> Renderer<'c> {
             Kernel::LayoutProbe => ("layout_probe", spirv::LAYOUT_PROBE),
             Kernel::Wavefront(pass) => (pass.name(), pass.spirv(&key.variant)),
         };
-        let spec = key.variant.specialization(self.data.max_depth);
+        let packed = self.data.packed_corners();
+        let spec = key.variant.specialization(self.data.max_depth, packed);
         let v = &key.variant;
         let effects = if key.kernel.shades() { v.effects.names().join(" ") } else { "-".into() };
-        let label = format!("{name}{} {:?} {:?} tile {:?}, depth {}, effects {effects}{}", if v.float64_free { " (f64-free module)" } else { "" }, v.accel, v.nodes, v.tile, self.data.max_depth,
-            subgroup.map(|r| format!(", subgroup {}{}", r.size, if r.full { " full" } else { "" })).unwrap_or_default());
+        let label = format!("{name}{} {:?} {:?} tile {:?}, depth {}{}, effects {effects}{}", if v.float64_free { " (f64-free module)" } else { "" }, v.accel, v.nodes, v.tile, self.data.max_depth,
+            if packed { ", packed triangles" } else { "" }, subgroup.map(|r| format!(", subgroup {}{}", r.size, if r.full { " full" } else { "" })).unwrap_or_default());
         let cache = self.cache.as_ref().map_or(vk::PipelineCache::null(), |c| c.handle);
         let start = std::time::Instant::now();
         let p = compute_pipeline_sized(self.ctx, self.layouts.as_ref().unwrap(), &label, code, &spec, cache, subgroup)?;

@@ -11,7 +11,7 @@ use std::time::Instant;
 use glam::{Mat4, Vec3};
 use rayon::prelude::*;
 
-use crate::bih::{self, Bih, BihParams, BihStats, Instances};
+use crate::bih::{self, Bih, BihParams, BihStats, Instances, TriangleLayout};
 use crate::error::{Error, Result};
 use crate::geometry::{zero_area, Aabb};
 use crate::layout::*;
@@ -391,10 +391,38 @@ impl SceneData {
         self.instances.iter().map(|i| self.meshes[i.mesh as usize].triangle_count as u64).sum()
     }
 
+    /// Whether the GPU's corner buffer holds `PackedCorners` (the `PACKED_CORNERS` constant).
+    pub fn packed_corners(&self) -> bool {
+        self.report.params.triangle_layout == TriangleLayout::Packed
+    }
+
+    /// The GPU's corner buffer: `triangle_positions` as they are (padded), or packed to nine
+    /// floats per triangle. The CPU keeps the padded form (the reference reads it).
+    pub fn corner_bytes(&self) -> Vec<u8> {
+        if !self.packed_corners() {
+            return bytemuck::cast_slice(&self.triangle_positions).to_vec();
+        }
+        let packed: Vec<PackedCorners> = self
+            .triangle_positions
+            .iter()
+            .map(|t| {
+                let xyz = |p: [f32; 4]| [p[0], p[1], p[2]];
+                PackedCorners { p0: xyz(t.p0), p1: xyz(t.p1), p2: xyz(t.p2) }
+            })
+            .collect();
+        bytemuck::cast_slice(&packed).to_vec()
+    }
+
+    /// Bytes of the GPU's corner buffer.
+    pub fn corner_buffer_bytes(&self) -> u64 {
+        let record = if self.packed_corners() { std::mem::size_of::<PackedCorners>() } else { std::mem::size_of::<TrianglePositions>() };
+        (record * self.triangle_positions.len()) as u64
+    }
+
     /// Bytes of device memory the arrays need.
     pub fn device_bytes(&self) -> u64 {
         use std::mem::size_of_val;
-        (size_of_val(&self.nodes[..]) + size_of_val(&self.triangle_positions[..]) + size_of_val(&self.triangles[..])
+        (size_of_val(&self.nodes[..]) + self.corner_buffer_bytes() as usize + size_of_val(&self.triangles[..])
             + size_of_val(&self.vertices[..]) + size_of_val(&self.meshes[..]) + size_of_val(&self.instances[..])
             + size_of_val(&self.materials[..]) + size_of_val(&self.textures[..]) + size_of_val(&self.texels[..])
             + size_of_val(&self.lights[..])) as u64
