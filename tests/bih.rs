@@ -436,10 +436,11 @@ fn check_scene(tris: &[Tri], what: &str, seed: u64) -> RayCheck {
         for max_depth in DEPTHS {
             // 2 is the default leaf size (whose check the caller gets), 1 and 4 its neighbours.
             for leaf_size in [1, 2, 4] {
-                // With the SAH, with and without empty-space cuts.
-                for empty_cut in if split == Split::Sah { vec![1.0, 0.3] } else { vec![1.0] } {
-                    let params = BihParams { max_depth, leaf_size, split, empty_cut, ..BihParams::default() };
-                    let (_, _, check) = checked_build(tris, &prim_boxes, &params, &rays, &expected, &format!("{what} {split:?} depth {max_depth} leaf {leaf_size} empty cut {empty_cut}"));
+                // With the SAH, with and without empty-space cuts, and with cuts priced.
+                for (empty_cut, empty_cut_price) in if split == Split::Sah { vec![(1.0, 0.0), (0.3, 0.0), (0.3, 2.0)] } else { vec![(1.0, 0.0)] } {
+                    let params = BihParams { max_depth, leaf_size, split, empty_cut, empty_cut_price, ..BihParams::default() };
+                    let what = format!("{what} {split:?} depth {max_depth} leaf {leaf_size} empty cut {empty_cut} priced at {empty_cut_price}");
+                    let (_, _, check) = checked_build(tris, &prim_boxes, &params, &rays, &expected, &what);
                     if params == BihParams::default() {
                         result = Some(check);
                     }
@@ -452,7 +453,7 @@ fn check_scene(tris: &[Tri], what: &str, seed: u64) -> RayCheck {
 
 #[test]
 fn params_and_constants() {
-    assert_eq!(BihParams::default(), BihParams { max_depth: 32, leaf_size: 2, object_leaf_size: 16, split: Split::Sah, instances: strahl::bih::Instances::Keep, empty_cut: 0.3, triangle_layout: strahl::bih::TriangleLayout::Padded });
+    assert_eq!(BihParams::default(), BihParams { max_depth: 32, leaf_size: 2, object_leaf_size: 16, split: Split::Sah, instances: strahl::bih::Instances::Keep, empty_cut: 0.3, empty_cut_price: 0.0, triangle_layout: strahl::bih::TriangleLayout::Padded });
     assert_eq!(LEAF, 3);
     assert_eq!(std::mem::size_of::<BihNode>(), 16);
 }
@@ -672,16 +673,24 @@ fn empty_space_cuts_clip_empty_slabs_and_cut_the_work() {
         let prim_boxes = boxes(&tris);
         let rays = rays(&tris, 77);
         let expected: Vec<_> = rays.iter().map(|r| brute_force(&tris, r)).collect();
-        let build = |empty_cut| {
-            let (bih, walk, _) = checked_build(&tris, &prim_boxes, &BihParams { empty_cut, ..BihParams::default() }, &rays, &expected, &format!("{what} empty cut {empty_cut}"));
-            (closest_hit_work(&tris, &bih, &rays), walk.empty_leaves, bih.stats.depth)
+        let build = |empty_cut, empty_cut_price| {
+            let params = BihParams { empty_cut, empty_cut_price, ..BihParams::default() };
+            let (bih, walk, _) = checked_build(&tris, &prim_boxes, &params, &rays, &expected, &format!("{what} empty cut {empty_cut} priced at {empty_cut_price}"));
+            (closest_hit_work(&tris, &bih, &rays), walk.empty_leaves, bih.stats.depth, bih.nodes.len())
         };
-        let (plain, plain_empty, plain_depth) = build(1.0);
-        let (cut, cut_empty, cut_depth) = build(0.3);
+        let (plain, plain_empty, plain_depth, plain_nodes) = build(1.0, 0.0);
+        let (cut, cut_empty, cut_depth, cut_nodes) = build(0.3, 0.0);
+        let (priced, priced_empty, _, priced_nodes) = build(0.3, 2.0);
         eprintln!("{what}: closest-hit work {plain} without cuts, {cut} with ({:.3}); {cut_empty} cuts; depth {plain_depth} -> {cut_depth}", cut as f64 / plain as f64);
+        eprintln!("{what}: priced at 2, work {priced}, {priced_empty} cuts, nodes {plain_nodes} / {priced_nodes} / {cut_nodes}");
         assert_eq!(plain_empty, 0, "{what}: without cuts no leaf is empty");
         assert!(cut_empty > 0, "{what}: no empty-space cut");
         assert!(cut < plain, "{what}: cuts did not lower the work ({cut} >= {plain})");
+        // Pricing keeps the cuts that spare many triangle tests and drops the rest: fewer cuts
+        // and nodes, yet still less work than no cuts at all.
+        assert!(priced_empty > 0 && priced_empty < cut_empty, "{what}: {priced_empty} priced cuts against {cut_empty}");
+        assert!(priced_nodes < cut_nodes, "{what}: priced tree {priced_nodes} nodes, unpriced {cut_nodes}");
+        assert!(priced < plain, "{what}: priced cuts did not lower the work ({priced} >= {plain})");
     }
 }
 

@@ -111,7 +111,8 @@ fn build_node(input: &Input, out: &mut Vec<BihNode>, slot: usize, prims: &mut [u
     }
 
     if params.split == Split::Sah && depth + 1 < params.max_depth {
-        if let Some((axis, low)) = empty_slab(node_box, prim_box, params.empty_cut) {
+        let slab = empty_slab(node_box, prim_box, params.empty_cut).filter(|&(axis, low)| cut_pays(node_box, prim_box, axis, low, count, params.empty_cut_price));
+        if let Some((axis, low)) = slab {
             // Children: an empty leaf (planes at -inf / +inf: no ray enters it) and all of this
             // node's primitives, under a plane at their tight extent.
             let pair = out.len();
@@ -199,6 +200,28 @@ fn empty_slab(region: Aabb, prim_box: Aabb, fraction: f32) -> Option<(usize, boo
         }
     }
     best.map(|(_, axis, low)| (axis, low))
+}
+
+/// Whether an empty-space cut of `region` on `axis` (its `low` side or its high one) down to the
+/// primitives' extent pays at `price` ([`BihParams::empty_cut_price`]): in the SAH's units (one
+/// per node visit, one per primitive test, each weighted by the measure of the region a ray must
+/// enter to pay it), the cut node costs every ray entering `region` one visit and spares the
+/// fraction of them that miss the clipped region at most `count` primitive tests, the work of
+/// the subtree were it one leaf. It is made when that saving exceeds `price` visits; 0 makes
+/// every cut `empty_slab` finds, as kd-tree builders' empty-space bonus does (Wald & Havran 2006).
+fn cut_pays(region: Aabb, prim_box: Aabb, axis: usize, low: bool, count: usize, price: f32) -> bool {
+    if price <= 0.0 {
+        return true;
+    }
+    let measure = region_measure(region);
+    let whole = measure(region);
+    let mut clipped = region;
+    if low {
+        clipped.min[axis] = prim_box.min[axis];
+    } else {
+        clipped.max[axis] = prim_box.max[axis];
+    }
+    whole > 0.0 && (1.0 - measure(clipped) / whole) * count as f64 > price as f64
 }
 
 /// `b`'s two sides on `axis`: below `left_max` and above `right_min`.

@@ -57,6 +57,13 @@ pub struct BihParams {
     /// monkey, nothing on base and cube and loses 2–5% on the 1M-triangle room
     /// (docs/results/h100-empty-cut).
     pub empty_cut: f32,
+    /// With empty-space cuts: make a cut only where the primitive tests it spares the rays
+    /// through the node, bounded by its primitive count, exceed this many node visits
+    /// (src/bih/build.rs `cut_pays`); 0, the default, makes every cut over `empty_cut`. At 2 the
+    /// exact work per ray keeps 88% of the cuts' gain on spheres5 (20.29 → 18.36 against 18.09)
+    /// for 7% more nodes instead of 36%, and the 1M-triangle room's tree stays within 2% of its
+    /// uncut node count (docs/results/cut-price-lavapipe).
+    pub empty_cut_price: f32,
     /// How the leaves' triangle corners are stored for the GPU (`--triangle-layout`).
     pub triangle_layout: TriangleLayout,
 }
@@ -69,6 +76,9 @@ impl std::fmt::Display for BihParams {
         // Always named with the SAH (the default cuts, so a report must say when a run did not).
         if self.split == Split::Sah {
             write!(f, ", empty cut {}", self.empty_cut)?;
+            if self.empty_cut_price > 0.0 && self.empty_cut < 1.0 {
+                write!(f, " priced at {}", self.empty_cut_price)?;
+            }
         }
         if self.triangle_layout == TriangleLayout::Packed {
             write!(f, ", packed triangles")?;
@@ -90,7 +100,7 @@ impl Default for BihParams {
     /// docs/results/sweep-h100), and `strahl accuracy` renders cube, Duck and spheres1 14–18%
     /// faster (2CylinderEngine the same). Empty-space cuts at 0.3: see `empty_cut`.
     fn default() -> Self {
-        BihParams { max_depth: 32, leaf_size: 2, object_leaf_size: 16, split: Split::Sah, instances: Instances::Keep, empty_cut: 0.3, triangle_layout: TriangleLayout::Padded }
+        BihParams { max_depth: 32, leaf_size: 2, object_leaf_size: 16, split: Split::Sah, instances: Instances::Keep, empty_cut: 0.3, empty_cut_price: 0.0, triangle_layout: TriangleLayout::Padded }
     }
 }
 

@@ -47,6 +47,10 @@ pub struct BihArgs {
     /// when it exceeds this fraction of the region's extent on its axis (in (0, 1]; 1: never).
     #[arg(long = "bih-empty-cut", default_value_t = BihParams::default().empty_cut)]
     pub empty_cut: f32,
+    /// With --bih-empty-cut: cut only where the triangle tests a cut spares exceed this many node
+    /// visits (0: every cut over the fraction).
+    #[arg(long = "bih-empty-cut-price", default_value_t = BihParams::default().empty_cut_price)]
+    pub empty_cut_price: f32,
     /// The GPU's triangle corners: `padded` (48 bytes per triangle, aligned 16-byte loads) or
     /// `packed` (36 bytes): the same hits and images, less memory.
     #[arg(long = "triangle-layout", value_enum, default_value_t = BihParams::default().triangle_layout)]
@@ -55,7 +59,7 @@ pub struct BihArgs {
 
 impl BihArgs {
     pub fn params(&self) -> BihParams {
-        BihParams { max_depth: self.depth, leaf_size: self.leaf_size, object_leaf_size: self.object_leaf_size, split: self.split, instances: self.instances, empty_cut: self.empty_cut, triangle_layout: self.triangle_layout }
+        BihParams { max_depth: self.depth, leaf_size: self.leaf_size, object_leaf_size: self.object_leaf_size, split: self.split, instances: self.instances, empty_cut: self.empty_cut, empty_cut_price: self.empty_cut_price, triangle_layout: self.triangle_layout }
     }
 }
 

@@ -164,6 +164,9 @@ impl SceneData {
         if !(params.empty_cut > 0.0 && params.empty_cut <= 1.0) {
             return Err(Error::Invalid(format!("BIH empty cut {} is outside (0, 1]", params.empty_cut)));
         }
+        if !(params.empty_cut_price >= 0.0 && params.empty_cut_price.is_finite()) {
+            return Err(Error::Invalid(format!("BIH empty cut price {} is not a finite number >= 0", params.empty_cut_price)));
+        }
         scene.validate()?;
         if params.instances == Instances::Flatten && !(scene.instances.len() == 1 && scene.instances[0].object_to_world == Mat4::IDENTITY) {
             let mut data = SceneData::build(&scene.flattened(), &BihParams { instances: Instances::Keep, ..*params })?;
