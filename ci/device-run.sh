@@ -21,7 +21,11 @@
 #   BINS_SCENES=spheres5 BINS_TRACE="all" BINS_TRACE_ARGS="--generated 1000000" PEER_GLOBAL=0 ci/device-run.sh bins peer
 #   CAP_bench=400 BUDGET=560 ci/device-run.sh bench
 #   SWEEPS=depth CAP_sweep=560 BUDGET=560 ci/device-run.sh sweep
-#   ci/device-run.sh room          (the 1M room by leaf size, cut and triangle layout, then the driver; cap 200 s)
+#   ci/device-run.sh room          (the 1M room by leaf size, cut, cut price and triangle layout, then the driver)
+#   priced cuts against unpriced on the seed scenes (renders and trace batches, one call): make
+#   target/device/strahl-price2 the two lines `#!/bin/sh` and
+#   `exec ./target/release/strahl "$@" --bih-empty-cut-price 2`, carry it, then
+#   BINS_SCENES="spheres5 spheres4 monkey" BINS_TRACE=all ci/device-run.sh bins
 # (`peer` over the seed scenes took 139 s on the H100 on 2026-12-22, so its cap is 150 s.)
 # The 18:21 results were made with leaf size 4, the default until that day (now 2):
 # BIH_ARGS="--leaf-size 4" passes it to every bench, trace and sweep command for rows that must
@@ -70,7 +74,7 @@ left() { (( SECONDS - start < budget )); }
 # Seconds a part may still run: its own cap (CAP_<part>, defaults below) or what is left of the
 # budget, whichever is less. A part that overruns is cut, so the archive is always written; the
 # multi-scene parts write one folder per scene, so a cut keeps the scenes done.
-declare -A caps=([bins]=120 [objleaf]=150 [verify]=30 [trace]=35 [peer]=150 [peer1m]=60 [room]=200 [bench]=200 [strategies]=180 [effects]=60 [profile]=25 [sweep]=150 [accuracy]=150 [seed]=40 [selftest]=300)
+declare -A caps=([bins]=120 [objleaf]=150 [verify]=30 [trace]=35 [peer]=150 [peer1m]=60 [room]=240 [bench]=200 [strategies]=180 [effects]=60 [profile]=25 [sweep]=150 [accuracy]=150 [seed]=40 [selftest]=300)
 # Extra BIH options for every bench, trace and sweep command (e.g. "--leaf-size 4"): BIH_ARGS,
 # or BIH_ARGS_<part> for one part (so one call can measure rows at two leaf sizes).
 part_bih_args() { local v; v=$(printenv "BIH_ARGS_$1" || echo "${BIH_ARGS:-}"); read -r -a bih_args <<< "$v"; }
@@ -111,14 +115,19 @@ for what in "$@"; do
     room)
         # The 1M-triangle room's trace throughput (strahl's traversal) at each leaf size of
         # ROOM_LEAVES (default "2 4") with each empty cut of ROOM_CUTS (default "0.3 1": the
-        # default and none) and each triangle layout of ROOM_LAYOUTS (default "padded packed"),
-        # then the driver's once on the same rays: whether the room's gap to the driver follows
-        # traversal work or memory footprint (docs/results/room-1m-work-lavapipe).
+        # default and none), each cut price of ROOM_PRICES (default "0 2"; cut 0.3 only) and each
+        # triangle layout of ROOM_LAYOUTS (default "padded packed"), then the driver's once on the
+        # same rays: whether the room's gap to the driver follows traversal work or memory
+        # footprint (docs/results/room-1m-work-lavapipe, docs/results/cut-price-lavapipe).
         for l in ${ROOM_LEAVES:-2 4}; do
             for c in ${ROOM_CUTS:-0.3 1}; do
-                for t in ${ROOM_LAYOUTS:-padded packed}; do
-                    (( $(prem) > 1 )) || { echo "room: skipped leaf $l cut $c $t"; continue; }
-                    timeout $(prem) $bin bench --trace --backend bih --leaf-size $l --bih-empty-cut $c --triangle-layout $t --scenes scenes/base.toml --generated 1000000 --out "$out/room/leaf$l-cut$c-$t" --repeats 10 > /dev/null 2>"$out/room-$l-$c-$t.err" || tail -2 "$out/room-$l-$c-$t.err"
+                prices=${ROOM_PRICES:-0 2}; [[ $c == 1 ]] && prices=0
+                for k in $prices; do
+                    for t in ${ROOM_LAYOUTS:-padded packed}; do
+                        v=leaf$l-cut$c-price$k-$t
+                        (( $(prem) > 1 )) || { echo "room: skipped $v"; continue; }
+                        timeout $(prem) $bin bench --trace --backend bih --leaf-size $l --bih-empty-cut $c --bih-empty-cut-price $k --triangle-layout $t --scenes scenes/base.toml --generated 1000000 --out "$out/room/$v" --repeats 10 > /dev/null 2>"$out/room-$v.err" || tail -2 "$out/room-$v.err"
+                    done
                 done
             done
         done
