@@ -132,6 +132,12 @@ fn trace_measures_the_generated_room_after_the_files() {
     }
     // Inside the closed room every camera ray hits something.
     assert_eq!(camera["hits"].as_u64(), Some(width * height), "{camera}");
+    // strahl's rows carry its exact work per ray (the driver's none): at least the root's visit
+    // and one triangle test for a ray that hits, and more among the room's 2000 extra triangles
+    // than in the cube's box of 98.
+    let work = |scene: &str, batch: &str| strahl_rows.iter().find(|r| r["scene"] == scene && r["batch"] == batch).unwrap()["work_per_ray"].as_f64().unwrap();
+    assert!(work("cube", "camera") >= 2.0 && work("room+2000", "camera") > work("cube", "camera"), "work/ray: cube {}, room {}", work("cube", "camera"), work("room+2000", "camera"));
+    assert!(rows.iter().filter(|r| r["backend"] == "rtpipeline").all(|r| r["work_per_ray"].is_null()));
     assert!(md.contains(&format!("| room+2000 | {} | strahl |", room + extra)), "{md}");
     if has {
         let builds: Vec<&str> = json["builds"].as_array().unwrap().iter().map(|b| b["scene"].as_str().unwrap()).collect();

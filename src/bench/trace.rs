@@ -73,6 +73,10 @@ pub struct TraceRow {
     pub query: String,
     pub rays: u64,
     pub hits: u64,
+    /// strahl's traversal work per ray, exact: BIH nodes visited plus triangles tested, as its
+    /// trace kernel counts them (the same on any device), so a change in Mrays/s can be told
+    /// from a change in work. None for the driver, which reports no such count.
+    pub work_per_ray: Option<f64>,
     pub median_ms: f64,
     pub mrays_per_second: f64,
     pub repeat_ms: Vec<f64>,
@@ -130,6 +134,7 @@ fn row(scene: &str, triangles: u64, backend: &str, accel: &str, batch: &str, any
         query: if any { "any" } else { "closest" }.into(),
         rays: rays as u64,
         hits: hits.iter().filter(|h| h.instance != limits::NONE).count() as u64,
+        work_per_ray: (backend == "strahl" && !hits.is_empty()).then(|| hits.iter().map(|h| h.work as f64).sum::<f64>() / hits.len() as f64),
         median_ms: median * 1e3,
         mrays_per_second: rays as f64 / median / 1e6,
         repeat_ms: times.iter().map(|t| t * 1e3).collect(),
@@ -289,9 +294,10 @@ pub fn run(
 }
 
 pub fn markdown(rows: &[TraceRow]) -> String {
-    let mut s = String::from("| scene | triangles | backend | accel | batch | query | rays | hits | median ms | Mrays/s |\n|---|---|---|---|---|---|---|---|---|---|\n");
+    let mut s = String::from("| scene | triangles | backend | accel | batch | query | rays | hits | work/ray | median ms | Mrays/s |\n|---|---|---|---|---|---|---|---|---|---|---|\n");
     for r in rows {
-        s += &format!("| {} | {} | {} | {} | {} | {} | {} | {} | {:.3} | {:.1} |\n", r.scene, r.triangles, r.backend, r.accel, r.batch, r.query, r.rays, r.hits, r.median_ms, r.mrays_per_second);
+        let work = r.work_per_ray.map_or("–".to_string(), |w| format!("{w:.2}"));
+        s += &format!("| {} | {} | {} | {} | {} | {} | {} | {} | {work} | {:.3} | {:.1} |\n", r.scene, r.triangles, r.backend, r.accel, r.batch, r.query, r.rays, r.hits, r.median_ms, r.mrays_per_second);
     }
     s
 }
