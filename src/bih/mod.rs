@@ -69,7 +69,7 @@ pub struct BihParams {
 }
 
 /// "max depth 32, leaf size 2, object leaf size 16, sah split, instances keep, empty cut 0.3": every
-/// parameter, as the reports print them (", packed triangles" added when they are).
+/// parameter, as the reports print them (" priced at K" and ", packed triangles" added where set).
 impl std::fmt::Display for BihParams {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         write!(f, "max depth {}, leaf size {}, object leaf size {}, {} split, instances {}", self.max_depth, self.leaf_size, self.object_leaf_size, self.split.name(), self.instances.name())?;
