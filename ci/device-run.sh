@@ -116,9 +116,11 @@ for what in "$@"; do
         # The 1M-triangle room's trace throughput (strahl's traversal) at each leaf size of
         # ROOM_LEAVES (default "2 4") with each empty cut of ROOM_CUTS (default "0.3 1": the
         # default and none), each cut price of ROOM_PRICES (default "0 2"; cut 0.3 only) and each
-        # triangle layout of ROOM_LAYOUTS (default "padded packed"), then the driver's once on the
-        # same rays: whether the room's gap to the driver follows traversal work or memory
+        # triangle layout of ROOM_LAYOUTS (default "padded packed"), after the driver's once on the
+        # same rays (first, so a cut run still has the ratio's denominator; the default build
+        # comes next): whether the room's gap to the driver follows traversal work or memory
         # footprint (docs/results/room-1m-work-lavapipe, docs/results/cut-price-lavapipe).
+        timeout $(prem) $bin bench --trace --backend rtpipeline --scenes scenes/base.toml --generated 1000000 --out "$out/room/driver" --repeats 10 > /dev/null 2>"$out/room-driver.err" || tail -2 "$out/room-driver.err"
         for l in ${ROOM_LEAVES:-2 4}; do
             for c in ${ROOM_CUTS:-0.3 1}; do
                 prices=${ROOM_PRICES:-0 2}; [[ $c == 1 ]] && prices=0
@@ -131,7 +133,7 @@ for what in "$@"; do
                 done
             done
         done
-        (( $(prem) > 1 )) && timeout $(prem) $bin bench --trace --backend rtpipeline --scenes scenes/base.toml --generated 1000000 --out "$out/room/driver" --repeats 10 > /dev/null 2>"$out/room-driver.err" || tail -2 "$out/room-driver.err" ;;
+        ;;
     seed)
         timeout $(prem) env STRAHL=$bin LINEAR_FRAMES=16 ci/seed-times.sh > "$out/seed-times.md" 2>&1; cat "$out/seed-times.md" ;;
     bins)
