@@ -5,7 +5,6 @@
 mod common;
 
 use std::path::{Path, PathBuf};
-use std::process::Command;
 
 use serde_json::Value;
 use strahl::bench::sweep::{self, SweepKind, SweepOptions};
@@ -245,12 +244,7 @@ fn the_command_line_sweep_caps_the_linear_series_and_records_refusals() {
     let dir = common::temp_dir("cli");
     // A cap of 0 ms stops the linear series after its first point; a linear scan of 70000
     // triangles is beyond lavapipe's loop limit, so there it is refused rather than capped.
-    let out = Command::new(env!("CARGO_BIN_EXE_strahl"))
-        .args(["bench", "--sweep", "size", "--sizes", "64,512,70000", "--rays", "64", "--repeats", "1", "--linear-cap-ms", "0", "--out"])
-        .arg(&dir)
-        .env("STRAHL_CACHE_DIR", "")
-        .output()
-        .unwrap();
+    let out = common::strahl(&["bench", "--sweep", "size", "--sizes", "64,512,70000", "--rays", "64", "--repeats", "1", "--linear-cap-ms", "0", "--out", dir.to_str().unwrap()]);
     assert!(out.status.success(), "strahl bench --sweep size failed: {}", String::from_utf8_lossy(&out.stderr));
     let json: Value = serde_json::from_str(&std::fs::read_to_string(dir.join("sweep.json")).unwrap()).unwrap();
     assert_eq!(json["depth"].as_array().unwrap().len(), 0, "--sweep size runs only the size sweep");
@@ -295,15 +289,10 @@ fn the_generated_room_holds_the_cloud_it_asks_for() {
 #[test]
 fn the_leaf_sweep_measures_the_generated_room_after_the_files() {
     let dir = common::temp_dir("generated-leaf");
-    let out = Command::new(env!("CARGO_BIN_EXE_strahl"))
-        .args(["bench", "--sweep", "leaf", "--quick", "--leaf-sizes", "1,8", "--generated", "20000", "--width", "16", "--height", "16"])
-        .args(["--frames", "1", "--bounces", "2", "--repeats", "1", "--scenes"])
-        .arg(scene("cube"))
-        .arg("--out")
-        .arg(&dir)
-        .env("STRAHL_CACHE_DIR", "")
-        .output()
-        .unwrap();
+    let out = common::strahl(&[
+        "bench", "--sweep", "leaf", "--quick", "--leaf-sizes", "1,8", "--generated", "20000", "--width", "16", "--height", "16", "--frames", "1", "--bounces", "2",
+        "--repeats", "1", "--scenes", &common::scene_file("cube"), "--out", dir.to_str().unwrap(),
+    ]);
     assert!(out.status.success(), "strahl bench --sweep leaf --generated failed: {}", String::from_utf8_lossy(&out.stderr));
     let json: Value = serde_json::from_str(&std::fs::read_to_string(dir.join("sweep.json")).unwrap()).unwrap();
     let leaf = json["leaf"].as_array().unwrap();
@@ -322,7 +311,7 @@ fn the_leaf_sweep_measures_the_generated_room_after_the_files() {
     let _ = std::fs::remove_dir_all(&dir);
 
     // The size sweep has its own generated scenes: --generated there is an error, not ignored.
-    let out = Command::new(env!("CARGO_BIN_EXE_strahl")).args(["bench", "--sweep", "size", "--generated", "10", "--out"]).arg(&dir).output().unwrap();
+    let out = common::strahl(&["bench", "--sweep", "size", "--generated", "10", "--out", dir.to_str().unwrap()]);
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success() && stderr.lines().count() == 1 && stderr.contains("--generated applies to"), "{stderr}");
     assert!(!dir.exists(), "a refused sweep writes nothing");

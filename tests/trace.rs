@@ -51,8 +51,13 @@ pub fn random_rays(data: &SceneData, camera: Vec3, n: usize, seed: u32) -> Vec<R
         .collect()
 }
 
+/// The rays as the trace kernel reads them.
+fn to_gpu(rays: &[Ray]) -> Vec<GpuRay> {
+    rays.iter().map(|r| GpuRay { origin: r.origin.into(), tmin: r.tmin, direction: r.direction.into(), tmax: r.tmax }).collect()
+}
+
 fn compare(name: &str, renderer: &mut Renderer, rays: &[Ray], accel: Accel, nodes: NodeMemory) {
-    let gpu_rays: Vec<GpuRay> = rays.iter().map(|r| GpuRay { origin: r.origin.into(), tmin: r.tmin, direction: r.direction.into(), tmax: r.tmax }).collect();
+    let gpu_rays = to_gpu(rays);
     let hits = renderer.trace(&gpu_rays, accel, nodes, false).unwrap();
     let data = renderer.data();
     let (mut id_mismatch, mut hit_miss, mut hits_seen) = (0, 0, 0);
@@ -145,7 +150,7 @@ fn packed_triangles_give_the_padded_layouts_hits_and_images_bit_for_bit() {
         assert_eq!(packed.corner_bytes().len() as u64, 36 * n);
         assert!(packed.report.to_string().contains("packed triangles") && !padded.report.to_string().contains("packed"));
         let rays = random_rays(&padded, camera.position, 4096, 0x9ac ^ name.len() as u32);
-        let gpu_rays: Vec<GpuRay> = rays.iter().map(|r| GpuRay { origin: r.origin.into(), tmin: r.tmin, direction: r.direction.into(), tmax: r.tmax }).collect();
+        let gpu_rays = to_gpu(&rays);
         let settings = strahl::render::RenderSettings { width: 32, height: 24, frames: 2, bounces: 3, seed: 3, accel: Accel::Bih, nodes: NodeMemory::Storage, camera, tile: (8, 8) };
         let mut results = Vec::new();
         for data in [padded, packed] {
@@ -202,7 +207,7 @@ fn timed_traces_after_a_clock_lead_keep_their_hits_and_stay_validation_clean() {
     let scene = Scene::load(std::path::Path::new(&common::scene_file("cube"))).unwrap();
     let data = SceneData::build(&scene, &BihParams::default()).unwrap();
     let camera = scene.camera(None).unwrap().position;
-    let rays: Vec<GpuRay> = random_rays(&data, camera, 2048, 7).iter().map(|r| GpuRay { origin: r.origin.into(), tmin: r.tmin, direction: r.direction.into(), tmax: r.tmax }).collect();
+    let rays = to_gpu(&random_rays(&data, camera, 2048, 7));
     let plain = Renderer::new(&ctx, data.clone()).unwrap().trace(&rays, Accel::Bih, NodeMemory::Storage, false).unwrap();
     ctx.info.clock_lead_seconds = 0.002;
     let mut renderer = Renderer::new(&ctx, data).unwrap();
@@ -268,7 +273,7 @@ fn a_flattened_scene_is_hit_where_its_instances_are() {
     // On the GPU too, and with the mirrored instance's front faces still front faces: shading
     // reads the winding, so both renders must agree.
     let ctx = common::context();
-    let gpu_rays: Vec<GpuRay> = rays.iter().map(|r| GpuRay { origin: r.origin.into(), tmin: r.tmin, direction: r.direction.into(), tmax: r.tmax }).collect();
+    let gpu_rays = to_gpu(&rays);
     let mut flat_renderer = Renderer::new(&ctx, flat.clone()).unwrap();
     let gpu = flat_renderer.trace(&gpu_rays, Accel::Bih, NodeMemory::Storage, false).unwrap();
     for (ray, h) in rays.iter().zip(&gpu) {

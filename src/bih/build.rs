@@ -215,12 +215,7 @@ fn cut_pays(region: Aabb, prim_box: Aabb, axis: usize, low: bool, count: usize, 
     }
     let measure = region_measure(region);
     let whole = measure(region);
-    let mut clipped = region;
-    if low {
-        clipped.min[axis] = prim_box.min[axis];
-    } else {
-        clipped.max[axis] = prim_box.max[axis];
-    }
+    let clipped = if low { clip(region, axis, f32::NEG_INFINITY, prim_box.min[axis]).1 } else { clip(region, axis, prim_box.max[axis], f32::INFINITY).0 };
     whole > 0.0 && (1.0 - measure(clipped) / whole) * count as f64 > price as f64
 }
 
