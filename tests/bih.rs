@@ -349,9 +349,10 @@ fn walk(bih: &Bih, prim_boxes: &[Aabb], params: &BihParams, n: u32, depth: u32, 
             w.seen_prims[pos as usize] += 1;
             b = b.union(prim_boxes[bih.order[pos as usize] as usize]);
         }
-        if count > params.leaf_size {
-            // Oversized leaves are allowed only at the depth limit or when no plane can separate
-            // the primitives because their centres coincide.
+        if count > params.leaf_size && !(params.split == Split::Sah && count <= params.sah_leaf_size) {
+            // Oversized leaves are allowed only where the SAH may keep a leaf (up to
+            // `sah_leaf_size`), at the depth limit, or when no plane can separate the primitives
+            // because their centres coincide.
             let c0 = prim_boxes[bih.order[first as usize] as usize].center();
             let identical = (first..first + count).all(|p| prim_boxes[bih.order[p as usize] as usize].center() == c0);
             assert!(
@@ -436,10 +437,11 @@ fn check_scene(tris: &[Tri], what: &str, seed: u64) -> RayCheck {
         for max_depth in DEPTHS {
             // 2 is the default leaf size (whose check the caller gets), 1 and 4 its neighbours.
             for leaf_size in [1, 2, 4] {
-                // With the SAH, with and without empty-space cuts, and with cuts priced.
-                for (empty_cut, empty_cut_price) in if split == Split::Sah { vec![(1.0, 0.0), (0.3, 0.0), (0.3, 2.0)] } else { vec![(1.0, 0.0)] } {
-                    let params = BihParams { max_depth, leaf_size, split, empty_cut, empty_cut_price, ..BihParams::default() };
-                    let what = format!("{what} {split:?} depth {max_depth} leaf {leaf_size} empty cut {empty_cut} priced at {empty_cut_price}");
+                // With the SAH, with and without empty-space cuts, with cuts priced, and with
+                // leaves the SAH keeps.
+                for (empty_cut, empty_cut_price, sah_leaf_size) in if split == Split::Sah { vec![(1.0, 0.0, 0), (0.3, 0.0, 0), (0.3, 2.0, 0), (0.3, 0.0, 8)] } else { vec![(1.0, 0.0, 0)] } {
+                    let params = BihParams { max_depth, leaf_size, split, empty_cut, empty_cut_price, sah_leaf_size, ..BihParams::default() };
+                    let what = format!("{what} {split:?} depth {max_depth} leaf {leaf_size} empty cut {empty_cut} priced at {empty_cut_price} SAH leaves {sah_leaf_size}");
                     let (_, _, check) = checked_build(tris, &prim_boxes, &params, &rays, &expected, &what);
                     if params == BihParams::default() {
                         result = Some(check);
@@ -453,7 +455,7 @@ fn check_scene(tris: &[Tri], what: &str, seed: u64) -> RayCheck {
 
 #[test]
 fn params_and_constants() {
-    assert_eq!(BihParams::default(), BihParams { max_depth: 32, leaf_size: 2, object_leaf_size: 16, split: Split::Sah, instances: strahl::bih::Instances::Keep, empty_cut: 0.3, empty_cut_price: 0.0, triangle_layout: strahl::bih::TriangleLayout::Padded });
+    assert_eq!(BihParams::default(), BihParams { max_depth: 32, leaf_size: 2, object_leaf_size: 16, split: Split::Sah, instances: strahl::bih::Instances::Keep, empty_cut: 0.3, empty_cut_price: 0.0, sah_leaf_size: 0, triangle_layout: strahl::bih::TriangleLayout::Padded });
     assert_eq!(LEAF, 3);
     assert_eq!(std::mem::size_of::<BihNode>(), 16);
 }
@@ -691,6 +693,49 @@ fn empty_space_cuts_clip_empty_slabs_and_cut_the_work() {
         assert!(priced_empty > 0 && priced_empty < cut_empty, "{what}: {priced_empty} priced cuts against {cut_empty}");
         assert!(priced_nodes < cut_nodes, "{what}: priced tree {priced_nodes} nodes, unpriced {cut_nodes}");
         assert!(priced < plain, "{what}: priced cuts did not lower the work ({priced} >= {plain})");
+    }
+}
+
+/// The SAH's leaf termination (`BihParams::sah_leaf_size`) on the sphere shell, the monkey and a
+/// random soup: it keeps leaves of up to the limit where their split would not pay, so the tree
+/// has fewer nodes for about the same work, every hit as it was. Where it can't act (a limit at
+/// or below the leaf size, or the global heuristic, which has no cost model) the tree is the
+/// default's, node for node.
+#[test]
+fn sah_leaves_keep_nodes_whose_split_does_not_pay() {
+    let mesh = |scene: &str| {
+        let s = strahl::scene::Scene::load(std::path::Path::new(&format!("scenes/{scene}.toml"))).unwrap();
+        mesh_triangles(s.meshes.iter().max_by_key(|m| m.triangles.len()).unwrap()).collect::<Vec<Tri>>()
+    };
+    for (what, tris) in [("sphere", mesh("spheres1")), ("monkey", mesh("monkey")), ("soup", soup(3000, 21))] {
+        let prim_boxes = boxes(&tris);
+        let rays = rays(&tris, 78);
+        let expected: Vec<_> = rays.iter().map(|r| brute_force(&tris, r)).collect();
+        let build = |params: BihParams| {
+            let (bih, _, _) = checked_build(&tris, &prim_boxes, &params, &rays, &expected, &format!("{what} {params}"));
+            let work = closest_hit_work(&tris, &bih, &rays);
+            (bih, work)
+        };
+        let (plain, plain_work) = build(BihParams::default());
+        for split in Split::ALL {
+            for sah_leaf_size in [1, 2] {
+                let base = BihParams { split, ..BihParams::default() };
+                let (same, _) = build(BihParams { sah_leaf_size, ..base });
+                assert_eq!(same.nodes, bih::build(&prim_boxes, &base).nodes, "{what}: {split:?} tree changed by SAH leaves of {sah_leaf_size}");
+            }
+        }
+        let global = BihParams { split: Split::Global, ..BihParams::default() };
+        let (kept, _) = build(BihParams { sah_leaf_size: 8, ..global });
+        assert_eq!(kept.nodes, bih::build(&prim_boxes, &global).nodes, "{what}: the global heuristic has no SAH leaves");
+        for limit in [4, 8] {
+            let (kept, work) = build(BihParams { sah_leaf_size: limit, ..BihParams::default() });
+            let ratio = kept.nodes.len() as f64 / plain.nodes.len() as f64;
+            let work_ratio = work as f64 / plain_work as f64;
+            eprintln!("{what}: SAH leaves up to {limit}: nodes {} -> {} ({ratio:.3}), closest-hit work {plain_work} -> {work} ({work_ratio:.3}), largest leaf {}", plain.nodes.len(), kept.nodes.len(), kept.stats.largest_leaf);
+            assert!(kept.stats.largest_leaf > 2 && kept.stats.largest_leaf <= limit, "{what}: largest leaf {} with SAH leaves up to {limit}", kept.stats.largest_leaf);
+            assert!(ratio < 0.9, "{what}: SAH leaves up to {limit} kept {ratio:.3} of the nodes");
+            assert!(work_ratio < 1.05, "{what}: SAH leaves up to {limit} cost {work_ratio:.3} the work");
+        }
     }
 }
 

@@ -112,16 +112,19 @@ fn gpu_hits_equal_cpu_hits_in_every_seed_scene_and_accel_mode() {
 /// Trees with empty-space cuts (`--bih-empty-cut`, 0.3 by default) and without (1): the cuts'
 /// empty leaves and one-sided planes go through the shaders' traversal too, at both levels
 /// (object leaves of one instance, so the object BIH has inner nodes to cut), and the GPU must
-/// still find the CPU's hits.
+/// still find the CPU's hits. The same for leaves the SAH keeps (`--bih-sah-leaf-size`), larger
+/// than the leaf size.
 #[test]
 fn gpu_hits_equal_cpu_hits_with_and_without_empty_space_cuts() {
     let ctx = common::context();
-    for (name, empty_cut) in [("monkey", 0.3), ("spheres5", 0.3), ("spheres5", 1.0)] {
+    for (name, empty_cut, sah_leaf_size) in [("monkey", 0.3, 0), ("spheres5", 0.3, 0), ("spheres5", 1.0, 0), ("monkey", 0.3, 8)] {
         let path = format!("{}/scenes/{name}.toml", env!("CARGO_MANIFEST_DIR"));
         let scene = Scene::load(path.as_ref()).unwrap();
         let camera = scene.camera(None).unwrap();
-        let data = SceneData::build(&scene, &BihParams { empty_cut, object_leaf_size: 1, ..BihParams::default() }).unwrap();
+        let params = BihParams { empty_cut, sah_leaf_size, object_leaf_size: 1, ..BihParams::default() };
+        let data = SceneData::build(&scene, &params).unwrap();
         assert_eq!(data.report.faces.empty_leaves > 0, empty_cut < 1.0, "{name}: empty cut {empty_cut}, {} empty leaves in the face BIHs", data.report.faces.empty_leaves);
+        assert_eq!(data.report.faces.largest_leaf > params.leaf_size, sah_leaf_size > params.leaf_size, "{name}: largest leaf {} with SAH leaves up to {sah_leaf_size}", data.report.faces.largest_leaf);
         let rays = random_rays(&data, camera.position, 4096, 0xc07 ^ name.len() as u32);
         let mut renderer = Renderer::new(&ctx, data).unwrap();
         for accel in [Accel::Bih, Accel::Faces, Accel::Objects] {

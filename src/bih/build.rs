@@ -14,6 +14,10 @@
 //! only in that a child's region is clipped on one axis, not boxed on all three; the trees
 //! differ from the global heuristic's in their planes only, not in their layout.
 //!
+//! With the SAH a node of up to [`BihParams::sah_leaf_size`] primitives may stay a leaf where
+//! its best split does not pay (MacDonald & Booth 1990's termination); otherwise, and with the
+//! global heuristic, every node splits until it holds at most the leaf size.
+//!
 //! Either way, the clip planes stored in a node are the tight extents of the primitives on each
 //! side. A split never leaves a side empty; the one node with an empty child is the SAH's
 //! optional *empty-space cut* ([`BihParams::empty_cut`]): where a node's primitives leave a large
@@ -149,6 +153,10 @@ fn build_node(input: &Input, out: &mut Vec<BihNode>, slot: usize, prims: &mut [u
     // return splits with primitives on each side).
     let left_max = left.iter().map(|&p| input.boxes[p as usize].max[axis]).fold(f32::NEG_INFINITY, f32::max);
     let right_min = right.iter().map(|&p| input.boxes[p as usize].min[axis]).fold(f32::INFINITY, f32::min);
+    if params.split == Split::Sah && count <= params.sah_leaf_size as usize && !split_pays(node_box, axis, left_max, right_min, left.len(), right.len()) {
+        out[slot] = BihNode::leaf(first, count as u32);
+        return;
+    }
 
     let pair = out.len();
     out[slot] = BihNode::inner(axis as u32, pair as u32, left_max, right_min);
@@ -217,6 +225,20 @@ fn cut_pays(region: Aabb, prim_box: Aabb, axis: usize, low: bool, count: usize, 
     let whole = measure(region);
     let clipped = if low { clip(region, axis, f32::NEG_INFINITY, prim_box.min[axis]).1 } else { clip(region, axis, prim_box.max[axis], f32::INFINITY).0 };
     whole > 0.0 && (1.0 - measure(clipped) / whole) * count as f64 > price as f64
+}
+
+/// Whether splitting a node over `region` into children of `left_count` and `right_count`
+/// primitives under the planes `left_max` and `right_min` costs less than keeping it a leaf
+/// ([`BihParams::sah_leaf_size`]), in [`expected_work`]'s units with the children priced as
+/// leaves (MacDonald & Booth 1990's termination; the node's own visit is paid either way):
+/// a leaf tests all `n` primitives of every ray entering `region`, the split visits and tests
+/// each child's for the rays entering its clipped region.
+fn split_pays(region: Aabb, axis: usize, left_max: f32, right_min: f32, left_count: usize, right_count: usize) -> bool {
+    let measure = region_measure(region);
+    let (left, right) = clip(region, axis, left_max, right_min);
+    let leaf = measure(region) * (left_count + right_count) as f64;
+    let split = measure(left) * (1 + left_count) as f64 + measure(right) * (1 + right_count) as f64;
+    split < leaf
 }
 
 /// `b`'s two sides on `axis`: below `left_max` and above `right_min`.

@@ -64,12 +64,21 @@ pub struct BihParams {
     /// for 7% more nodes instead of 36%, and the 1M-triangle room's tree stays within 2% of its
     /// uncut node count (docs/results/cut-price-lavapipe).
     pub empty_cut_price: f32,
+    /// SAH split only: a node of at most this many primitives (and more than the level's leaf
+    /// size) becomes a leaf where the SAH prices its best split no cheaper than the leaf, in
+    /// [`Bih::expected_work`]'s units (one per node visit, one per primitive test, each weighted by
+    /// the measure of the region a ray enters to pay it; the split's children priced as leaves,
+    /// MacDonald & Booth 1990's termination). 0, the default, keeps splitting every node down to
+    /// the leaf size. A lead for scenes whose traversal data outgrow the GPU's cache: fewer
+    /// nodes for a little more work (docs/results/sah-leaves-lavapipe).
+    pub sah_leaf_size: u32,
     /// How the leaves' triangle corners are stored for the GPU (`--triangle-layout`).
     pub triangle_layout: TriangleLayout,
 }
 
 /// "max depth 32, leaf size 2, object leaf size 16, sah split, instances keep, empty cut 0.3": every
-/// parameter, as the reports print them (" priced at K" and ", packed triangles" added where set).
+/// parameter, as the reports print them (" priced at K", ", SAH leaves up to N" and ", packed
+/// triangles" added where set).
 impl std::fmt::Display for BihParams {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         write!(f, "max depth {}, leaf size {}, object leaf size {}, {} split, instances {}", self.max_depth, self.leaf_size, self.object_leaf_size, self.split.name(), self.instances.name())?;
@@ -78,6 +87,9 @@ impl std::fmt::Display for BihParams {
             write!(f, ", empty cut {}", self.empty_cut)?;
             if self.empty_cut_price > 0.0 && self.empty_cut < 1.0 {
                 write!(f, " priced at {}", self.empty_cut_price)?;
+            }
+            if self.sah_leaf_size > 0 {
+                write!(f, ", SAH leaves up to {}", self.sah_leaf_size)?;
             }
         }
         if self.triangle_layout == TriangleLayout::Packed {
@@ -100,7 +112,7 @@ impl Default for BihParams {
     /// docs/results/sweep-h100), and `strahl accuracy` renders cube, Duck and spheres1 14–18%
     /// faster (2CylinderEngine the same). Empty-space cuts at 0.3: see `empty_cut`.
     fn default() -> Self {
-        BihParams { max_depth: 32, leaf_size: 2, object_leaf_size: 16, split: Split::Sah, instances: Instances::Keep, empty_cut: 0.3, empty_cut_price: 0.0, triangle_layout: TriangleLayout::Padded }
+        BihParams { max_depth: 32, leaf_size: 2, object_leaf_size: 16, split: Split::Sah, instances: Instances::Keep, empty_cut: 0.3, empty_cut_price: 0.0, sah_leaf_size: 0, triangle_layout: TriangleLayout::Padded }
     }
 }
 

@@ -51,6 +51,10 @@ pub struct BihArgs {
     /// visits (0: every cut over the fraction).
     #[arg(long = "bih-empty-cut-price", default_value_t = BihParams::default().empty_cut_price)]
     pub empty_cut_price: f32,
+    /// With the SAH: nodes of up to this many primitives become leaves where splitting them does
+    /// not pay (0: split every node down to the leaf size).
+    #[arg(long = "bih-sah-leaf-size", default_value_t = BihParams::default().sah_leaf_size)]
+    pub sah_leaf_size: u32,
     /// The GPU's triangle corners: `padded` (48 bytes per triangle, aligned 16-byte loads) or
     /// `packed` (36 bytes): the same hits and images, less memory.
     #[arg(long = "triangle-layout", value_enum, default_value_t = BihParams::default().triangle_layout)]
@@ -59,7 +63,7 @@ pub struct BihArgs {
 
 impl BihArgs {
     pub fn params(&self) -> BihParams {
-        BihParams { max_depth: self.depth, leaf_size: self.leaf_size, object_leaf_size: self.object_leaf_size, split: self.split, instances: self.instances, empty_cut: self.empty_cut, empty_cut_price: self.empty_cut_price, triangle_layout: self.triangle_layout }
+        BihParams { max_depth: self.depth, leaf_size: self.leaf_size, object_leaf_size: self.object_leaf_size, split: self.split, instances: self.instances, empty_cut: self.empty_cut, empty_cut_price: self.empty_cut_price, sah_leaf_size: self.sah_leaf_size, triangle_layout: self.triangle_layout }
     }
 }
 
