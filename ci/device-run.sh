@@ -26,6 +26,9 @@
 #   target/device/strahl-price2 the two lines `#!/bin/sh` and
 #   `exec ./target/release/strahl "$@" --bih-empty-cut-price 2`, carry it, then
 #   BINS_SCENES="spheres5 spheres4 monkey" BINS_TRACE=all ci/device-run.sh bins
+#   SAH leaves (`--bih-sah-leaf-size 4`: 17-29% fewer face-BIH nodes at the same work,
+#   docs/results/sah-leaves-lavapipe) the same way, with a wrapper target/device/strahl-sahleaf4,
+#   and on the 1M room with ROOM_SAH_LEAVES="0 4" ci/device-run.sh room
 # (`peer` over the seed scenes took 139 s on the H100 on 2026-12-22, so its cap is 150 s.)
 # The 18:21 results were made with leaf size 4, the default until that day (now 2):
 # BIH_ARGS="--leaf-size 4" passes it to every bench, trace and sweep command for rows that must
@@ -116,7 +119,8 @@ for what in "$@"; do
         # The 1M-triangle room's trace throughput (strahl's traversal) at each leaf size of
         # ROOM_LEAVES (default "2 4") with each empty cut of ROOM_CUTS (default "0.3 1": the
         # default and none), each cut price of ROOM_PRICES (default "0 2"; cut 0.3 only) and each
-        # triangle layout of ROOM_LAYOUTS (default "padded packed"), after the driver's once on the
+        # triangle layout of ROOM_LAYOUTS (default "padded packed") and each SAH leaf limit of
+        # ROOM_SAH_LEAVES (default "0": off; e.g. "0 4"), after the driver's once on the
         # same rays (first, so a cut run still has the ratio's denominator; the default build
         # comes next): whether the room's gap to the driver follows traversal work or memory
         # footprint (docs/results/room-1m-work-lavapipe, docs/results/cut-price-lavapipe).
@@ -126,9 +130,11 @@ for what in "$@"; do
                 prices=${ROOM_PRICES:-0 2}; [[ $c == 1 ]] && prices=0
                 for k in $prices; do
                     for t in ${ROOM_LAYOUTS:-padded packed}; do
-                        v=leaf$l-cut$c-price$k-$t
-                        (( $(prem) > 1 )) || { echo "room: skipped $v"; continue; }
-                        timeout $(prem) $bin bench --trace --backend bih --leaf-size $l --bih-empty-cut $c --bih-empty-cut-price $k --triangle-layout $t --scenes scenes/base.toml --generated 1000000 --out "$out/room/$v" --repeats 10 > /dev/null 2>"$out/room-$v.err" || tail -2 "$out/room-$v.err"
+                        for a in ${ROOM_SAH_LEAVES:-0}; do
+                            v=leaf$l-cut$c-price$k-$t; [[ $a == 0 ]] || v=$v-sah$a
+                            (( $(prem) > 1 )) || { echo "room: skipped $v"; continue; }
+                            timeout $(prem) $bin bench --trace --backend bih --leaf-size $l --bih-empty-cut $c --bih-empty-cut-price $k --bih-sah-leaf-size $a --triangle-layout $t --scenes scenes/base.toml --generated 1000000 --out "$out/room/$v" --repeats 10 > /dev/null 2>"$out/room-$v.err" || tail -2 "$out/room-$v.err"
+                        done
                     done
                 done
             done
