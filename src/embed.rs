@@ -398,8 +398,8 @@ impl Renderer<'_> {
     /// [module documentation](self).
     ///
     /// # Errors
-    /// [`Error::Invalid`] for an empty target, a target of another size than the accumulation
-    /// or more than [`MAX_TARGETS`] target views; [`Error::TooBig`] for a reassigning strategy
+    /// [`Error::Invalid`] for an empty target, a target of another size than the accumulation,
+    /// a non-finite exposure or more than [`MAX_TARGETS`] target views; [`Error::TooBig`] for a reassigning strategy
     /// on a target with more workgroups than one dispatch takes; the sort's errors
     /// ([`crate::render::sort::RadixSort::new`]: a device without the subgroup operations it
     /// needs); Vulkan errors of pipeline creation (done once per variant, outside `cmd`).
@@ -423,6 +423,7 @@ impl Renderer<'_> {
         if !matches!(target.layout, vk::ImageLayout::GENERAL | vk::ImageLayout::UNDEFINED) {
             return Err(Error::Invalid(format!("the target must be in GENERAL or UNDEFINED layout, not {:?}", target.layout)));
         }
+        crate::render::image::check_exposure(request.exposure)?;
         let ctx = self.context();
         if self.live.is_none() {
             self.live = Some(Live::new(ctx, self.layouts().set)?);

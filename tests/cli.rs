@@ -106,6 +106,9 @@ fn bad_input_gives_one_error_line_and_no_output_file() {
     assert_clean_failure(&common::strahl(&["render", &common::scene_file("cube"), "-o", "/nonexistent-dir/x.png"]), "does not exist");
     assert_clean_failure(&common::strahl(&["render", &common::scene_file("cube"), "-o", o, "--device", "99"]), "--device 99");
     assert_clean_failure(&common::strahl(&["render", &common::scene_file("cube"), "-o", o, "--camera", "5"]), "camera");
+    for exposure in ["nan", "inf"] {
+        assert_clean_failure(&common::strahl(&["render", &common::scene_file("cube"), "-o", o, "--exposure", exposure]), "exposure");
+    }
     assert_clean_failure(&common::strahl(&["render", &common::scene_file("spheres5"), "-o", o, "--nodes", "uniform", "--width", "8", "--height", "8", "--frames", "1"]), "uniform");
     // On lavapipe, a linear scan that would run past the driver's loop limit is refused, not truncated.
     let lavapipe = String::from_utf8_lossy(&common::strahl(&["info"]).stdout).contains("llvmpipe");

@@ -206,6 +206,9 @@ fn record_tone_maps_restarts_on_camera_motion_and_resizes() {
     let mut float = TestTarget::new(&ctx, vk::Format::R32G32B32A32_SFLOAT, 24, 16);
     let err = unsafe { renderer.record(vk::CommandBuffer::null(), &float.target(vk::ImageLayout::UNDEFINED), &moved) }.unwrap_err();
     assert!(err.to_string().contains("resize"), "{err}");
+    // A non-finite exposure is refused before anything is recorded (the null command buffer).
+    let err = unsafe { renderer.record(vk::CommandBuffer::null(), &unorm.target(vk::ImageLayout::GENERAL), &FrameRequest { exposure: f32::NAN, ..moved.clone() }) }.unwrap_err();
+    assert!(err.to_string().contains("exposure"), "{err}");
     renderer.resize(float.extent).unwrap();
     let (r, bytes) = float.frame(&ctx, &mut renderer, vk::ImageLayout::UNDEFINED, &FrameRequest { tone_map: false, ..moved.clone() });
     assert_eq!(r, strahl::embed::Recorded { frames: 1, restarted: true });

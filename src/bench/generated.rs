@@ -8,12 +8,16 @@ use std::path::Path;
 
 use glam::{Mat4, Vec3};
 
-use crate::error::Result;
+use crate::error::{Error, Result};
 use crate::scene::{shapes, Instance, Material, MaterialKind, Scene};
 
 /// `base.toml` from `scene_dir` plus `triangles` random triangles (deterministic for `seed`).
 pub fn room_with_cloud(scene_dir: &Path, triangles: u32, seed: u64) -> Result<Scene> {
-    let mut scene = Scene::load(&scene_dir.join("base.toml"))?;
+    let base = scene_dir.join("base.toml");
+    let mut scene = Scene::load(&base).map_err(|e| match e {
+        Error::Io { source, .. } => Error::Invalid(format!("room+{triangles} is built on {}, which can't be read ({source}); --scene-dir names the seed scenes' folder", base.display())),
+        e => e,
+    })?;
     let room = scene.world_bounds();
     let first = scene.materials.len() as u32;
     scene.materials.push(Material { name: "cloud diffuse".into(), kind: MaterialKind::Diffuse, base_color: Vec3::new(0.7, 0.6, 0.5), ..Material::default() });

@@ -28,6 +28,8 @@ pub fn run(a: RenderArgs) -> Result<(), strahl::Error> {
     let settings = a.render.settings(&scene)?;
     let frames = settings.frames;
     let exposure = a.exposure.or(scene.settings.exposure).unwrap_or(0.0);
+    // Checked before the render, not only when the image is written at its end.
+    strahl::render::image::check_exposure(exposure)?;
     let data = SceneData::build(&scene, &a.render.bih.params())?;
     log::info!("{}", data.report);
     let ctx = Context::new(&ContextOptions { device_index: a.render.device, validation: false })?;

@@ -87,6 +87,7 @@ pub fn run(a: ViewArgs) -> Result<(), strahl::Error> {
         hold: Duration::from_secs_f64(a.hold.max(0.0)),
         device_index: a.device,
     };
+    strahl::render::image::check_exposure(options.exposure)?;
     let data = SceneData::build(&scene, &a.bih.params())?;
     log::info!("{}", data.report);
     strahl::view::run(data, options)

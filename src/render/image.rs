@@ -26,6 +26,16 @@ pub fn tone_map(c: Vec3, exposure: f32) -> [u8; 3] {
     [q(s.x), q(s.y), q(s.z)]
 }
 
+/// An exposure must be a finite number of stops: NaN would turn every tone-mapped pixel black
+/// and ±inf every lit one black or white, silently.
+pub fn check_exposure(exposure: f32) -> Result<()> {
+    if exposure.is_finite() {
+        Ok(())
+    } else {
+        Err(Error::Invalid(format!("exposure {exposure} is not a finite number of stops")))
+    }
+}
+
 impl Image {
     pub fn mean(&self) -> Vec3 {
         self.pixels.iter().copied().sum::<Vec3>() / self.pixels.len().max(1) as f32
@@ -37,6 +47,7 @@ impl Image {
 
     /// Writes `.png` or `.exr` by extension, atomically: the file appears complete or not at all.
     pub fn write(&self, path: &Path, exposure: f32) -> Result<()> {
+        check_exposure(exposure)?;
         let ext = path.extension().and_then(|e| e.to_str()).map(|e| e.to_ascii_lowercase());
         let encoded: Vec<u8> = match ext.as_deref() {
             Some("png") => {
