@@ -522,6 +522,14 @@ fn gltf_errors_are_clear() {
     let err = Scene::load(&lost).unwrap_err();
     assert!(err.to_string().contains("lost-buffer.gltf"), "{err}");
 
+    // An accessor that claims more elements than its buffer view holds: the reader would yield
+    // no positions and the mesh would vanish with a warning; it is an error naming the accessor.
+    let tri = gltf_json(&[0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0], 4, r#""nodes": [{ "mesh": 0 }], "scenes": [{ "nodes": [0] }]"#);
+    assert!(tri.contains(r#""count": 3,"#));
+    let short = write(&dir, "short-view.gltf", tri.replace(r#""count": 3,"#, r#""count": 5,"#));
+    let err = Scene::load(&short).unwrap_err();
+    assert!(matches!(err, Error::Scene { .. }) && err.to_string().contains("accessor 0 (5 elements) needs 60 bytes of buffer view 0, which holds 36"), "{err}");
+
     let err = Scene::load(Path::new("scene.obj")).unwrap_err();
     assert!(matches!(err, Error::Scene { .. }) && err.to_string().contains(".obj"), "{err}");
 }

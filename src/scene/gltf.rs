@@ -229,6 +229,12 @@ impl Importer<'_> {
                 ));
                 continue;
             }
+            // The reader yields nothing for an accessor that runs past its data, which would make
+            // a malformed file's positions look absent, its normals flat or its indices implicit.
+            let read = [::gltf::Semantic::Positions, ::gltf::Semantic::Normals, ::gltf::Semantic::TexCoords(0)];
+            for accessor in read.iter().filter_map(|s| prim.get(s)).chain(prim.indices()) {
+                check_accessor_fits(&accessor, buffers).map_err(|m| scene_err(format!("mesh '{name}' primitive {}: {m}", prim.index())))?;
+            }
             let reader = prim.reader(|b| buffers.get(b.index()).map(|d| &d.0[..]));
             let Some(positions) = reader.read_positions() else {
                 self.warn(format_args!("mesh '{name}' primitive {}: no POSITION; skipped", prim.index()));
@@ -451,4 +457,26 @@ fn rgba8(data: &::gltf::image::Data) -> Vec<[u8; 4]> {
         Format::R32G32B32FLOAT => from(3, f32s().collect()),
         Format::R32G32B32A32FLOAT => from(4, f32s().collect()),
     }
+}
+
+/// Whether every element `accessor` reads lies inside its buffer view (offset + stride ×
+/// (count − 1) + element size ≤ the view's length, as glTF 2.0 requires of an accessor), and
+/// the view inside its buffer's data; sparse values and accessors without a view (all zeros)
+/// have nothing to check here.
+fn check_accessor_fits(accessor: &::gltf::Accessor, buffers: &[::gltf::buffer::Data]) -> Result<(), String> {
+    let Some(view) = accessor.view() else { return Ok(()) };
+    let data = buffers.get(view.buffer().index()).map_or(0, |d| d.0.len());
+    if view.offset() + view.length() > data {
+        return Err(format!("buffer view {} (bytes {}..{}) runs past its buffer's {data} bytes", view.index(), view.offset(), view.offset() + view.length()));
+    }
+    let count = accessor.count();
+    if count == 0 {
+        return Ok(());
+    }
+    let stride = view.stride().unwrap_or(accessor.size());
+    let end = accessor.offset() + stride * (count - 1) + accessor.size();
+    if end > view.length() {
+        return Err(format!("accessor {} ({count} elements) needs {end} bytes of buffer view {}, which holds {}", accessor.index(), view.index(), view.length()));
+    }
+    Ok(())
 }
