@@ -22,13 +22,13 @@
 #   CAP_bench=400 BUDGET=560 ci/device-run.sh bench
 #   SWEEPS=depth CAP_sweep=560 BUDGET=560 ci/device-run.sh sweep
 #   ci/device-run.sh room          (the 1M room by leaf size, cut, cut price and triangle layout, then the driver)
-#   priced cuts against unpriced on the seed scenes (renders and trace batches, one call): make
-#   target/device/strahl-price2 the two lines `#!/bin/sh` and
-#   `exec ./target/release/strahl "$@" --bih-empty-cut-price 2`, carry it, then
-#   BINS_SCENES="spheres5 spheres4 monkey" BINS_TRACE=all ci/device-run.sh bins
-#   SAH leaves (`--bih-sah-leaf-size 4`: 17-29% fewer face-BIH nodes at the same work,
-#   docs/results/sah-leaves-lavapipe) the same way, with a wrapper target/device/strahl-sahleaf4,
-#   and on the 1M room with ROOM_SAH_LEAVES="0 4" ci/device-run.sh room
+# The next call, the one issue 7's open leads wait for (about nine minutes): the 1M room's
+# footprint leads against the driver, and priced cuts (docs/results/cut-price-lavapipe) and SAH
+# leaves (docs/results/sah-leaves-lavapipe) against the defaults on the seed scenes' renders and
+# trace batches, each option through a wrapper of the same binary:
+#   WRAPPERS="price2:--bih-empty-cut-price=2 sahleaf4:--bih-sah-leaf-size=4" ci/device-prepare.sh
+#   (carry [".gl", "target/device", ".models", ".fonts"])
+#   BUDGET=540 ROOM_SAH_LEAVES="0 4" CAP_bins=300 BINS_SCENES="spheres5 spheres4 monkey" BINS_TRACE=all ci/device-run.sh room bins
 # (`peer` over the seed scenes took 139 s on the H100 on 2026-12-22, so its cap is 150 s.)
 # The 18:21 results were made with leaf size 4, the default until that day (now 2):
 # BIH_ARGS="--leaf-size 4" passes it to every bench, trace and sweep command for rows that must
@@ -131,6 +131,7 @@ for what in "$@"; do
                 for k in $prices; do
                     for t in ${ROOM_LAYOUTS:-padded packed}; do
                         for a in ${ROOM_SAH_LEAVES:-0}; do
+                            (( a == 0 || a > l )) || continue  # a limit at or below the leaf size changes nothing
                             v=leaf$l-cut$c-price$k-$t; [[ $a == 0 ]] || v=$v-sah$a
                             (( $(prem) > 1 )) || { echo "room: skipped $v"; continue; }
                             timeout $(prem) $bin bench --trace --backend bih --leaf-size $l --bih-empty-cut $c --bih-empty-cut-price $k --bih-sah-leaf-size $a --triangle-layout $t --scenes scenes/base.toml --generated 1000000 --out "$out/room/$v" --repeats 10 > /dev/null 2>"$out/room-$v.err" || tail -2 "$out/room-$v.err"
