@@ -733,7 +733,7 @@ fn sah_leaves_keep_nodes_whose_split_does_not_pay() {
             let work_ratio = work as f64 / plain_work as f64;
             eprintln!("{what}: SAH leaves up to {limit}: nodes {} -> {} ({ratio:.3}), closest-hit work {plain_work} -> {work} ({work_ratio:.3}), largest leaf {}", plain.nodes.len(), kept.nodes.len(), kept.stats.largest_leaf);
             assert!(kept.stats.largest_leaf > 2 && kept.stats.largest_leaf <= limit, "{what}: largest leaf {} with SAH leaves up to {limit}", kept.stats.largest_leaf);
-            assert!(ratio < 0.9, "{what}: SAH leaves up to {limit} kept {ratio:.3} of the nodes");
+            assert!(ratio < 0.8, "{what}: SAH leaves up to {limit} kept {ratio:.3} of the nodes");
             assert!(work_ratio < 1.05, "{what}: SAH leaves up to {limit} cost {work_ratio:.3} the work");
         }
     }

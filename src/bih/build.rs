@@ -114,6 +114,13 @@ fn build_node(input: &Input, out: &mut Vec<BihNode>, slot: usize, prims: &mut [u
         return;
     }
 
+    // A small node stays a leaf where its split doesn't pay, decided before any empty-space cut:
+    // a cut would make the node an inner one (two more nodes) whatever its child then became.
+    if params.split == Split::Sah && count <= params.sah_leaf_size as usize && !sah_split_pays(input, prims, node_box, center_box) {
+        out[slot] = BihNode::leaf(first, count as u32);
+        return;
+    }
+
     if params.split == Split::Sah && depth + 1 < params.max_depth {
         let slab = empty_slab(node_box, prim_box, params.empty_cut).filter(|&(axis, low)| cut_pays(node_box, prim_box, axis, low, count, params.empty_cut_price));
         if let Some((axis, low)) = slab {
@@ -151,13 +158,7 @@ fn build_node(input: &Input, out: &mut Vec<BihNode>, slot: usize, prims: &mut [u
     // split plane: boxes straddle it. The folds start from -inf / +inf, the "no ray enters"
     // planes of an empty child, though a stored split never has one (both heuristics only
     // return splits with primitives on each side).
-    let left_max = left.iter().map(|&p| input.boxes[p as usize].max[axis]).fold(f32::NEG_INFINITY, f32::max);
-    let right_min = right.iter().map(|&p| input.boxes[p as usize].min[axis]).fold(f32::INFINITY, f32::min);
-    if params.split == Split::Sah && count <= params.sah_leaf_size as usize && !split_pays(node_box, axis, left_max, right_min, left.len(), right.len()) {
-        out[slot] = BihNode::leaf(first, count as u32);
-        return;
-    }
-
+    let (left_max, right_min) = tight_planes(input, left, right, axis);
     let pair = out.len();
     out[slot] = BihNode::inner(axis as u32, pair as u32, left_max, right_min);
     out.push(BihNode::default());
@@ -227,18 +228,31 @@ fn cut_pays(region: Aabb, prim_box: Aabb, axis: usize, low: bool, count: usize, 
     whole > 0.0 && (1.0 - measure(clipped) / whole) * count as f64 > price as f64
 }
 
-/// Whether splitting a node over `region` into children of `left_count` and `right_count`
-/// primitives under the planes `left_max` and `right_min` costs less than keeping it a leaf
-/// ([`BihParams::sah_leaf_size`]), in [`expected_work`]'s units with the children priced as
-/// leaves (MacDonald & Booth 1990's termination; the node's own visit is paid either way):
-/// a leaf tests all `n` primitives of every ray entering `region`, the split visits and tests
-/// each child's for the rays entering its clipped region.
-fn split_pays(region: Aabb, axis: usize, left_max: f32, right_min: f32, left_count: usize, right_count: usize) -> bool {
+/// Whether the SAH's best split of a node over `region` costs less than keeping it a leaf
+/// ([`BihParams::sah_leaf_size`]), in [`expected_work`]'s units with the two children priced
+/// as leaves (MacDonald & Booth 1990's termination; the node's own visit is paid either way):
+/// a leaf tests all its primitives for every ray entering `region`, the split visits and tests
+/// each child's for the rays entering that child's clipped region. Partitions `prims` as the
+/// split would (harmless: a leaf's order is free, and a split recomputes the same partition).
+fn sah_split_pays(input: &Input, prims: &mut [u32], region: Aabb, center_box: Aabb) -> bool {
+    let Some(Chosen { axis, split, .. }) = split_sah(input, prims, region, center_box) else {
+        return false;
+    };
+    let (left, right) = prims.split_at(split);
+    let (left_max, right_min) = tight_planes(input, left, right, axis);
     let measure = region_measure(region);
-    let (left, right) = clip(region, axis, left_max, right_min);
-    let leaf = measure(region) * (left_count + right_count) as f64;
-    let split = measure(left) * (1 + left_count) as f64 + measure(right) * (1 + right_count) as f64;
+    let (left_region, right_region) = clip(region, axis, left_max, right_min);
+    let leaf = measure(region) * prims.len() as f64;
+    let split = measure(left_region) * (1 + left.len()) as f64 + measure(right_region) * (1 + right.len()) as f64;
     split < leaf
+}
+
+/// The clip planes of a split on `axis`: the highest box maximum of `left` and the lowest box
+/// minimum of `right` (-inf / +inf for an empty side, the "no ray enters" planes).
+fn tight_planes(input: &Input, left: &[u32], right: &[u32], axis: usize) -> (f32, f32) {
+    let left_max = left.iter().map(|&p| input.boxes[p as usize].max[axis]).fold(f32::NEG_INFINITY, f32::max);
+    let right_min = right.iter().map(|&p| input.boxes[p as usize].min[axis]).fold(f32::INFINITY, f32::min);
+    (left_max, right_min)
 }
 
 /// `b`'s two sides on `axis`: below `left_max` and above `right_min`.
