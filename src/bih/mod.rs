@@ -69,9 +69,10 @@ pub struct BihParams {
     /// [`Bih::expected_work`]'s units (one per node visit, one per primitive test, each weighted by
     /// the measure of the region a ray enters to pay it; the split's children priced as leaves,
     /// MacDonald & Booth 1990's termination). 0, the default, keeps splitting every node down to
-    /// the leaf size. At 4 with leaf size 2, spheres1–5 have 17.5% fewer nodes and monkey 29.3%
-    /// for a work per ray within −1.0…+0.6%, the 1M-triangle room 4.0–6.7% fewer
-    /// (docs/results/sah-leaves-lavapipe); not yet timed on a GPU, so off by default.
+    /// the leaf size. Decided before an empty-space cut. At 4 with leaf size 2, spheres1–5 have
+    /// 26.8% fewer nodes and monkey 47.4% for a work per ray within −0.7…+0.7%, the 1M-triangle
+    /// room 11.6% fewer (docs/results/sah-leaves-lavapipe); not yet timed on a GPU, so off by
+    /// default.
     pub sah_leaf_size: u32,
     /// How the leaves' triangle corners are stored for the GPU (`--triangle-layout`).
     pub triangle_layout: TriangleLayout,
