@@ -21,14 +21,14 @@
 #   BINS_SCENES=spheres5 BINS_TRACE="all" BINS_TRACE_ARGS="--generated 1000000" PEER_GLOBAL=0 ci/device-run.sh bins peer
 #   CAP_bench=400 BUDGET=560 ci/device-run.sh bench
 #   SWEEPS=depth CAP_sweep=560 BUDGET=560 ci/device-run.sh sweep
-#   ci/device-run.sh room          (the 1M room by leaf size, cut, cut price and triangle layout, then the driver)
+#   ci/device-run.sh room          (the driver, then the 1M room by leaf size, cut, cut price, layouts and SAH leaves)
 # The next call, the one issue 7's open leads wait for (about nine minutes): the 1M room's
 # footprint leads against the driver, and priced cuts (docs/results/cut-price-lavapipe) and SAH
 # leaves (docs/results/sah-leaves-lavapipe) against the defaults on the seed scenes' renders and
 # trace batches, each option through a wrapper of the same binary:
 #   WRAPPERS="price2:--bih-empty-cut-price=2 sahleaf4:--bih-sah-leaf-size=4" ci/device-prepare.sh
 #   (carry [".gl", "target/device", ".models", ".fonts"])
-#   BUDGET=540 ROOM_SAH_LEAVES="0 4" CAP_bins=300 BINS_SCENES="spheres5 spheres4 monkey" BINS_TRACE=all ci/device-run.sh room bins
+#   BUDGET=560 ROOM_SAH_LEAVES="0 4" CAP_room=300 CAP_bins=250 BINS_SCENES="spheres5 spheres4 monkey" BINS_TRACE=all ci/device-run.sh room bins
 # (`peer` over the seed scenes took 139 s on the H100 on 2026-12-22, so its cap is 150 s.)
 # The 18:21 results were made with leaf size 4, the default until that day (now 2):
 # BIH_ARGS="--leaf-size 4" passes it to every bench, trace and sweep command for rows that must
@@ -119,7 +119,8 @@ for what in "$@"; do
         # The 1M-triangle room's trace throughput (strahl's traversal) at each leaf size of
         # ROOM_LEAVES (default "2 4") with each empty cut of ROOM_CUTS (default "0.3 1": the
         # default and none), each cut price of ROOM_PRICES (default "0 2"; cut 0.3 only) and each
-        # triangle layout of ROOM_LAYOUTS (default "padded packed") and each SAH leaf limit of
+        # layout of ROOM_LAYOUTS (default "padded packed packed-nodes": triangle corners padded,
+        # packed, and packed with the nodes packed too) and each SAH leaf limit of
         # ROOM_SAH_LEAVES (default "0": off; e.g. "0 4"), after the driver's once on the
         # same rays (first, so a cut run still has the ratio's denominator; the default build
         # comes next): whether the room's gap to the driver follows traversal work or memory
@@ -129,12 +130,14 @@ for what in "$@"; do
             for c in ${ROOM_CUTS:-0.3 1}; do
                 prices=${ROOM_PRICES:-0 2}; [[ $c == 1 ]] && prices=0
                 for k in $prices; do
-                    for t in ${ROOM_LAYOUTS:-padded packed}; do
+                    for t in ${ROOM_LAYOUTS:-padded packed packed-nodes}; do
+                        # packed-nodes: triangles and nodes both packed.
+                        if [[ $t == packed-nodes ]]; then layout=(--triangle-layout packed --node-layout packed); else layout=(--triangle-layout $t); fi
                         for a in ${ROOM_SAH_LEAVES:-0}; do
                             (( a == 0 || a > l )) || continue  # a limit at or below the leaf size changes nothing
                             v=leaf$l-cut$c-price$k-$t; [[ $a == 0 ]] || v=$v-sah$a
                             (( $(prem) > 1 )) || { echo "room: skipped $v"; continue; }
-                            timeout $(prem) $bin bench --trace --backend bih --leaf-size $l --bih-empty-cut $c --bih-empty-cut-price $k --bih-sah-leaf-size $a --triangle-layout $t --scenes scenes/base.toml --generated 1000000 --out "$out/room/$v" --repeats 10 > /dev/null 2>"$out/room-$v.err" || tail -2 "$out/room-$v.err"
+                            timeout $(prem) $bin bench --trace --backend bih --leaf-size $l --bih-empty-cut $c --bih-empty-cut-price $k --bih-sah-leaf-size $a "${layout[@]}" --scenes scenes/base.toml --generated 1000000 --out "$out/room/$v" --repeats 10 > /dev/null 2>"$out/room-$v.err" || tail -2 "$out/room-$v.err"
                         done
                     done
                 done

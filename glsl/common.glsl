@@ -15,6 +15,7 @@ layout(constant_id = SPEC_FACE_BIH) const bool FACE_BIH = true;
 layout(constant_id = SPEC_NODES_IN_UNIFORM) const bool NODES_IN_UNIFORM = false;
 // Which record the corner buffer holds (`TriangleLayout` in src/bih/mod.rs).
 layout(constant_id = SPEC_PACKED_CORNERS) const bool PACKED_CORNERS = false;
+layout(constant_id = SPEC_PACKED_NODES) const bool PACKED_NODES = false;
 
 // Scene effects (src/scene/effects.rs). The defaults are the über-kernel: every effect compiled
 // in. The renderer turns off what the scene lacks; being constants at pipeline creation, the
@@ -41,6 +42,8 @@ layout(constant_id = SPEC_PROBE_DIELECTRIC) const bool PROBE_DIELECTRIC = false;
 
 layout(set = 0, binding = BINDING_PARAMS, scalar) uniform ParamsBlock { FrameParams params; };
 layout(set = 0, binding = BINDING_NODES, scalar) readonly buffer NodeBuffer { BihNode nodes[]; };
+// The same binding read as packed 12-byte nodes.
+layout(set = 0, binding = BINDING_NODES, scalar) readonly buffer PackedNodeBuffer { PackedBihNode packed_nodes[]; };
 // 65532 bytes: fits the 64 KiB uniform range of every device (the seed kept its tree in constant memory).
 layout(set = 0, binding = BINDING_NODES_UNIFORM, scalar) uniform NodeUniform { BihNode nodes_uniform[LIMIT_UNIFORM_NODES]; };
 layout(set = 0, binding = BINDING_TRIANGLE_POSITIONS, scalar) readonly buffer TrianglePositionBuffer { TrianglePositions triangle_positions[]; };
@@ -75,6 +78,10 @@ Corners load_corners(uint index) {
 BihNode load_node(uint index) {
     if (NODES_IN_UNIFORM) {
         return nodes_uniform[index];
+    }
+    if (PACKED_NODES) {
+        PackedBihNode n = packed_nodes[index];
+        return BihNode(n.header, n.left_max, n.right_min, 0u);
     }
     return nodes[index];
 }

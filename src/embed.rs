@@ -609,7 +609,7 @@ impl Renderer<'_> {
     pub fn set_instance_transforms(&mut self, changes: &[(usize, Mat4)], params: &BihParams) -> Result<()> {
         self.data_mut().set_instance_transforms(changes, params)?;
         let d = self.data();
-        let nodes = bytemuck::cast_slice(&d.nodes).to_vec();
+        let nodes = d.node_bytes();
         let mut uniform = vec![crate::layout::BihNode::default(); crate::layout::limits::UNIFORM_NODES as usize];
         let n = d.nodes.len().min(uniform.len());
         uniform[..n].copy_from_slice(&d.nodes[..n]);

@@ -70,6 +70,15 @@ gpu_structs! {
         _pad: u32 => "uint",
     }
 
+    /// The same node packed (`RecordLayout::Packed`, `--node-layout packed`): 12 bytes, three
+    /// quarters of the padded node's memory, read as three 4-byte words. The buffer at `NODES`
+    /// holds one form or the other, as the `PACKED_NODES` constant says.
+    struct PackedBihNode (12 bytes) {
+        header: u32 => "uint",
+        left_max: f32 => "float",
+        right_min: f32 => "float",
+    }
+
     /// A triangle's world- or object-space corners, in BIH order, for intersection only. Each
     /// corner is padded to 16 bytes (`w` = 0), so a triangle test can load three aligned 16-byte
     /// words (a 36-byte record is only 4-byte aligned).
@@ -79,7 +88,7 @@ gpu_structs! {
         p2: [f32; 4] => "vec4",
     }
 
-    /// The same corners packed (`TriangleLayout::Packed`, `--triangle-layout packed`): 36 bytes,
+    /// The same corners packed (`RecordLayout::Packed`, `--triangle-layout packed`): 36 bytes,
     /// three quarters of the padded record's memory, read as nine 4-byte words. The buffer at
     /// `TRIANGLE_POSITIONS` holds one form or the other, as the `PACKED_CORNERS` constant says.
     struct PackedCorners (36 bytes) {
@@ -328,6 +337,8 @@ gpu_constants! {
         LOOP_PROBE = 8,
         /// 1: the triangle corners are `PackedCorners` (36 bytes); 0: `TrianglePositions` (48).
         PACKED_CORNERS = 9,
+        /// 1: the storage buffer's BIH nodes are `PackedBihNode` (12 bytes); 0: `BihNode` (16).
+        PACKED_NODES = 10,
         // Robustness knobs (ids 32..47; see src/robust/mod.rs).
         /// 1: watertight ray/triangle test (Woop et al. 2013); 0: Möller–Trumbore.
         WATERTIGHT = 32,

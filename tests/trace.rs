@@ -134,29 +134,33 @@ fn gpu_hits_equal_cpu_hits_with_and_without_empty_space_cuts() {
     common::assert_validation_clean(&ctx);
 }
 
-/// `--triangle-layout packed` stores the same floats in 36 bytes instead of 48: the buffer is
-/// three quarters the size, the hits (any-hit and closest, work counts included) and the rendered
-/// images are bit for bit those of the padded layout, and the GPU still finds the CPU's hits.
+/// `--triangle-layout packed` stores the same floats in 36 bytes instead of 48, and
+/// `--node-layout packed` the same nodes in 12 bytes instead of 16: each buffer is three quarters
+/// the size, the hits (any-hit and closest, work counts included) and the rendered images are
+/// bit for bit those of the padded layouts, and the GPU still finds the CPU's hits.
 #[test]
-fn packed_triangles_give_the_padded_layouts_hits_and_images_bit_for_bit() {
-    use strahl::bih::TriangleLayout;
+fn packed_triangles_and_nodes_give_the_padded_layouts_hits_and_images_bit_for_bit() {
+    use strahl::bih::RecordLayout::{Packed, Padded};
     let ctx = common::context();
     let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes");
     let room = strahl::bench::generated::room_with_cloud(&dir, 5000, 1).unwrap();
     let spheres1 = Scene::load(&dir.join("spheres1.toml")).unwrap();
     for (name, scene) in [("room+5000", room), ("spheres1", spheres1)] {
         let camera = scene.camera(None).unwrap();
-        let build = |triangle_layout| SceneData::build(&scene, &BihParams { triangle_layout, ..BihParams::default() }).unwrap();
-        let (padded, packed) = (build(TriangleLayout::Padded), build(TriangleLayout::Packed));
+        let build = |triangle_layout, node_layout| SceneData::build(&scene, &BihParams { triangle_layout, node_layout, ..BihParams::default() }).unwrap();
+        let (padded, packed, packed_nodes) = (build(Padded, Padded), build(Packed, Padded), build(Padded, Packed));
         let n = padded.triangle_positions.len() as u64;
         assert_eq!((padded.corner_buffer_bytes(), packed.corner_buffer_bytes()), (48 * n, 36 * n), "{name}: corner buffer bytes");
         assert_eq!(packed.corner_bytes().len() as u64, 36 * n);
+        let nodes = padded.nodes.len() as u64;
+        assert_eq!((padded.node_buffer_bytes(), packed_nodes.node_buffer_bytes(), packed_nodes.node_bytes().len() as u64), (16 * nodes, 12 * nodes, 12 * nodes), "{name}: node buffer bytes");
         assert!(packed.report.to_string().contains("packed triangles") && !padded.report.to_string().contains("packed"));
+        assert!(packed_nodes.report.to_string().contains("packed nodes") && !packed.report.to_string().contains("packed nodes"));
         let rays = random_rays(&padded, camera.position, 4096, 0x9ac ^ name.len() as u32);
         let gpu_rays = to_gpu(&rays);
         let settings = strahl::render::RenderSettings { width: 32, height: 24, frames: 2, bounces: 3, seed: 3, accel: Accel::Bih, nodes: NodeMemory::Storage, camera, tile: (8, 8) };
         let mut results = Vec::new();
-        for data in [padded, packed] {
+        for data in [padded, packed, packed_nodes] {
             let mut renderer = Renderer::new(&ctx, data).unwrap();
             let closest = renderer.trace(&gpu_rays, Accel::Bih, NodeMemory::Storage, false).unwrap();
             let any = renderer.trace(&gpu_rays, Accel::Bih, NodeMemory::Storage, true).unwrap();
@@ -167,9 +171,11 @@ fn packed_triangles_give_the_padded_layouts_hits_and_images_bit_for_bit() {
         let hits = results[0].0.iter().filter(|h| h.instance != limits::NONE).count();
         assert!(hits > 1000, "{name}: {hits} of 4096 rays hit");
         let bits = |p: &Vec<glam::Vec3>| p.iter().flat_map(|v| v.to_array().map(f32::to_bits)).collect::<Vec<u32>>();
-        assert!(results[0].0 == results[1].0, "{name}: closest hits differ between layouts");
-        assert!(results[0].1 == results[1].1, "{name}: any-hit results differ between layouts");
-        assert_eq!(bits(&results[0].2), bits(&results[1].2), "{name}: images differ between layouts");
+        for (what, r) in [("packed triangles", &results[1]), ("packed nodes", &results[2])] {
+            assert!(results[0].0 == r.0, "{name}: closest hits differ with {what}");
+            assert!(results[0].1 == r.1, "{name}: any-hit results differ with {what}");
+            assert_eq!(bits(&results[0].2), bits(&r.2), "{name}: images differ with {what}");
+        }
         assert!(results[0].2.iter().any(|p| p.max_element() > 0.0), "{name}: a black image proves nothing");
     }
     common::assert_validation_clean(&ctx);

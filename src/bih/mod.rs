@@ -75,7 +75,10 @@ pub struct BihParams {
     /// default.
     pub sah_leaf_size: u32,
     /// How the leaves' triangle corners are stored for the GPU (`--triangle-layout`).
-    pub triangle_layout: TriangleLayout,
+    pub triangle_layout: RecordLayout,
+    /// How the BIH nodes are stored for the GPU's storage buffer (`--node-layout`); the uniform
+    /// buffer of `--nodes uniform` always holds padded nodes.
+    pub node_layout: RecordLayout,
 }
 
 /// "max depth 32, leaf size 2, object leaf size 16, sah split, instances keep, empty cut 0.3": every
@@ -94,8 +97,11 @@ impl std::fmt::Display for BihParams {
                 write!(f, ", SAH leaves up to {}", self.sah_leaf_size)?;
             }
         }
-        if self.triangle_layout == TriangleLayout::Packed {
+        if self.triangle_layout == RecordLayout::Packed {
             write!(f, ", packed triangles")?;
+        }
+        if self.node_layout == RecordLayout::Packed {
+            write!(f, ", packed nodes")?;
         }
         Ok(())
     }
@@ -114,25 +120,27 @@ impl Default for BihParams {
     /// docs/results/sweep-h100), and `strahl accuracy` renders cube, Duck and spheres1 14–18%
     /// faster (2CylinderEngine the same). Empty-space cuts at 0.3: see `empty_cut`.
     fn default() -> Self {
-        BihParams { max_depth: 32, leaf_size: 2, object_leaf_size: 16, split: Split::Sah, instances: Instances::Keep, empty_cut: 0.3, empty_cut_price: 0.0, sah_leaf_size: 0, triangle_layout: TriangleLayout::Padded }
+        BihParams { max_depth: 32, leaf_size: 2, object_leaf_size: 16, split: Split::Sah, instances: Instances::Keep, empty_cut: 0.3, empty_cut_price: 0.0, sah_leaf_size: 0, triangle_layout: RecordLayout::Padded, node_layout: RecordLayout::Padded }
     }
 }
 
-/// How the GPU's copy of the triangle corners is laid out (`--triangle-layout`), in BIH order
-/// either way: what a leaf test reads. Traversal, hits and images are the same for both (the
-/// same floats); only the memory a ray's leaves touch differs. Padded is the default.
+/// How a GPU copy of traversal data is laid out: the triangle corners (`--triangle-layout`) or
+/// the BIH nodes (`--node-layout`). Traversal, hits and images are the same for both (the same
+/// words); only the memory a ray touches differs. Padded is the default for both.
 ///
 /// The 1M-triangle room's corners take 45.8 MiB padded, 34.3 MiB packed, beside 19.4–28.4 MiB of
-/// nodes, where the H100's L2 holds 50 MB (docs/results/room-1m-work-lavapipe): packing tests
-/// whether the room's gap to the driver's ray tracing pipeline follows its footprint.
+/// padded nodes (14.5–21.3 packed), where the H100's L2 holds 50 MB
+/// (docs/results/room-1m-work-lavapipe): packing tests whether the room's gap to the driver's
+/// ray tracing pipeline follows its footprint.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, clap::ValueEnum)]
 #[serde(rename_all = "lowercase")]
-pub enum TriangleLayout {
-    /// `layout::TrianglePositions`: each corner padded to 16 bytes, 48 per triangle, so a test
-    /// loads three aligned 16-byte words.
+pub enum RecordLayout {
+    /// Each record in aligned 16-byte words: `layout::TrianglePositions` (every corner padded
+    /// to 16 bytes, 48 per triangle) or `layout::BihNode` (16 bytes).
     #[default]
     Padded,
-    /// `layout::PackedCorners`: nine floats, 36 bytes per triangle, 4-byte aligned.
+    /// Packed, 4-byte aligned: `layout::PackedCorners` (nine floats, 36 bytes per triangle) or
+    /// `layout::PackedBihNode` (12 bytes).
     Packed,
 }
 

@@ -14,7 +14,7 @@ mod accuracy;
 mod view;
 
 use clap::{Parser, Subcommand};
-use strahl::bih::{BihParams, Instances, Split, TriangleLayout};
+use strahl::bih::{BihParams, Instances, RecordLayout, Split};
 
 #[derive(Parser)]
 #[command(name = "strahl", version, about = "A Vulkan compute path tracer over a bounding interval hierarchy")]
@@ -58,12 +58,16 @@ pub struct BihArgs {
     /// The GPU's triangle corners: `padded` (48 bytes per triangle, aligned 16-byte loads) or
     /// `packed` (36 bytes): the same hits and images, less memory.
     #[arg(long = "triangle-layout", value_enum, default_value_t = BihParams::default().triangle_layout)]
-    pub triangle_layout: TriangleLayout,
+    pub triangle_layout: RecordLayout,
+    /// The GPU's BIH nodes: `padded` (16 bytes, one aligned load) or `packed` (12 bytes): the
+    /// same hits and images, less memory.
+    #[arg(long = "node-layout", value_enum, default_value_t = BihParams::default().node_layout)]
+    pub node_layout: RecordLayout,
 }
 
 impl BihArgs {
     pub fn params(&self) -> BihParams {
-        BihParams { max_depth: self.depth, leaf_size: self.leaf_size, object_leaf_size: self.object_leaf_size, split: self.split, instances: self.instances, empty_cut: self.empty_cut, empty_cut_price: self.empty_cut_price, sah_leaf_size: self.sah_leaf_size, triangle_layout: self.triangle_layout }
+        BihParams { max_depth: self.depth, leaf_size: self.leaf_size, object_leaf_size: self.object_leaf_size, split: self.split, instances: self.instances, empty_cut: self.empty_cut, empty_cut_price: self.empty_cut_price, sah_leaf_size: self.sah_leaf_size, triangle_layout: self.triangle_layout, node_layout: self.node_layout }
     }
 }
 

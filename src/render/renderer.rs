@@ -153,12 +153,13 @@ impl Variant {
         Variant { accel: settings.accel, nodes: settings.nodes, tile: settings.tile, ..Variant::default() }
     }
 
-    /// `(constant id, value)` pairs for a scene whose BIH has `max_depth` and whose corners are
-    /// packed or not (`SceneData::packed_corners`).
-    pub fn specialization(&self, max_depth: u32, packed_corners: bool) -> Vec<(u32, u32)> {
+    /// `(constant id, value)` pairs for a scene whose BIH has `max_depth` and whose corners and
+    /// nodes are packed or not (`SceneData::packed_corners`, `SceneData::packed_nodes`).
+    pub fn specialization(&self, max_depth: u32, packed_corners: bool, packed_nodes: bool) -> Vec<(u32, u32)> {
         vec![
             (spec::MAX_DEPTH, max_depth),
             (spec::PACKED_CORNERS, packed_corners as u32),
+            (spec::PACKED_NODES, packed_nodes as u32),
             (spec::OBJECT_BIH, self.accel.object_bih() as u32),
             (spec::FACE_BIH, self.accel.face_bih() as u32),
             (spec::NODES_IN_UNIFORM, (self.nodes == NodeMemory::Uniform) as u32),
@@ -256,7 +257,7 @@ impl<'c> Renderer<'c> {
     pub fn new(ctx: &'c Context, data: SceneData) -> Result<Renderer<'c>> {
         let limit = ctx.info.max_storage_range as u64;
         let arrays: [(&str, u64); 9] = [
-            ("BIH nodes", std::mem::size_of_val(&data.nodes[..]) as u64),
+            ("BIH nodes", data.node_buffer_bytes()),
             ("triangle positions", data.corner_buffer_bytes()),
             ("triangles", std::mem::size_of_val(&data.triangles[..]) as u64),
             ("vertices", std::mem::size_of_val(&data.vertices[..]) as u64),
@@ -330,7 +331,7 @@ impl<'c> Renderer<'c> {
         let d = &r.data;
         let contents: Vec<(u32, &str, Vec<u8>)> = vec![
             (binding::PARAMS, "frame params", bytemuck::bytes_of(&FrameParams::default()).to_vec()),
-            (binding::NODES, "BIH nodes", bytemuck::cast_slice(&d.nodes).to_vec()),
+            (binding::NODES, "BIH nodes", d.node_bytes()),
             (binding::NODES_UNIFORM, "BIH nodes (uniform)", bytemuck::cast_slice(&uniform_nodes).to_vec()),
             (binding::TRIANGLE_POSITIONS, "triangle positions", d.corner_bytes()),
             (binding::TRIANGLES, "triangles", bytemuck::cast_slice(&d.triangles).to_vec()),
@@ -617,12 +618,12 @@ impl<'c> Renderer<'c> {
             Kernel::LayoutProbe => ("layout_probe", spirv::LAYOUT_PROBE),
             Kernel::Wavefront(pass) => (pass.name(), pass.spirv(&key.variant)),
         };
-        let packed = self.data.packed_corners();
-        let spec = key.variant.specialization(self.data.max_depth, packed);
+        let (packed, packed_nodes) = (self.data.packed_corners(), self.data.packed_nodes());
+        let spec = key.variant.specialization(self.data.max_depth, packed, packed_nodes);
         let v = &key.variant;
         let effects = if key.kernel.shades() { v.effects.names().join(" ") } else { "-".into() };
         let label = format!("{name}{} {:?} {:?} tile {:?}, depth {}{}, effects {effects}{}", if v.float64_free { " (f64-free module)" } else { "" }, v.accel, v.nodes, v.tile, self.data.max_depth,
-            if packed { ", packed triangles" } else { "" }, subgroup.map(|r| format!(", subgroup {}{}", r.size, if r.full { " full" } else { "" })).unwrap_or_default());
+            match (packed, packed_nodes) { (true, true) => ", packed triangles and nodes", (true, false) => ", packed triangles", (false, true) => ", packed nodes", _ => "" }, subgroup.map(|r| format!(", subgroup {}{}", r.size, if r.full { " full" } else { "" })).unwrap_or_default());
         let cache = self.cache.as_ref().map_or(vk::PipelineCache::null(), |c| c.handle);
         let start = std::time::Instant::now();
         let p = compute_pipeline_sized(self.ctx, self.layouts.as_ref().unwrap(), &label, code, &spec, cache, subgroup)?;

@@ -11,7 +11,7 @@ use std::time::Instant;
 use glam::{Mat4, Vec3};
 use rayon::prelude::*;
 
-use crate::bih::{self, Bih, BihParams, BihStats, Instances, TriangleLayout};
+use crate::bih::{self, Bih, BihParams, BihStats, Instances, RecordLayout};
 use crate::error::{Error, Result};
 use crate::geometry::{zero_area, Aabb};
 use crate::layout::*;
@@ -396,7 +396,7 @@ impl SceneData {
 
     /// Whether the GPU's corner buffer holds `PackedCorners` (the `PACKED_CORNERS` constant).
     pub fn packed_corners(&self) -> bool {
-        self.report.params.triangle_layout == TriangleLayout::Packed
+        self.report.params.triangle_layout == RecordLayout::Packed
     }
 
     /// The GPU's corner buffer: `triangle_positions` as they are (padded), or packed to nine
@@ -422,10 +422,31 @@ impl SceneData {
         (record * self.triangle_positions.len()) as u64
     }
 
+    /// Whether the GPU's node storage buffer holds `PackedBihNode` (the `PACKED_NODES` constant).
+    pub fn packed_nodes(&self) -> bool {
+        self.report.params.node_layout == RecordLayout::Packed
+    }
+
+    /// The GPU's node storage buffer: `nodes` as they are (padded), or packed to three words per
+    /// node. The CPU keeps the padded form (the reference and the uniform buffer read it).
+    pub fn node_bytes(&self) -> Vec<u8> {
+        if !self.packed_nodes() {
+            return bytemuck::cast_slice(&self.nodes).to_vec();
+        }
+        let packed: Vec<PackedBihNode> = self.nodes.iter().map(|n| PackedBihNode { header: n.header, left_max: n.left_max, right_min: n.right_min }).collect();
+        bytemuck::cast_slice(&packed).to_vec()
+    }
+
+    /// Bytes of the GPU's node storage buffer.
+    pub fn node_buffer_bytes(&self) -> u64 {
+        let record = if self.packed_nodes() { std::mem::size_of::<PackedBihNode>() } else { std::mem::size_of::<BihNode>() };
+        (record * self.nodes.len()) as u64
+    }
+
     /// Bytes of device memory the arrays need.
     pub fn device_bytes(&self) -> u64 {
         use std::mem::size_of_val;
-        (size_of_val(&self.nodes[..]) + self.corner_buffer_bytes() as usize + size_of_val(&self.triangles[..])
+        (self.node_buffer_bytes() as usize + self.corner_buffer_bytes() as usize + size_of_val(&self.triangles[..])
             + size_of_val(&self.vertices[..]) + size_of_val(&self.meshes[..]) + size_of_val(&self.instances[..])
             + size_of_val(&self.materials[..]) + size_of_val(&self.textures[..]) + size_of_val(&self.texels[..])
             + size_of_val(&self.lights[..])) as u64
