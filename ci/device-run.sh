@@ -23,10 +23,10 @@
 #   SWEEPS=depth CAP_sweep=560 BUDGET=560 ci/device-run.sh sweep
 #   ci/device-run.sh room          (the driver, then the 1M room by leaf size, cut, cut price, layouts and SAH leaves)
 # The next call, the one issue 7's open leads wait for (about nine minutes): the 1M room's
-# footprint leads against the driver, and priced cuts (docs/results/cut-price-lavapipe) and SAH
-# leaves (docs/results/sah-leaves-lavapipe) against the defaults on the seed scenes' renders and
-# trace batches, each option through a wrapper of the same binary:
-#   WRAPPERS="price2:--bih-empty-cut-price=2 sahleaf4:--bih-sah-leaf-size=4" ci/device-prepare.sh
+# footprint leads against the driver, and priced cuts (docs/results/cut-price-lavapipe), SAH
+# leaves (docs/results/sah-leaves-lavapipe) and packed nodes against the defaults on the seed
+# scenes' renders and trace batches, each option through a wrapper of the same binary:
+#   WRAPPERS="price2:--bih-empty-cut-price=2 sahleaf4:--bih-sah-leaf-size=4 pnodes:--node-layout=packed" ci/device-prepare.sh
 #   (carry [".gl", "target/device", ".models", ".fonts"])
 #   BUDGET=560 ROOM_SAH_LEAVES="0 4" CAP_room=300 CAP_bins=250 BINS_SCENES="spheres5 spheres4 monkey" BINS_TRACE=all ci/device-run.sh room bins
 # (`peer` over the seed scenes took 139 s on the H100 on 2026-12-22, so its cap is 150 s.)
