@@ -156,6 +156,7 @@ fn packed_triangles_and_nodes_give_the_padded_layouts_hits_and_images_bit_for_bi
         assert_eq!((padded.node_buffer_bytes(), packed_nodes.node_buffer_bytes(), packed_nodes.node_bytes().len() as u64), (16 * nodes, 12 * nodes, 12 * nodes), "{name}: node buffer bytes");
         assert!(packed.report.to_string().contains("packed triangles") && !padded.report.to_string().contains("packed"));
         assert!(packed_nodes.report.to_string().contains("packed nodes") && !packed.report.to_string().contains("packed nodes"));
+        assert!(packed_nodes.report.to_string().contains("BIH node size 12 bytes") && padded.report.to_string().contains("BIH node size 16 bytes"));
         let rays = random_rays(&padded, camera.position, 4096, 0x9ac ^ name.len() as u32);
         let gpu_rays = to_gpu(&rays);
         let settings = strahl::render::RenderSettings { width: 32, height: 24, frames: 2, bounces: 3, seed: 3, accel: Accel::Bih, nodes: NodeMemory::Storage, camera, tile: (8, 8) };

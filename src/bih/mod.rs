@@ -144,6 +144,24 @@ pub enum RecordLayout {
     Packed,
 }
 
+impl RecordLayout {
+    /// Bytes of one BIH node in this layout.
+    pub fn node_size(self) -> usize {
+        match self {
+            RecordLayout::Padded => std::mem::size_of::<BihNode>(),
+            RecordLayout::Packed => std::mem::size_of::<crate::layout::PackedBihNode>(),
+        }
+    }
+
+    /// Bytes of one triangle's corners in this layout.
+    pub fn corner_size(self) -> usize {
+        match self {
+            RecordLayout::Padded => std::mem::size_of::<crate::layout::TrianglePositions>(),
+            RecordLayout::Packed => std::mem::size_of::<crate::layout::PackedCorners>(),
+        }
+    }
+}
+
 /// How the builder chooses a node's split (`--bih-split`). Both build the same kind of tree, so
 /// traversal, node layout and every shader are the same; only the tree's quality differs.
 ///

@@ -75,8 +75,10 @@ impl std::fmt::Display for BuildReport {
         }
         writeln!(f, "BIH over faces:   {} nodes ({} leaves, depth {}), {:.3} ms", self.faces.nodes, self.faces.leaves, self.faces.depth, self.faces.build_seconds * 1e3)?;
         writeln!(f, "BIH over objects: {} nodes ({} leaves, depth {}), {:.3} ms", self.objects.nodes, self.objects.leaves, self.objects.depth, self.objects.build_seconds * 1e3)?;
-        write!(f, "BIH node size {} bytes; {} nodes = {} KiB; build + flatten {:.3} ms", std::mem::size_of::<BihNode>(),
-            self.faces.nodes + self.objects.nodes, (self.faces.nodes + self.objects.nodes) as usize * std::mem::size_of::<BihNode>() / 1024, self.total_seconds * 1e3)
+        // The node storage buffer's record: what `--node-layout` chose.
+        let node_size = p.node_layout.node_size();
+        let nodes = (self.faces.nodes + self.objects.nodes) as usize;
+        write!(f, "BIH node size {node_size} bytes; {nodes} nodes = {} KiB; build + flatten {:.3} ms", nodes * node_size / 1024, self.total_seconds * 1e3)
     }
 }
 
@@ -418,8 +420,7 @@ impl SceneData {
 
     /// Bytes of the GPU's corner buffer.
     pub fn corner_buffer_bytes(&self) -> u64 {
-        let record = if self.packed_corners() { std::mem::size_of::<PackedCorners>() } else { std::mem::size_of::<TrianglePositions>() };
-        (record * self.triangle_positions.len()) as u64
+        (self.report.params.triangle_layout.corner_size() * self.triangle_positions.len()) as u64
     }
 
     /// Whether the GPU's node storage buffer holds `PackedBihNode` (the `PACKED_NODES` constant).
@@ -439,8 +440,7 @@ impl SceneData {
 
     /// Bytes of the GPU's node storage buffer.
     pub fn node_buffer_bytes(&self) -> u64 {
-        let record = if self.packed_nodes() { std::mem::size_of::<PackedBihNode>() } else { std::mem::size_of::<BihNode>() };
-        (record * self.nodes.len()) as u64
+        (self.report.params.node_layout.node_size() * self.nodes.len()) as u64
     }
 
     /// Bytes of device memory the arrays need.
