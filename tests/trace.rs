@@ -136,8 +136,9 @@ fn gpu_hits_equal_cpu_hits_with_and_without_empty_space_cuts() {
 
 /// `--triangle-layout packed` stores the same floats in 36 bytes instead of 48, and
 /// `--node-layout packed` the same nodes in 12 bytes instead of 16: each buffer is three quarters
-/// the size, the hits (any-hit and closest, work counts included) and the rendered images are
-/// bit for bit those of the padded layouts, and the GPU still finds the CPU's hits.
+/// the size, the hits (any-hit and closest, work counts included) and the rendered images (of
+/// the megakernel and of the wavefront kernels) are bit for bit those of the padded layouts, and
+/// the GPU still finds the CPU's hits.
 #[test]
 fn packed_triangles_and_nodes_give_the_padded_layouts_hits_and_images_bit_for_bit() {
     use strahl::bih::RecordLayout::{Packed, Padded};
@@ -167,7 +168,10 @@ fn packed_triangles_and_nodes_give_the_padded_layouts_hits_and_images_bit_for_bi
             let any = renderer.trace(&gpu_rays, Accel::Bih, NodeMemory::Storage, true).unwrap();
             compare(name, &mut renderer, &rays, Accel::Bih, NodeMemory::Storage);
             let (image, _) = renderer.render(&settings, |_| {}).unwrap();
-            results.push((closest, any, image.pixels));
+            // The wavefront kernels read the same buffers through their own pipelines.
+            renderer.set_execution(strahl::render::ExecutionModel::Wavefront);
+            let (wavefront, _) = renderer.render(&settings, |_| {}).unwrap();
+            results.push((closest, any, image.pixels, wavefront.pixels));
         }
         let hits = results[0].0.iter().filter(|h| h.instance != limits::NONE).count();
         assert!(hits > 1000, "{name}: {hits} of 4096 rays hit");
@@ -176,6 +180,7 @@ fn packed_triangles_and_nodes_give_the_padded_layouts_hits_and_images_bit_for_bi
             assert!(results[0].0 == r.0, "{name}: closest hits differ with {what}");
             assert!(results[0].1 == r.1, "{name}: any-hit results differ with {what}");
             assert_eq!(bits(&results[0].2), bits(&r.2), "{name}: images differ with {what}");
+            assert_eq!(bits(&results[0].3), bits(&r.3), "{name}: wavefront images differ with {what}");
         }
         assert!(results[0].2.iter().any(|p| p.max_element() > 0.0), "{name}: a black image proves nothing");
     }
