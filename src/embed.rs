@@ -610,13 +610,11 @@ impl Renderer<'_> {
         self.data_mut().set_instance_transforms(changes, params)?;
         let d = self.data();
         let nodes = d.node_bytes();
-        let mut uniform = vec![crate::layout::BihNode::default(); crate::layout::limits::UNIFORM_NODES as usize];
-        let n = d.nodes.len().min(uniform.len());
-        uniform[..n].copy_from_slice(&d.nodes[..n]);
+        let uniform = d.uniform_node_bytes();
         let instances = bytemuck::cast_slice(&d.instances).to_vec();
         let lights = bytemuck::cast_slice(&d.lights).to_vec();
         self.replace_buffer(binding::NODES, "BIH nodes", 0, Some(&nodes))?;
-        self.replace_buffer(binding::NODES_UNIFORM, "BIH nodes (uniform)", 0, Some(bytemuck::cast_slice(&uniform)))?;
+        self.replace_buffer(binding::NODES_UNIFORM, "BIH nodes (uniform)", 0, Some(&uniform))?;
         self.replace_buffer(binding::INSTANCES, "instances", 0, Some(&instances))?;
         self.replace_buffer(binding::LIGHTS, "lights", 0, Some(&lights))?;
         self.restart();

@@ -138,7 +138,7 @@ fn gpu_hits_equal_cpu_hits_with_and_without_empty_space_cuts() {
 /// `--node-layout packed` the same nodes in 12 bytes instead of 16: each buffer is three quarters
 /// the size, the hits (any-hit and closest, work counts included) and the rendered images (of
 /// the megakernel and of the wavefront kernels) are bit for bit those of the padded layouts, and
-/// the GPU still finds the CPU's hits.
+/// the GPU still finds the CPU's hits, from the uniform node buffer too where the tree fits it.
 #[test]
 fn packed_triangles_and_nodes_give_the_padded_layouts_hits_and_images_bit_for_bit() {
     use strahl::bih::RecordLayout::{Packed, Padded};
@@ -146,7 +146,8 @@ fn packed_triangles_and_nodes_give_the_padded_layouts_hits_and_images_bit_for_bi
     let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes");
     let room = strahl::bench::generated::room_with_cloud(&dir, 5000, 1).unwrap();
     let spheres1 = Scene::load(&dir.join("spheres1.toml")).unwrap();
-    for (name, scene) in [("room+5000", room), ("spheres1", spheres1)] {
+    let monkey = Scene::load(&dir.join("monkey.toml")).unwrap();
+    for (name, scene) in [("room+5000", room), ("spheres1", spheres1), ("monkey", monkey)] {
         let camera = scene.camera(None).unwrap();
         let build = |triangle_layout, node_layout| SceneData::build(&scene, &BihParams { triangle_layout, node_layout, ..BihParams::default() }).unwrap();
         let (padded, packed, packed_nodes) = (build(Padded, Padded), build(Packed, Padded), build(Padded, Packed));
@@ -163,7 +164,12 @@ fn packed_triangles_and_nodes_give_the_padded_layouts_hits_and_images_bit_for_bi
         let settings = strahl::render::RenderSettings { width: 32, height: 24, frames: 2, bounces: 3, seed: 3, accel: Accel::Bih, nodes: NodeMemory::Storage, camera, tile: (8, 8) };
         let mut results = Vec::new();
         for data in [padded, packed, packed_nodes] {
+            // The uniform node buffer (monkey's tree fits it) stays padded whatever the layout.
+            let fits_uniform = data.nodes.len() <= limits::UNIFORM_NODES as usize;
             let mut renderer = Renderer::new(&ctx, data).unwrap();
+            if fits_uniform {
+                compare(name, &mut renderer, &rays, Accel::Bih, NodeMemory::Uniform);
+            }
             let closest = renderer.trace(&gpu_rays, Accel::Bih, NodeMemory::Storage, false).unwrap();
             let any = renderer.trace(&gpu_rays, Accel::Bih, NodeMemory::Storage, true).unwrap();
             compare(name, &mut renderer, &rays, Accel::Bih, NodeMemory::Storage);

@@ -361,6 +361,10 @@ pub fn run(
     if let Some(d) = o.depths.iter().chain([&o.bih.max_depth]).find(|&&d| d == 0 || d > 64) {
         return Err(Error::Invalid(format!("BIH max depth {d} is outside 1..=64")));
     }
+    // An empty list would sweep nothing and write an empty report (`--max-depth 0` gives one).
+    if (o.kind.depth() && o.depths.is_empty()) || (o.kind.leaf() && o.leaf_sizes.is_empty()) {
+        return Err(Error::Invalid("a depth or leaf sweep needs at least one value (--max-depth 1 or more)".into()));
+    }
     if o.leaf_sizes.iter().chain([&o.bih.leaf_size]).any(|&l| l == 0) {
         return Err(Error::Invalid("leaf sizes must be at least 1".into()));
     }

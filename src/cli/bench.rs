@@ -227,9 +227,7 @@ fn sweep(a: &BenchArgs, kind: SweepKind, command: &str) -> Result<(), strahl::Er
     let mut o = if a.quick { SweepOptions::quick(&a.scene_dir, kind) } else { SweepOptions::gpu(&a.scene_dir, kind) };
     a.override_measurement(&mut o.measure);
     if let Some(n) = a.max_depth {
-        // 0 would sweep no depth at all and write an empty report: refused below with the
-        // other depths outside 1..=64.
-        o.depths = if n == 0 { vec![0] } else { (1..=n).collect() };
+        o.depths = (1..=n).collect();
     }
     o.bih = a.bih.params();
     if !a.leaf_sizes.is_empty() {

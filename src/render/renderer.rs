@@ -325,14 +325,11 @@ impl<'c> Renderer<'c> {
             .vk("vkAllocateDescriptorSets")?[0];
         ctx.name(r.set, "strahl scene set");
 
-        let mut uniform_nodes = vec![BihNode::default(); limits::UNIFORM_NODES as usize];
-        let n = r.data.nodes.len().min(uniform_nodes.len());
-        uniform_nodes[..n].copy_from_slice(&r.data.nodes[..n]);
         let d = &r.data;
         let contents: Vec<(u32, &str, Vec<u8>)> = vec![
             (binding::PARAMS, "frame params", bytemuck::bytes_of(&FrameParams::default()).to_vec()),
             (binding::NODES, "BIH nodes", d.node_bytes()),
-            (binding::NODES_UNIFORM, "BIH nodes (uniform)", bytemuck::cast_slice(&uniform_nodes).to_vec()),
+            (binding::NODES_UNIFORM, "BIH nodes (uniform)", d.uniform_node_bytes()),
             (binding::TRIANGLE_POSITIONS, "triangle positions", d.corner_bytes()),
             (binding::TRIANGLES, "triangles", bytemuck::cast_slice(&d.triangles).to_vec()),
             (binding::VERTICES, "vertices", bytemuck::cast_slice(&d.vertices).to_vec()),

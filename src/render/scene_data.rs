@@ -438,6 +438,16 @@ impl SceneData {
         bytemuck::cast_slice(&packed).to_vec()
     }
 
+    /// The uniform node buffer of `--nodes uniform` (the seed's constant memory): always padded
+    /// nodes, the first `UNIFORM_NODES` of them, zeros after (a larger tree is refused before
+    /// any kernel reads it).
+    pub fn uniform_node_bytes(&self) -> Vec<u8> {
+        let mut uniform = vec![BihNode::default(); limits::UNIFORM_NODES as usize];
+        let n = self.nodes.len().min(uniform.len());
+        uniform[..n].copy_from_slice(&self.nodes[..n]);
+        bytemuck::cast_slice(&uniform).to_vec()
+    }
+
     /// Bytes of the GPU's node storage buffer.
     pub fn node_buffer_bytes(&self) -> u64 {
         (self.report.params.node_layout.node_size() * self.nodes.len()) as u64
