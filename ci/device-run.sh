@@ -11,24 +11,23 @@
 # 50 and 5).
 #   ci/device-run.sh verify trace peer peer1m room seed bins bench objleaf strategies effects sweep profile accuracy selftest
 # Parts run in the order named. Everything issues 4 and 7 name is measured (docs/results/README.md);
-# what the calls of 2026-12-22 left: the whole seed table with the empty-space cuts (the default
-# since then; only spheres5's and spheres4's rows have them), the depth sweep with the
-# sustained-clock warm-up, and, for issue 7's performance work, before/after runs of new builds
-# against the current one (copy it to target/device/strahl-NAME and carry both; more than about
-# four stripped builds exceed the 64 MiB the device tool carries, so carry them as one tar.gz and
-# unpack it first; a build can also be a two-line script that runs the current one with options,
-# e.g. `exec ./target/device/strahl "$@" --bih-empty-cut 1`):
+# what the calls of 2026-12-24 left (docs/results/h200-packed-nodes has the whole seed table with
+# today's defaults, on the H200): the depth sweep with the sustained-clock warm-up, and, for
+# issue 7's performance work, before/after runs of new builds against the current one (copy it
+# to target/device/strahl-NAME and carry both; more than about four stripped builds exceed the
+# 64 MiB the device tool carries, so carry them as one tar.gz and unpack it first; a build can
+# also be a two-line script that runs the current one with options: ci/device-prepare.sh's
+# WRAPPERS). Examples:
 #   BINS_SCENES=spheres5 BINS_TRACE="all" BINS_TRACE_ARGS="--generated 1000000" PEER_GLOBAL=0 ci/device-run.sh bins peer
-#   CAP_bench=400 BUDGET=560 ci/device-run.sh bench
+#   CAP_bench=400 BUDGET=560 ci/device-run.sh bench      (all 8 seed scenes took 275 s on the H200)
 #   SWEEPS=depth CAP_sweep=560 BUDGET=560 ci/device-run.sh sweep
-#   ci/device-run.sh room          (the driver, then the 1M room by leaf size, cut, cut price, layouts and SAH leaves)
-# The next call, the one issue 7's open leads wait for (about nine minutes): the 1M room's
-# footprint leads against the driver, and priced cuts (docs/results/cut-price-lavapipe), SAH
-# leaves (docs/results/sah-leaves-lavapipe) and packed nodes against the defaults on the seed
-# scenes' renders and trace batches, each option through a wrapper of the same binary:
-#   WRAPPERS="price2:--bih-empty-cut-price=2 sahleaf4:--bih-sah-leaf-size=4 pnodes:--node-layout=packed" ci/device-prepare.sh
-#   (carry [".gl", "target/device", ".models", ".fonts"])
-#   BUDGET=560 ROOM_SAH_LEAVES="0 4" CAP_room=300 CAP_bins=250 BINS_SCENES="spheres5 spheres4 monkey" BINS_TRACE=all ci/device-run.sh room bins
+#   ci/device-run.sh room          (the driver, then the 1M room by leaf size, cut, cut price, layouts and SAH leaves; about 20 s a variant)
+# The next call (about six minutes; `ci/device-prepare.sh` with no wrappers, carry [".gl",
+# "target/device", ".models", ".fonts"]): packed nodes, the default since 2026-12-24, on the
+# other card (the H100's seed-scene rows against the driver and its spheres5 and spheres4 rows
+# were made with padded nodes), and the 1M room with the default layout, priced and unpriced cuts
+# and none, against the driver:
+#   BUDGET=400 PEER_GLOBAL=0 CAP_peer=150 ROOM_LEAVES=2 ROOM_CUTS="0.3 1" ROOM_PRICES="0 2" ROOM_LAYOUTS=nodes-only CAP_room=130 BENCH_SCENES="spheres5 spheres4" CAP_bench=100 ci/device-run.sh peer room bench
 # (`peer` over the seed scenes took 139 s on the H100 on 2026-12-22, so its cap is 150 s.)
 # The 18:21 results were made with leaf size 4, the default until that day (now 2):
 # BIH_ARGS="--leaf-size 4" passes it to every bench, trace and sweep command for rows that must
@@ -119,8 +118,9 @@ for what in "$@"; do
         # The 1M-triangle room's trace throughput (strahl's traversal) at each leaf size of
         # ROOM_LEAVES (default "2 4") with each empty cut of ROOM_CUTS (default "0.3 1": the
         # default and none), each cut price of ROOM_PRICES (default "0 2"; cut 0.3 only) and each
-        # layout of ROOM_LAYOUTS (default "padded packed packed-nodes": triangle corners padded,
-        # packed, and packed with the nodes packed too) and each SAH leaf limit of
+        # layout of ROOM_LAYOUTS (default "nodes-only padded packed packed-nodes": corners padded
+        # with the nodes packed, the default since 2026-12-24; both padded; corners packed, nodes
+        # padded; both packed; each run names both) and each SAH leaf limit of
         # ROOM_SAH_LEAVES (default "0": off; e.g. "0 4"), after the driver's once on the
         # same rays (first, so a cut run still has the ratio's denominator; the default build
         # comes next): whether the room's gap to the driver follows traversal work or memory
@@ -130,9 +130,14 @@ for what in "$@"; do
             for c in ${ROOM_CUTS:-0.3 1}; do
                 prices=${ROOM_PRICES:-0 2}; [[ $c == 1 ]] && prices=0
                 for k in $prices; do
-                    for t in ${ROOM_LAYOUTS:-padded packed packed-nodes}; do
-                        # packed-nodes: triangles and nodes both packed.
-                        if [[ $t == packed-nodes ]]; then layout=(--triangle-layout packed --node-layout packed); else layout=(--triangle-layout $t); fi
+                    for t in ${ROOM_LAYOUTS:-nodes-only padded packed packed-nodes}; do
+                        # The names of the results of 2026-12-24: `packed` packs the corners only,
+                        # `packed-nodes` both; `nodes-only` the nodes only.
+                        case $t in
+                            nodes-only) layout=(--triangle-layout padded --node-layout packed) ;;
+                            packed-nodes) layout=(--triangle-layout packed --node-layout packed) ;;
+                            *) layout=(--triangle-layout $t --node-layout padded) ;;
+                        esac
                         for a in ${ROOM_SAH_LEAVES:-0}; do
                             (( a == 0 || a > l )) || continue  # a limit at or below the leaf size changes nothing
                             v=leaf$l-cut$c-price$k-$t; [[ $a == 0 ]] || v=$v-sah$a

@@ -55,7 +55,9 @@ macro_rules! gpu_constants {
 
 gpu_structs! {
     /// One BIH node (Wächter & Keller 2006): 12 bytes, padded to 16 so that the GPU can load a
-    /// node as one aligned 16-byte word (a 12-byte record is only 4-byte aligned).
+    /// node as one aligned 16-byte word (a 12-byte record is only 4-byte aligned). The CPU's
+    /// form, the uniform buffer's and `--node-layout padded`'s; the storage buffer holds
+    /// [`PackedBihNode`] by default.
     ///
     /// `header` bits 0..2 hold the split axis (0, 1, 2) of an inner node or 3 for a leaf.
     /// Inner node: `header >> 2` is the index of the left child; the right child follows it.
@@ -70,8 +72,9 @@ gpu_structs! {
         _pad: u32 => "uint",
     }
 
-    /// The same node packed (`RecordLayout::Packed`, `--node-layout packed`): 12 bytes, three
-    /// quarters of the padded node's memory, read as three 4-byte words. The buffer at `NODES`
+    /// The same node packed (`RecordLayout::Packed`, `--node-layout packed`, the default): 12
+    /// bytes, three quarters of the padded node's memory, read as three 4-byte words (faster on
+    /// the NVIDIA H200 than the one aligned load: docs/results/h200-packed-nodes). The buffer at `NODES`
     /// holds one form or the other, as the `PACKED_NODES` constant says.
     struct PackedBihNode (12 bytes) {
         header: u32 => "uint",

@@ -75,7 +75,12 @@ fn info_lists_devices_and_scene_statistics() {
     assert!(text.contains("BIH over faces"), "{text}");
     assert!(text.contains("BIH max depth 32, leaf size 2, object leaf size 16, sah split, instances keep, empty cut 0.3"), "{text}");
     let uncut = common::strahl(&["info", &common::scene_file("spheres5"), "--bih-empty-cut", "1"]);
-    assert!(String::from_utf8_lossy(&uncut.stdout).contains("sah split, instances keep, empty cut 1\n"), "{}", String::from_utf8_lossy(&uncut.stdout));
+    assert!(String::from_utf8_lossy(&uncut.stdout).contains("sah split, instances keep, empty cut 1, packed nodes\n"), "{}", String::from_utf8_lossy(&uncut.stdout));
+    // The node layout is always named (its default changed on 2026-12-24), with its node size.
+    assert!(text.contains("packed nodes\n") && text.contains("BIH node size 12 bytes"), "{text}");
+    let padded = common::strahl(&["info", &common::scene_file("spheres5"), "--node-layout", "padded"]);
+    let padded = String::from_utf8_lossy(&padded.stdout);
+    assert!(padded.contains("empty cut 0.3, padded nodes\n") && padded.contains("BIH node size 16 bytes"), "{padded}");
     let global = common::strahl(&["info", &common::scene_file("spheres5"), "--bih-split", "global"]);
     assert!(String::from_utf8_lossy(&global.stdout).contains("BIH max depth 32, leaf size 2, object leaf size 16, global split, instances keep"));
     let unknown = common::strahl(&["info", &common::scene_file("spheres5"), "--bih-split", "median"]);

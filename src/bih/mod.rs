@@ -62,7 +62,9 @@ pub struct BihParams {
     /// (src/bih/build.rs `cut_pays`); 0, the default, makes every cut over `empty_cut`. At 2 the
     /// exact work per ray keeps 88% of the cuts' gain on spheres5 (20.29 → 18.36 against 18.09)
     /// for 7% more nodes instead of 36%, and the 1M-triangle room's tree stays within 2% of its
-    /// uncut node count (docs/results/cut-price-lavapipe).
+    /// uncut node count (docs/results/cut-price-lavapipe). On the NVIDIA H200 priced at 2 the
+    /// room traces 2.2–5.0% faster but spheres4, spheres5 and monkey render 1.7–2.2% slower
+    /// (docs/results/h200-packed-nodes), so the default stays unpriced.
     pub empty_cut_price: f32,
     /// SAH split only: a node of at most this many primitives (and more than the level's leaf
     /// size) becomes a leaf where the SAH prices its best split no cheaper than the leaf, in
@@ -71,19 +73,25 @@ pub struct BihParams {
     /// MacDonald & Booth 1990's termination). 0, the default, keeps splitting every node down to
     /// the leaf size. Decided before an empty-space cut. At 4 with leaf size 2, spheres1–5 have
     /// 26.8% fewer nodes and monkey 47.4% for a work per ray within −0.7…+0.7%, the 1M-triangle
-    /// room 11.6% fewer (docs/results/sah-leaves-lavapipe); not yet timed on a GPU, so off by
-    /// default.
+    /// room 11.6% fewer (docs/results/sah-leaves-lavapipe). On the NVIDIA H200 spheres4 and
+    /// spheres5 render 1.4% slower with it, monkey 0.6% faster, and the room traces within
+    /// −0.5…+0.3% (docs/results/h200-packed-nodes), so it is off by default.
     pub sah_leaf_size: u32,
     /// How the leaves' triangle corners are stored for the GPU (`--triangle-layout`).
     pub triangle_layout: RecordLayout,
     /// How the BIH nodes are stored for the GPU's storage buffer (`--node-layout`); the uniform
-    /// buffer of `--nodes uniform` always holds padded nodes.
+    /// buffer of `--nodes uniform` always holds padded nodes. Packed (12 bytes) by default since
+    /// 2026-12-24: on the NVIDIA H200 it rendered spheres5 and spheres4 1.2–1.3% faster than
+    /// padded (monkey −0.4…+0.3%) and raised strahl's trace throughput on all 24 of the seed
+    /// scenes' batches by 0.3–2.1%, to at least the driver's ray tracing pipeline's on each; in
+    /// the 1M-triangle room, with packed corners too, by 2.4–4.7% (docs/results/h200-packed-nodes).
     pub node_layout: RecordLayout,
 }
 
 /// "max depth 32, leaf size 2, object leaf size 16, sah split, instances keep, empty cut 0.3": every
 /// parameter, as the reports print them (" priced at K", ", SAH leaves up to N" and ", packed
-/// triangles" added where set).
+/// triangles" added where set; the node layout always named, as its default changed on
+/// 2026-12-24 and reports made before then name none: they had padded nodes).
 impl std::fmt::Display for BihParams {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         write!(f, "max depth {}, leaf size {}, object leaf size {}, {} split, instances {}", self.max_depth, self.leaf_size, self.object_leaf_size, self.split.name(), self.instances.name())?;
@@ -100,8 +108,9 @@ impl std::fmt::Display for BihParams {
         if self.triangle_layout == RecordLayout::Packed {
             write!(f, ", packed triangles")?;
         }
-        if self.node_layout == RecordLayout::Packed {
-            write!(f, ", packed nodes")?;
+        match self.node_layout {
+            RecordLayout::Packed => write!(f, ", packed nodes")?,
+            RecordLayout::Padded => write!(f, ", padded nodes")?,
         }
         Ok(())
     }
@@ -118,20 +127,19 @@ impl Default for BihParams {
     /// Leaf size 2: on the NVIDIA H100 it rendered monkey and spheres1–5 11–16% faster than
     /// leaf 4 (and did the least traversal work per ray of 1–16 in every seed scene;
     /// docs/results/sweep-h100), and `strahl accuracy` renders cube, Duck and spheres1 14–18%
-    /// faster (2CylinderEngine the same). Empty-space cuts at 0.3: see `empty_cut`.
+    /// faster (2CylinderEngine the same). Empty-space cuts at 0.3: see `empty_cut`; packed
+    /// nodes: see `node_layout`.
     fn default() -> Self {
-        BihParams { max_depth: 32, leaf_size: 2, object_leaf_size: 16, split: Split::Sah, instances: Instances::Keep, empty_cut: 0.3, empty_cut_price: 0.0, sah_leaf_size: 0, triangle_layout: RecordLayout::Padded, node_layout: RecordLayout::Padded }
+        BihParams { max_depth: 32, leaf_size: 2, object_leaf_size: 16, split: Split::Sah, instances: Instances::Keep, empty_cut: 0.3, empty_cut_price: 0.0, sah_leaf_size: 0, triangle_layout: RecordLayout::Padded, node_layout: RecordLayout::Packed }
     }
 }
 
 /// How a GPU copy of traversal data is laid out: the triangle corners (`--triangle-layout`) or
 /// the BIH nodes (`--node-layout`). Traversal, hits and images are the same for both (the same
-/// words); only the memory a ray touches differs. Padded is the default for both.
-///
-/// The 1M-triangle room's corners take 45.8 MiB padded, 34.3 MiB packed, beside 19.4–28.4 MiB of
-/// padded nodes (14.5–21.3 packed), where the H100's L2 holds 50 MB
-/// (docs/results/room-1m-work-lavapipe): packing tests whether the room's gap to the driver's
-/// ray tracing pipeline follows its footprint.
+/// words); only the memory a ray touches differs. `BihParams::default()` packs the nodes and pads
+/// the corners: on the NVIDIA H200 packed nodes traced and rendered faster, packed corners
+/// slower (the 1M-triangle room's batches 0.9–5.3% slower, docs/results/h200-packed-nodes),
+/// though they shrink its corners from 45.8 MiB to 34.3 (docs/results/room-1m-work-lavapipe).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, clap::ValueEnum)]
 #[serde(rename_all = "lowercase")]
 pub enum RecordLayout {

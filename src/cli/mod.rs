@@ -59,8 +59,8 @@ pub struct BihArgs {
     /// `packed` (36 bytes): the same hits and images, less memory.
     #[arg(long = "triangle-layout", value_enum, default_value_t = BihParams::default().triangle_layout)]
     pub triangle_layout: RecordLayout,
-    /// The GPU's BIH nodes: `padded` (16 bytes, one aligned load) or `packed` (12 bytes): the
-    /// same hits and images, less memory.
+    /// The GPU's BIH nodes: `packed` (12 bytes, the default: faster on the H200) or `padded`
+    /// (16 bytes, one aligned load): the same hits and images.
     #[arg(long = "node-layout", value_enum, default_value_t = BihParams::default().node_layout)]
     pub node_layout: RecordLayout,
 }
