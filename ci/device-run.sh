@@ -153,14 +153,17 @@ for what in "$@"; do
         timeout $(prem) env STRAHL=$bin LINEAR_FRAMES=16 ci/seed-times.sh > "$out/seed-times.md" 2>&1; cat "$out/seed-times.md" ;;
     bins)
         # Before/after on one machine in one call: setups (1) and (5) of the seed table on
-        # BINS_SCENES (default spheres5) from every binary carried as target/device/strahl-NAME
-        # (builds of earlier commits, with `bench --setups`), then from this one; with each, the
+        # BINS_SCENES (default spheres5) from this binary (`now`), then from every one carried as
+        # target/device/strahl-NAME (builds of other commits, or option wrappers); with each, the
         # render kernel's shader statistics (registers) from a small profile, and for the builds
         # BINS_TRACE names (NAME, `now`, or `all`) strahl's trace throughput (`bench --trace
         # --backend bih`, to set against one peer run; BINS_TRACE_ARGS adds options to it, e.g.
         # "--generated 1000000" for the 1M-triangle room).
+        # The current build first: a part cut by its cap still has the rows the others are set
+        # against (on 2026-12-24 the cap cut `now`, run last, and the first call's rows had none).
         read -r -a bins_trace_args <<< "${BINS_TRACE_ARGS:-}"
-        for b in target/device/strahl-* $bin; do
+        for b in $bin target/device/strahl-*; do
+            [[ -x $b ]] || continue
             n=$(basename "$b"); n=${n#strahl-}; [[ $b == "$bin" ]] && n=now
             for s in ${BINS_SCENES:-spheres5}; do
                 (( $(prem) > 1 )) || { echo "bins: skipped $n $s"; continue; }
