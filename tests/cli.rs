@@ -76,6 +76,18 @@ fn info_lists_devices_and_scene_statistics() {
     assert!(text.contains("BIH max depth 32, leaf size 2, object leaf size 16, sah split, instances keep, empty cut 0.3"), "{text}");
     let uncut = common::strahl(&["info", &common::scene_file("spheres5"), "--bih-empty-cut", "1"]);
     assert!(String::from_utf8_lossy(&uncut.stdout).contains("sah split, instances keep, empty cut 1, packed nodes\n"), "{}", String::from_utf8_lossy(&uncut.stdout));
+    // The work per camera ray, split by kind: the parts sum to the total, and spheres5's camera
+    // rays (measured: 16.7 = 10.8 inner nodes + 2.7 leaves + 3.2 triangles) walk more inner nodes
+    // than they visit leaves, and each visited leaf of the face BIH tests at least a triangle.
+    let line = text.lines().find(|l| l.starts_with("traversal work per camera ray (96×64 pixel centres")).unwrap_or_else(|| panic!("{text}"));
+    let numbers: Vec<f64> = line.split([' ', '(']).filter_map(|w| w.parse().ok()).collect();
+    let [total, inner, leaves, triangles] = numbers[numbers.len() - 4..] else { panic!("{line}") };
+    assert!((inner + leaves + triangles - total).abs() <= 0.15, "{line}");
+    assert!(inner > leaves && leaves > 1.0 && triangles >= 1.0 && (10.0..40.0).contains(&total), "{line}");
+    // The generated room of `bench --generated`, by name.
+    let room = common::strahl(&["info", "--generated", "2000", "--scene-dir", &format!("{}/scenes", env!("CARGO_MANIFEST_DIR"))]);
+    let room_text = String::from_utf8_lossy(&room.stdout);
+    assert!(room.status.success() && room_text.contains("room+2000:") && room_text.lines().any(|l| l.starts_with("triangles") && l.ends_with(" 2086")), "{room_text}{}", String::from_utf8_lossy(&room.stderr));
     // The node layout is always named (its default changed on 2026-12-24), with its node size.
     assert!(text.contains("packed nodes\n") && text.contains("BIH node size 12 bytes"), "{text}");
     let padded = common::strahl(&["info", &common::scene_file("spheres5"), "--node-layout", "padded"]);

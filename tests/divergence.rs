@@ -59,6 +59,14 @@ fn trace_counters_account_for_every_ray_node_and_triangle() {
         let work: u64 = hits.iter().map(|h| h.work as u64).sum();
         assert_eq!(c.nodes + c.triangles, work, "any-hit {any}");
         assert!(c.nodes > 0 && c.triangles > 0);
+        // The CPU reference walks the same nodes and tests the same triangles: its split of the
+        // work (`strahl info`'s) is the kernel's, kind by kind.
+        let cpu = rays.iter().fold((0u64, 0u64), |(n, t), g| {
+            let ray = strahl::geometry::Ray { origin: g.origin.into(), direction: g.direction.into(), tmin: g.tmin, tmax: g.tmax };
+            let (_, w) = strahl::reference::trace_scene_work(r.data(), &ray, Accel::Bih, any, &strahl::robust::Robustness::default());
+            (n + (w.inner_nodes + w.leaves) as u64, t + w.triangles as u64)
+        });
+        assert_eq!(cpu, (c.nodes, c.triangles), "any-hit {any}: CPU (nodes, triangles) against the GPU's");
         assert_eq!(d.subgroup_size, ctx.info.subgroup_size);
         let u = d.simd_utilisation(&c).unwrap();
         // Closest-hit: incoherent rays leave lanes idle. Any-hit may not: from inside the closed

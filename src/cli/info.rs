@@ -1,20 +1,41 @@
-//! `strahl info [SCENE]`: devices and their limits; a scene's statistics and BIH build.
+//! `strahl info [SCENE]`: devices and their limits; a scene's statistics, BIH build and
+//! traversal work per camera ray.
 
 use std::path::PathBuf;
 
-use strahl::render::SceneData;
-use strahl::scene::Scene;
+use strahl::bench::SceneSource;
+use strahl::geometry::Ray;
+use strahl::reference::TraversalWork;
+use strahl::render::{Accel, SceneData};
+use strahl::robust::Robustness;
 
 use super::BihArgs;
 
 #[derive(clap::Args)]
 pub struct InfoArgs {
+    #[arg(conflicts_with = "generated")]
     scene: Option<PathBuf>,
+    /// Instead of a scene file: the generated room of `strahl bench --generated N` (the `base`
+    /// room with a cloud of N random triangles), named room+N.
+    #[arg(long)]
+    generated: Option<u32>,
+    /// Where the seed scenes are (the generated room's `base`).
+    #[arg(long, default_value = "scenes")]
+    scene_dir: PathBuf,
     #[command(flatten)]
     bih: BihArgs,
 }
 
+/// The camera grid the work per ray is averaged over: pixel centres, as `bench --trace`'s camera
+/// batch at a small size (the CPU reference traces them).
+const WORK_GRID: (u32, u32) = (96, 64);
+
 pub fn run(args: InfoArgs) -> Result<(), strahl::Error> {
+    let source = match (args.scene, args.generated) {
+        (Some(path), _) => Some(SceneSource::File(path)),
+        (None, Some(triangles)) => Some(SceneSource::Generated { scene_dir: args.scene_dir, triangles }),
+        (None, None) => None,
+    };
     match strahl::gpu::list_devices() {
         Ok(devices) => {
             for (i, d) in devices.iter().enumerate() {
@@ -22,15 +43,41 @@ pub fn run(args: InfoArgs) -> Result<(), strahl::Error> {
             }
         }
         // Scene statistics need no device: report the problem and go on.
-        Err(e) if args.scene.is_some() => println!("no Vulkan devices: {e}"),
+        Err(e) if source.is_some() => println!("no Vulkan devices: {e}"),
         Err(e) => return Err(e),
     }
-    if let Some(path) = args.scene {
-        let scene = Scene::load(&path)?;
-        println!("\n{}:\n{}", path.display(), scene.stats());
+    if let Some(source) = source {
+        let scene = source.load()?;
+        let name = match &source {
+            SceneSource::File(path) => path.display().to_string(),
+            SceneSource::Generated { .. } => source.name(),
+        };
+        println!("\n{name}:\n{}", scene.stats());
         let data = SceneData::build(&scene, &args.bih.params())?;
         println!("{}", data.report);
+        let camera = scene.camera(None)?;
+        let (w, h) = WORK_GRID;
+        let work = camera_work(&data, &camera, w, h);
+        let n = (w * h) as f64;
+        let per_ray = |x: u64| x as f64 / n;
+        let total = work.iter().map(|k| k.total() as u64).sum::<u64>();
+        let (inner, leaves, triangles) = work.iter().fold((0u64, 0u64, 0u64), |(a, b, c), k| (a + k.inner_nodes as u64, b + k.leaves as u64, c + k.triangles as u64));
+        println!(
+            "traversal work per camera ray ({w}×{h} pixel centres, closest hit, CPU reference): {:.1} = {:.1} inner nodes + {:.1} leaves + {:.1} triangles ({:.0}% node visits)",
+            per_ray(total), per_ray(inner), per_ray(leaves), per_ray(triangles), 100.0 * (inner + leaves) as f64 / total.max(1) as f64
+        );
         println!("{}", strahl::scene::effects::Effects::of(&data));
     }
     Ok(())
+}
+
+/// Each camera ray's traversal work, closest hit, through both BIH levels.
+fn camera_work(data: &SceneData, camera: &strahl::scene::Camera, width: u32, height: u32) -> Vec<TraversalWork> {
+    strahl::bench::trace::camera_rays(data, camera, width, height)
+        .iter()
+        .map(|r| {
+            let ray = Ray { origin: r.origin.into(), direction: r.direction.into(), tmin: r.tmin, tmax: r.tmax };
+            strahl::reference::trace_scene_work(data, &ray, Accel::Bih, false, &Robustness::default()).1
+        })
+        .collect()
 }

@@ -7,4 +7,4 @@ pub mod sampling;
 pub mod trace;
 
 pub use path::PathTracer;
-pub use trace::{exact_closest_hit, exact_triangle, trace_scene, trace_scene_with, ExactHit, RefHit};
+pub use trace::{exact_closest_hit, exact_triangle, trace_scene, trace_scene_with, trace_scene_work, ExactHit, RefHit, TraversalWork};

@@ -105,7 +105,32 @@ struct Query<'a> {
     any: bool,
     robust: Robustness,
     best: Option<RefHit>,
-    work: u32,
+    work: TraversalWork,
+}
+
+/// The traversal work of one query, by kind: what the GPU kernel counts as one number (its
+/// `work`: every node visit and triangle test), split so that a profile can tell whether the
+/// time goes into walking the tree or into testing triangles.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct TraversalWork {
+    /// Inner BIH nodes visited, at both levels.
+    pub inner_nodes: u32,
+    /// Leaves visited, at both levels.
+    pub leaves: u32,
+    /// Triangles tested.
+    pub triangles: u32,
+}
+
+impl TraversalWork {
+    /// The GPU kernel's count: nodes visited plus triangles tested.
+    pub fn total(&self) -> u32 {
+        self.inner_nodes + self.leaves + self.triangles
+    }
+
+    fn add_nodes(&mut self, stats: &bih::traverse::TraversalStats) {
+        self.inner_nodes += stats.nodes_visited - stats.leaves_visited;
+        self.leaves += stats.leaves_visited;
+    }
 }
 
 impl Query<'_> {
@@ -115,7 +140,7 @@ impl Query<'_> {
         for i in first..first + count {
             let tri = mesh.first_triangle + i;
             let p = &self.data.triangle_positions[tri as usize];
-            self.work += 1;
+            self.work.triangles += 1;
             let [p0, p1, p2] = p.corners();
             if let Some(h) = intersect_triangle_with(&self.robust, ray, p0, p1, p2, tmax) {
                 tmax = h.t;
@@ -163,7 +188,7 @@ impl Query<'_> {
                 result = self.faces(instance, &ray, first, count, t);
                 result
             });
-            self.work += stats.nodes_visited;
+            self.work.add_nodes(&stats);
             result
         } else {
             self.faces(instance, &ray, 0, mesh.triangle_count, object_tmax)
@@ -212,13 +237,19 @@ pub fn ray_is_finite(ray: &Ray) -> bool {
 
 /// [`trace_scene`] with the robustness knobs `r` (the GPU's `SPEC_WATERTIGHT` … constants).
 pub fn trace_scene_with(data: &SceneData, ray: &Ray, accel: Accel, any: bool, r: &Robustness) -> (Option<RefHit>, u32) {
-    let mut q = Query { data, accel, any, robust: *r, best: None, work: 0 };
+    let (hit, work) = trace_scene_work(data, ray, accel, any, r);
+    (hit, work.total())
+}
+
+/// [`trace_scene_with`] with the work split by kind.
+pub fn trace_scene_work(data: &SceneData, ray: &Ray, accel: Accel, any: bool, r: &Robustness) -> (Option<RefHit>, TraversalWork) {
+    let mut q = Query { data, accel, any, robust: *r, best: None, work: TraversalWork::default() };
     if data.instances.is_empty() || (r.reject_non_finite && !ray_is_finite(ray)) {
-        return (None, 0);
+        return (None, q.work);
     }
     if accel.object_bih() {
         let stats = bih::traverse::traverse_with(&data.nodes, data.object_root, &data.bounds, ray, data.max_depth, r.slab_margin, |first, count, t| q.objects(ray, first, count, t));
-        q.work += stats.nodes_visited;
+        q.work.add_nodes(&stats);
     } else {
         q.objects(ray, 0, data.instances.len() as u32, ray.tmax);
     }
