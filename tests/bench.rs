@@ -173,6 +173,10 @@ fn bad_bench_input_is_one_error_line_and_no_output() {
         ("a missing scene", vec!["bench", "--quick", "--scenes", "no-such-scene.toml"]),
         ("a depth sweep to depth 0", vec!["bench", "--sweep", "depth", "--quick", "--max-depth", "0", "--scenes", cube.as_str()]),
         ("a generated room without its base", vec!["bench", "--trace", "--quick", "--scenes", cube.as_str(), "--generated", "10", "--scene-dir", "no-such-dir"]),
+        // More triangles than one storage buffer can hold on any device: refused before the
+        // generator allocates them (it aborted the process with a failed allocation before).
+        ("a generated room too big for any device", vec!["bench", "--trace", "--quick", "--scenes", cube.as_str(), "--generated", "3000000000"]),
+        ("a size sweep too big for any device", vec!["bench", "--sweep", "size", "--quick", "--sizes", "10,100000000"]),
     ] {
         let dir = common::temp_dir("bad");
         let mut args = args.clone();
@@ -186,7 +190,8 @@ fn bad_bench_input_is_one_error_line_and_no_output() {
         let lines: Vec<&str> = stderr.lines().filter(|l| !l.trim().is_empty()).collect();
         assert_eq!(lines.len(), 1, "{what}: one error line, got {stderr}");
         assert!(lines[0].starts_with("strahl: error:") && !stderr.contains("panicked"), "{what}: {stderr}");
-        assert!(!what.contains("generated") || lines[0].contains("--scene-dir"), "{what}: the error should name --scene-dir: {stderr}");
+        assert!(!what.contains("without its base") || lines[0].contains("--scene-dir"), "{what}: the error should name --scene-dir: {stderr}");
+        assert!(!what.contains("too big") || lines[0].contains("89478485 at most"), "{what}: the error should give the limit: {stderr}");
         let left: Vec<_> = std::fs::read_dir(&dir).map(|d| d.map(|e| e.unwrap().file_name()).collect()).unwrap_or_default();
         assert!(left.is_empty(), "{what}: no output expected, found {left:?}");
     }

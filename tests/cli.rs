@@ -88,6 +88,8 @@ fn info_lists_devices_and_scene_statistics() {
     let room = common::strahl(&["info", "--generated", "2000", "--scene-dir", &format!("{}/scenes", env!("CARGO_MANIFEST_DIR"))]);
     let room_text = String::from_utf8_lossy(&room.stdout);
     assert!(room.status.success() && room_text.contains("room+2000:") && room_text.lines().any(|l| l.starts_with("triangles") && l.ends_with(" 2086")), "{room_text}{}", String::from_utf8_lossy(&room.stderr));
+    let huge = common::strahl(&["info", "--generated", "4000000000"]);
+    assert_clean_failure(&huge, "89478485 at most");
     // The node layout is always named (its default changed on 2026-12-24), with its node size.
     assert!(text.contains("packed nodes\n") && text.contains("BIH node size 12 bytes"), "{text}");
     let padded = common::strahl(&["info", &common::scene_file("spheres5"), "--node-layout", "padded"]);

@@ -26,7 +26,7 @@ fn positive_finite(v: &Value) -> bool {
 #[test]
 fn generated_scenes_have_exactly_the_requested_triangles_deterministically() {
     for n in [1u32, 7, 1000, 65_536] {
-        let s = sweep::size_scene(n, 7);
+        let s = sweep::size_scene(n, 7).unwrap();
         let stats = s.stats();
         assert_eq!(stats.triangles, n as u64, "{n} triangles requested");
         assert_eq!(stats.vertices, 3 * n as u64);
@@ -34,8 +34,8 @@ fn generated_scenes_have_exactly_the_requested_triangles_deterministically() {
         let b = s.world_bounds();
         assert!(b.min.cmpge(glam::Vec3::splat(-0.5)).all() && b.max.cmple(glam::Vec3::splat(0.5)).all(), "{n}: corners leave the unit box: {b:?}");
         // The same seed gives the same triangles; another seed other triangles.
-        assert_eq!(s.meshes[0].positions, sweep::size_scene(n, 7).meshes[0].positions);
-        assert_ne!(s.meshes[0].positions, sweep::size_scene(n, 8).meshes[0].positions);
+        assert_eq!(s.meshes[0].positions, sweep::size_scene(n, 7).unwrap().meshes[0].positions);
+        assert_ne!(s.meshes[0].positions, sweep::size_scene(n, 8).unwrap().meshes[0].positions);
         let data = SceneData::build(&s, &BihParams::default()).unwrap();
         assert_eq!(data.triangles.len(), n as usize);
     }
@@ -44,7 +44,7 @@ fn generated_scenes_have_exactly_the_requested_triangles_deterministically() {
 #[test]
 fn bih_and_linear_trace_the_same_triangles_in_a_generated_scene() {
     let ctx = common::context();
-    let s = sweep::size_scene(3000, 11);
+    let s = sweep::size_scene(3000, 11).unwrap();
     let camera = s.camera(None).unwrap();
     let data = SceneData::build(&s, &BihParams::default()).unwrap();
     let rays = strahl::bench::trace::camera_rays(&data, &camera, 24, 24);

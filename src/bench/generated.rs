@@ -13,6 +13,7 @@ use crate::scene::{shapes, Instance, Material, MaterialKind, Scene};
 
 /// `base.toml` from `scene_dir` plus `triangles` random triangles (deterministic for `seed`).
 pub fn room_with_cloud(scene_dir: &Path, triangles: u32, seed: u64) -> Result<Scene> {
+    shapes::check_random_count(triangles)?;
     let base = scene_dir.join("base.toml");
     let mut scene = Scene::load(&base).map_err(|e| match e {
         Error::Io { source, .. } => Error::Invalid(format!("room+{triangles} is built on {}, which can't be read ({source}); --scene-dir names the seed scenes' folder", base.display())),
@@ -26,7 +27,7 @@ pub fn room_with_cloud(scene_dir: &Path, triangles: u32, seed: u64) -> Result<Sc
     // As in the size sweep: corners in a cube of side ∝ 1/√n keep the cloud's total area, hence
     // how often a ray meets it, about the same at every count.
     let edge = (6.0 / (triangles.max(1) as f32).sqrt()).min(0.5);
-    let mut cloud = shapes::random_triangles(triangles, edge, seed, first);
+    let mut cloud = shapes::random_triangles(triangles, edge, seed, first)?;
     cloud.name = format!("cloud of {triangles} triangles");
     for (i, m) in cloud.triangle_materials.iter_mut().enumerate() {
         *m = first + [0, 1, 0, 2, 0, 1][i % 6];

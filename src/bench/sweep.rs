@@ -305,18 +305,21 @@ pub struct SweepReport {
 /// Corners lie in a cube of side `edge = min(6/√n, 0.5)`; a random triangle there has an
 /// expected area of about 0.09·edge², so the total area stays near 3.3 at every n ≥ 144 and a ray
 /// crossing the box hits one to two triangles whatever the count.
-pub fn size_scene(triangles: u32, seed: u64) -> Scene {
+///
+/// # Errors
+/// [`Error::Invalid`] above [`shapes::MAX_RANDOM_TRIANGLES`].
+pub fn size_scene(triangles: u32, seed: u64) -> Result<Scene> {
     let edge = (6.0 / (triangles.max(1) as f32).sqrt()).min(0.5);
-    let mesh = shapes::random_triangles(triangles, edge, seed, 0);
+    let mesh = shapes::random_triangles(triangles, edge, seed, 0)?;
     let camera = Camera::look_at(Vec3::new(0.0, 0.0, 1.5), Vec3::ZERO, Vec3::Y, 2.0 * 0.5f32.atan());
-    Scene {
+    Ok(Scene {
         meshes: vec![mesh],
         instances: vec![Instance { mesh: 0, object_to_world: Mat4::IDENTITY }],
         materials: vec![Material { name: "random triangles".into(), ..Material::default() }],
         cameras: vec![camera],
         environment: DEFAULT_ENVIRONMENT,
         ..Scene::default()
-    }
+    })
 }
 
 /// Rays whose hits differ between two traces of the same batch (see [`SizeRow::hit_mismatches`]).
@@ -370,6 +373,10 @@ pub fn run(
     }
     if o.sizes.contains(&0) {
         return Err(Error::Invalid("scene sizes must be at least 1 triangle".into()));
+    }
+    // Before any point is measured, not after the others have run.
+    for &n in o.sizes.iter().filter(|_| o.kind.size()).chain(&o.generated) {
+        shapes::check_random_count(n)?;
     }
     let sources = super::scene_sources(&o.scenes, &o.generated, &o.scene_dir);
     let hierarchy_points = sources.len()
@@ -580,7 +587,7 @@ fn size_sweep(ctx: &Context, o: &SweepOptions, notes: &mut Vec<String>, mut prog
     for &n in &o.sizes {
         progress(&format!("size sweep: {n} triangles"));
         let start = Instant::now();
-        let scene = size_scene(n, o.size_seed);
+        let scene = size_scene(n, o.size_seed)?;
         let generate_ms = start.elapsed().as_secs_f64() * 1e3;
         let triangles = scene.stats().triangles;
         debug_assert_eq!(triangles, n as u64);

@@ -126,6 +126,10 @@ impl BenchArgs {
 }
 
 pub fn run(a: BenchArgs) -> Result<(), strahl::Error> {
+    // Generated scenes too big for any device are refused before anything else runs.
+    for &n in a.generated.iter().chain(&a.sizes) {
+        strahl::scene::shapes::check_random_count(n)?;
+    }
     let mut o = if a.quick { BenchOptions::quick(&a.scene_dir) } else { BenchOptions::gpu(&a.scene_dir) };
     a.override_measurement(&mut o.measure);
     o.linear_triangle_limit = a.linear_limit.unwrap_or(o.linear_triangle_limit);

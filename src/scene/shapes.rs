@@ -10,6 +10,7 @@ use std::f32::consts::{PI, TAU};
 use glam::{Vec2, Vec3};
 
 use super::Mesh;
+use crate::error::{Error, Result};
 
 fn finish(name: &str, positions: Vec<Vec3>, normals: Vec<Vec3>, uvs: Vec<Vec2>, triangles: Vec<[u32; 3]>, material: u32) -> Mesh {
     let triangle_materials = vec![material; triangles.len()];
@@ -219,7 +220,11 @@ pub fn torus_knot(k: &TorusKnot, material: u32) -> Mesh {
 /// traversal cost measures the hierarchy, not a denser or emptier scene. Centres keep every corner
 /// inside the box. A corner set that is (nearly) collinear gives a sliver, which is harmless: it
 /// is still a valid triangle for the BIH and the intersection test.
-pub fn random_triangles(count: u32, edge: f32, seed: u64, material: u32) -> Mesh {
+///
+/// # Errors
+/// [`Error::Invalid`] above [`MAX_RANDOM_TRIANGLES`], before anything is allocated.
+pub fn random_triangles(count: u32, edge: f32, seed: u64, material: u32) -> Result<Mesh> {
+    check_random_count(count)?;
     // SplitMix64 (Steele, Lea & Flood 2014): one 64-bit state, good enough statistics for
     // placing geometry, and the same sequence on every platform.
     let mut state = seed ^ 0x9e37_79b9_7f4a_7c15;
@@ -242,5 +247,21 @@ pub fn random_triangles(count: u32, edge: f32, seed: u64, material: u32) -> Mesh
         }
     }
     let triangles = (0..count).map(|i| [3 * i, 3 * i + 1, 3 * i + 2]).collect();
-    finish("random_triangles", positions, Vec::new(), Vec::new(), triangles, material)
+    Ok(finish("random_triangles", positions, Vec::new(), Vec::new(), triangles, material))
+}
+
+/// The most triangles [`random_triangles`] makes: the padded corners of more
+/// (`TrianglePositions`, 48 bytes each) exceed the largest storage buffer any Vulkan device can
+/// bind (`maxStorageBufferRange` is a `u32`: 4 GiB − 1), so no device could trace them, and the
+/// host would need over 10 GB to build them.
+pub const MAX_RANDOM_TRIANGLES: u32 = (u32::MAX as usize / std::mem::size_of::<crate::layout::TrianglePositions>()) as u32;
+
+/// Refuses a generated scene size above [`MAX_RANDOM_TRIANGLES`] (`--generated`, `--sizes`).
+pub fn check_random_count(count: u32) -> Result<()> {
+    if count > MAX_RANDOM_TRIANGLES {
+        return Err(Error::Invalid(format!(
+            "{count} generated triangles are more than any Vulkan device can bind ({MAX_RANDOM_TRIANGLES} at most: 48 bytes of corners each in one storage buffer of at most 4 GiB)"
+        )));
+    }
+    Ok(())
 }
