@@ -137,7 +137,15 @@ fn trace_measures_the_generated_room_after_the_files() {
     // than in the cube's box of 98.
     let work = |scene: &str, batch: &str| strahl_rows.iter().find(|r| r["scene"] == scene && r["batch"] == batch).unwrap()["work_per_ray"].as_f64().unwrap();
     assert!(work("cube", "camera") >= 2.0 && work("room+2000", "camera") > work("cube", "camera"), "work/ray: cube {}, room {}", work("cube", "camera"), work("room+2000", "camera"));
-    assert!(rows.iter().filter(|r| r["backend"] == "rtpipeline").all(|r| r["work_per_ray"].is_null()));
+    assert!(rows.iter().filter(|r| r["backend"] == "rtpipeline").all(|r| r["work_per_ray"].is_null() && r["nodes_per_ray"].is_null()));
+    // Their node visits, from the kernel's counters: at least the root's, and fewer than the
+    // work, whose rest (triangle tests) is at least one per hit.
+    for r in &strahl_rows {
+        let (work, nodes) = (r["work_per_ray"].as_f64().unwrap(), r["nodes_per_ray"].as_f64().unwrap());
+        let hit_fraction = r["hits"].as_f64().unwrap() / r["rays"].as_f64().unwrap();
+        assert!(nodes >= 1.0 && work - nodes >= hit_fraction - 1e-9, "work {work}, nodes {nodes}, hits per ray {hit_fraction}: {r}");
+    }
+    assert!(md.contains("| work/ray | nodes/ray |"), "{md}");
     assert!(md.contains(&format!("| room+2000 | {} | strahl |", room + extra)), "{md}");
     if has {
         let builds: Vec<&str> = json["builds"].as_array().unwrap().iter().map(|b| b["scene"].as_str().unwrap()).collect();

@@ -77,6 +77,11 @@ pub struct TraceRow {
     /// trace kernel counts them (the same on any device), so a change in Mrays/s can be told
     /// from a change in work. None for the driver, which reports no such count.
     pub work_per_ray: Option<f64>,
+    /// The node visits of that work, per ray (both levels; the rest are triangle tests), from
+    /// the kernel's divergence counters in one more, untimed dispatch of the same rays (a
+    /// separate pipeline with the counters compiled in: the timed one has none). None for the
+    /// driver and on a device without the subgroup operations the counters need.
+    pub nodes_per_ray: Option<f64>,
     pub median_ms: f64,
     pub mrays_per_second: f64,
     pub repeat_ms: Vec<f64>,
@@ -135,6 +140,7 @@ fn row(scene: &str, triangles: u64, backend: &str, accel: &str, batch: &str, any
         rays: rays as u64,
         hits: hits.iter().filter(|h| h.instance != limits::NONE).count() as u64,
         work_per_ray: (backend == "strahl" && !hits.is_empty()).then(|| hits.iter().map(|h| h.work as f64).sum::<f64>() / hits.len() as f64),
+        nodes_per_ray: None,
         median_ms: median * 1e3,
         mrays_per_second: rays as f64 / median / 1e6,
         repeat_ms: times.iter().map(|t| t * 1e3).collect(),
@@ -259,7 +265,11 @@ pub fn run(
                 }
             }
             if let Some((hits, times)) = &strahl {
-                report.rows.push(row(&name, triangles, "strahl", accel.name(), batch, any, rays.len(), hits, times));
+                let mut strahl_row = row(&name, triangles, "strahl", accel.name(), batch, any, rays.len(), hits, times);
+                if let Some(r) = &mut renderer {
+                    strahl_row.nodes_per_ray = nodes_per_ray(r, &rays, accel, any)?;
+                }
+                report.rows.push(strahl_row);
             }
             if let Some((hits, times)) = &driver {
                 report.rows.push(row(&name, triangles, "rtpipeline", "driver", batch, any, rays.len(), hits, times));
@@ -293,11 +303,24 @@ pub fn run(
     Ok(report)
 }
 
+/// The node visits per ray of `rays` (see [`TraceRow::nodes_per_ray`]); the renderer's counters
+/// are off again afterwards.
+fn nodes_per_ray(r: &mut Renderer, rays: &[GpuRay], accel: Accel, any: bool) -> Result<Option<f64>> {
+    if rays.is_empty() || r.set_divergence_counters(true).is_err() {
+        return Ok(None);
+    }
+    let traced = r.trace(rays, accel, NodeMemory::Storage, any);
+    r.set_divergence_counters(false)?;
+    traced?;
+    Ok(r.last_trace_divergence().map(|d| d.total().nodes as f64 / rays.len() as f64))
+}
+
 pub fn markdown(rows: &[TraceRow]) -> String {
-    let mut s = String::from("| scene | triangles | backend | accel | batch | query | rays | hits | work/ray | median ms | Mrays/s |\n|---|---|---|---|---|---|---|---|---|---|---|\n");
+    let mut s = String::from("| scene | triangles | backend | accel | batch | query | rays | hits | work/ray | nodes/ray | median ms | Mrays/s |\n|---|---|---|---|---|---|---|---|---|---|---|---|\n");
     for r in rows {
         let work = r.work_per_ray.map_or("–".to_string(), |w| format!("{w:.2}"));
-        s += &format!("| {} | {} | {} | {} | {} | {} | {} | {} | {work} | {:.3} | {:.1} |\n", r.scene, r.triangles, r.backend, r.accel, r.batch, r.query, r.rays, r.hits, r.median_ms, r.mrays_per_second);
+        let nodes = r.nodes_per_ray.map_or("–".to_string(), |w| format!("{w:.2}"));
+        s += &format!("| {} | {} | {} | {} | {} | {} | {} | {} | {work} | {nodes} | {:.3} | {:.1} |\n", r.scene, r.triangles, r.backend, r.accel, r.batch, r.query, r.rays, r.hits, r.median_ms, r.mrays_per_second);
     }
     s
 }
@@ -321,7 +344,7 @@ impl TraceReport {
     pub fn write(&self, dir: &std::path::Path, provenance: &Provenance, settings: TraceSettings, command: &str) -> Result<Vec<std::path::PathBuf>> {
         let backend = settings.backend.name();
         let md = format!(
-            "# strahl bench --trace\n\n{}\n\n{}×{} rays per batch, median of {} timed dispatches, each recorded after untimed ones that hold a GPU at its sustained clock (50 ms of them, a second before the first; none on a CPU device); backend {backend}, whose repeats alternate with the other's in two rounds when both run; strahl's BIH: {}.\n\nReproduce: `{command}`\n\n{}",
+            "# strahl bench --trace\n\n{}\n\n{}×{} rays per batch, median of {} timed dispatches, each recorded after untimed ones that hold a GPU at its sustained clock (50 ms of them, a second before the first; none on a CPU device); backend {backend}, whose repeats alternate with the other's in two rounds when both run; strahl's BIH: {}. work/ray: strahl's BIH nodes visited plus triangles tested per ray, as its kernel counts them (exact); nodes/ray: the node visits among them (the rest are triangle tests), counted in one more, untimed dispatch.\n\nReproduce: `{command}`\n\n{}",
             provenance.line(), settings.width, settings.height, settings.repeats, settings.bih, report_markdown(self)
         );
         #[derive(Serialize)]
