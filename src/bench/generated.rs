@@ -13,7 +13,6 @@ use crate::scene::{shapes, Instance, Material, MaterialKind, Scene};
 
 /// `base.toml` from `scene_dir` plus `triangles` random triangles (deterministic for `seed`).
 pub fn room_with_cloud(scene_dir: &Path, triangles: u32, seed: u64) -> Result<Scene> {
-    shapes::check_random_count(triangles)?;
     let base = scene_dir.join("base.toml");
     let mut scene = Scene::load(&base).map_err(|e| match e {
         Error::Io { source, .. } => Error::Invalid(format!("room+{triangles} is built on {}, which can't be read ({source}); --scene-dir names the seed scenes' folder", base.display())),

@@ -5,7 +5,6 @@ use std::path::PathBuf;
 
 use strahl::bench::SceneSource;
 use strahl::geometry::Ray;
-use strahl::reference::TraversalWork;
 use strahl::render::{Accel, SceneData};
 use strahl::robust::Robustness;
 
@@ -57,27 +56,23 @@ pub fn run(args: InfoArgs) -> Result<(), strahl::Error> {
         println!("{}", data.report);
         let camera = scene.camera(None)?;
         let (w, h) = WORK_GRID;
-        let work = camera_work(&data, &camera, w, h);
-        let n = (w * h) as f64;
-        let per_ray = |x: u64| x as f64 / n;
-        let total = work.iter().map(|k| k.total() as u64).sum::<u64>();
-        let (inner, leaves, triangles) = work.iter().fold((0u64, 0u64, 0u64), |(a, b, c), k| (a + k.inner_nodes as u64, b + k.leaves as u64, c + k.triangles as u64));
+        let [inner, leaves, triangles] = camera_work(&data, &camera, w, h).map(|k| k as f64 / (w * h) as f64);
+        let total = inner + leaves + triangles;
         println!(
-            "traversal work per camera ray ({w}×{h} pixel centres, closest hit, CPU reference): {:.1} = {:.1} inner nodes + {:.1} leaves + {:.1} triangles ({:.0}% node visits)",
-            per_ray(total), per_ray(inner), per_ray(leaves), per_ray(triangles), 100.0 * (inner + leaves) as f64 / total.max(1) as f64
+            "traversal work per camera ray ({w}×{h} pixel centres, closest hit, CPU reference): {total:.1} = {inner:.1} inner nodes + {leaves:.1} leaves + {triangles:.1} triangles ({:.0}% node visits)",
+            if total > 0.0 { 100.0 * (inner + leaves) / total } else { 0.0 }
         );
         println!("{}", strahl::scene::effects::Effects::of(&data));
     }
     Ok(())
 }
 
-/// Each camera ray's traversal work, closest hit, through both BIH levels.
-fn camera_work(data: &SceneData, camera: &strahl::scene::Camera, width: u32, height: u32) -> Vec<TraversalWork> {
-    strahl::bench::trace::camera_rays(data, camera, width, height)
-        .iter()
-        .map(|r| {
-            let ray = Ray { origin: r.origin.into(), direction: r.direction.into(), tmin: r.tmin, tmax: r.tmax };
-            strahl::reference::trace_scene_work(data, &ray, Accel::Bih, false, &Robustness::default()).1
-        })
-        .collect()
+/// The camera rays' traversal work, closest hit, through both BIH levels, summed by kind:
+/// inner nodes, leaves, triangles.
+fn camera_work(data: &SceneData, camera: &strahl::scene::Camera, width: u32, height: u32) -> [u64; 3] {
+    strahl::bench::trace::camera_rays(data, camera, width, height).iter().fold([0; 3], |[n, l, t], r| {
+        let ray = Ray { origin: r.origin.into(), direction: r.direction.into(), tmin: r.tmin, tmax: r.tmax };
+        let w = strahl::reference::trace_scene_work(data, &ray, Accel::Bih, false, &Robustness::default()).1;
+        [n + w.inner_nodes as u64, l + w.leaves as u64, t + w.triangles as u64]
+    })
 }
