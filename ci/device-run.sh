@@ -120,7 +120,7 @@ for what in "$@"; do
         # default and none), each cut price of ROOM_PRICES (default "0 2"; cut 0.3 only) and each
         # layout of ROOM_LAYOUTS (default "nodes-only padded packed packed-nodes": corners padded
         # with the nodes packed, the default since 2026-12-24; both padded; corners packed, nodes
-        # padded; both packed; each run names both) and each SAH leaf limit of
+        # padded; both packed; each run names both; `wide`: padded corners, wide records) and each SAH leaf limit of
         # ROOM_SAH_LEAVES (default "0": off; e.g. "0 4"), after the driver's once on the
         # same rays (first, so a cut run still has the ratio's denominator; the default build
         # comes next): whether the room's gap to the driver follows traversal work or memory
@@ -136,6 +136,7 @@ for what in "$@"; do
                         case $t in
                             nodes-only) layout=(--triangle-layout padded --node-layout packed) ;;
                             packed-nodes) layout=(--triangle-layout packed --node-layout packed) ;;
+                            wide) layout=(--triangle-layout padded --node-layout wide) ;;
                             *) layout=(--triangle-layout $t --node-layout padded) ;;
                         esac
                         for a in ${ROOM_SAH_LEAVES:-0}; do

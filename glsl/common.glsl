@@ -16,6 +16,9 @@ layout(constant_id = SPEC_NODES_IN_UNIFORM) const bool NODES_IN_UNIFORM = false;
 // Which record the corner buffer holds (`TriangleLayout` in src/bih/mod.rs).
 layout(constant_id = SPEC_PACKED_CORNERS) const bool PACKED_CORNERS = false;
 layout(constant_id = SPEC_PACKED_NODES) const bool PACKED_NODES = false;
+layout(constant_id = SPEC_WIDE_NODES) const bool WIDE_NODES = false;
+// The wide records are read from the storage buffer only; the uniform buffer's nodes are binary.
+#define WIDE_TRAVERSAL (WIDE_NODES && !NODES_IN_UNIFORM)
 
 // Scene effects (src/scene/effects.rs). The defaults are the über-kernel: every effect compiled
 // in. The renderer turns off what the scene lacks; being constants at pipeline creation, the
@@ -44,6 +47,8 @@ layout(set = 0, binding = BINDING_PARAMS, scalar) uniform ParamsBlock { FramePar
 layout(set = 0, binding = BINDING_NODES, scalar) readonly buffer NodeBuffer { BihNode nodes[]; };
 // The same binding read as packed 12-byte nodes.
 layout(set = 0, binding = BINDING_NODES, scalar) readonly buffer PackedNodeBuffer { PackedBihNode packed_nodes[]; };
+// The same binding read as wide records (`NodeLayout::Wide`).
+layout(set = 0, binding = BINDING_NODES, scalar) readonly buffer WideNodeBuffer { WideBihNode wide_nodes[]; };
 // 65532 bytes: fits the 64 KiB uniform range of every device (the seed kept its tree in constant memory).
 layout(set = 0, binding = BINDING_NODES_UNIFORM, scalar) uniform NodeUniform { BihNode nodes_uniform[LIMIT_UNIFORM_NODES]; };
 layout(set = 0, binding = BINDING_TRIANGLE_POSITIONS, scalar) readonly buffer TrianglePositionBuffer { TrianglePositions triangle_positions[]; };

@@ -660,6 +660,8 @@ impl SceneData {
         let objects = bih::build(&boxes, &params.for_objects());
         self.nodes.truncate(self.object_root as usize);
         self.nodes.extend(objects.relocated_nodes(self.object_root));
+        self.collapse_objects();
+        self.report.wide_records = self.wide_nodes.len() as u32;
         self.bounds = if objects.bounds.is_empty() { Aabb { min: Vec3::ZERO, max: Vec3::ZERO } } else { objects.bounds };
 
         // Lights refer to instances by position in BIH order, so they follow the new order.

@@ -82,6 +82,35 @@ gpu_structs! {
         right_min: f32 => "float",
     }
 
+    /// Two levels of a BIH in one record (`NodeLayout::Wide`, `--node-layout wide`): an inner
+    /// node (the "top" split) and its two children's splits, so one fetch decides up to four
+    /// grandchildren where the binary tree needs up to three dependent fetches. Built from the
+    /// binary tree by `crate::bih::wide::collapse`; the traversal (glsl/bih_traverse_wide.glsl,
+    /// src/bih/wide.rs) enters the same leaves in the same order as the binary one.
+    ///
+    /// `axes` bits 0..2 hold the top split's axis, bits 2..4 the left half's, bits 4..6 the right
+    /// half's; axis 3 means no plane: both sides get the whole interval (a half that is one
+    /// leaf keeps it in its first slot and an empty leaf in its second; a chain of records that
+    /// splits a leaf of more than `wide::MAX_LEAF` primitives has 3 everywhere). Slots 0, 1 are
+    /// the left half's children (left, right), 2, 3 the right half's. `counts` byte k is slot
+    /// k's primitive count, or `wide::INNER` when `children[k]` is the index of another record
+    /// (absolute: the records of all trees share one buffer); for a leaf `children[k]` is its
+    /// first primitive. 48 bytes: three aligned 16-byte words.
+    struct WideBihNode (48 bytes) {
+        /// Top split: the left half's upper plane, the right half's lower plane.
+        top_left_max: f32 => "float",
+        top_right_min: f32 => "float",
+        /// The left half's split: slot 0's upper plane, slot 1's lower plane.
+        left_left_max: f32 => "float",
+        left_right_min: f32 => "float",
+        /// The right half's split: slot 2's upper plane, slot 3's lower plane.
+        right_left_max: f32 => "float",
+        right_right_min: f32 => "float",
+        axes: u32 => "uint",
+        counts: u32 => "uint",
+        children: [u32; 4] => "uvec4",
+    }
+
     /// A triangle's world- or object-space corners, in BIH order, for intersection only. Each
     /// corner is padded to 16 bytes (`w` = 0), so a triangle test can load three aligned 16-byte
     /// words (a 36-byte record is only 4-byte aligned).
@@ -123,7 +152,8 @@ gpu_structs! {
         bounds_max: [f32; 3] => "vec3",
         first_triangle: u32 => "uint",
         triangle_count: u32 => "uint",
-        node_count: u32 => "uint",
+        /// Index of the same root among the wide records (`--node-layout wide`; 0 otherwise).
+        wide_root: u32 => "uint",
     }
 
     /// A placed mesh. Matrices are the top three rows of affine 4×4 transforms; the world box
@@ -209,7 +239,8 @@ gpu_structs! {
         frame: u32 => "uint",
         /// Ray-origin offset along the geometric normal, in world units.
         ray_epsilon: f32 => "float",
-        _pad: u32 => "uint",
+        /// Root of the object BIH among the wide records (`--node-layout wide`; 0 otherwise).
+        object_wide_root: u32 => "uint",
     }
 
     /// Rays the render kernel cast, by kind (every ray counted, for rays-per-second figures).
@@ -342,6 +373,8 @@ gpu_constants! {
         PACKED_CORNERS = 9,
         /// 1: the storage buffer's BIH nodes are `PackedBihNode` (12 bytes); 0: `BihNode` (16).
         PACKED_NODES = 10,
+        /// 1: the storage buffer's BIH nodes are `WideBihNode`s, two levels per record.
+        WIDE_NODES = 11,
         // Robustness knobs (ids 32..47; see src/robust/mod.rs).
         /// 1: watertight ray/triangle test (Woop et al. 2013); 0: Möller–Trumbore.
         WATERTIGHT = 32,
@@ -465,6 +498,16 @@ gpu_constants! {
         TRIANGLE = 0,
         POINT = 1,
         DIRECTIONAL = 2,
+    }
+
+    /// `WideBihNode` encoding.
+    mod wide ("WIDE_") {
+        /// A slot's count byte when the slot holds another record, not a leaf.
+        INNER = 255,
+        /// The most primitives one slot's leaf holds; larger leaves become chains of records.
+        MAX_LEAF = 254,
+        /// Axis value of a split with no plane (both sides get the whole interval).
+        NO_SPLIT = 3,
     }
 
     /// Sentinels and sizes.

@@ -279,6 +279,7 @@ struct RayCheck {
 /// Compares BIH closest hits with brute-force ones (precomputed in `expected`).
 fn check_rays(tris: &[Tri], bih: &Bih, params: &BihParams, rays: &[Ray], expected: &[Option<(u32, TriangleHit)>], what: &str) -> RayCheck {
     let ordered = reordered(tris, bih);
+    let records = bih::wide::collapse(&bih.nodes, 0, 0);
     let mut check = RayCheck { hits: 0, ties: 0, nodes_visited: 0, leaves_visited: 0 };
     for (r, (ray, want)) in rays.iter().zip(expected).enumerate() {
         let got = bih::closest_triangle(&bih.nodes, &bih.bounds, &ordered, ray, params.max_depth)
@@ -286,6 +287,8 @@ fn check_rays(tris: &[Tri], bih: &Bih, params: &BihParams, rays: &[Ray], expecte
         let stats = bih::traverse(&bih.nodes, 0, &bih.bounds, ray, params.max_depth, |_, _, t| t);
         check.nodes_visited += stats.nodes_visited as u64;
         check.leaves_visited += stats.leaves_visited as u64;
+        assert!(stats.deepest_stack <= params.max_depth, "{what}: ray {r}: stack of {} entries", stats.deepest_stack);
+        check_wide(bih, &records, &ordered, ray, params, &format!("{what}: ray {r}"));
         match (got, want) {
             (None, None) => {}
             (Some((gi, gh)), Some((wi, wh))) => {
@@ -312,6 +315,40 @@ fn check_rays(tris: &[Tri], bih: &Bih, params: &BihParams, rays: &[Ray], expecte
         }
     }
     check
+}
+
+/// The wide records of `bih` against its binary nodes on one ray, both closest-hit (culling by
+/// the hits found) and without culling: the same primitives tested in the same order (a leaf
+/// split over a chain of records is the same run; empty leaves test nothing), the same closest
+/// hit bit for bit, fewer node fetches, and a stack within what the GPU's array holds.
+fn check_wide(bih: &Bih, records: &[strahl::layout::WideBihNode], ordered: &[Tri], ray: &Ray, params: &BihParams, what: &str) {
+    for cull in [true, false] {
+        let mut tested = [Vec::new(), Vec::new()];
+        let mut best = [None, None];
+        let mut leaf = |k: usize, first: u32, count: u32, mut tmax: f32| {
+            for i in first..first + count {
+                tested[k].push(i);
+                let t = ordered[i as usize];
+                if let Some(h) = intersect_triangle(ray, t[0], t[1], t[2], tmax) {
+                    best[k] = Some((i, h));
+                    if cull {
+                        tmax = h.t;
+                    }
+                }
+            }
+            tmax
+        };
+        let binary = bih::traverse(&bih.nodes, 0, &bih.bounds, ray, params.max_depth, |f, c, t| leaf(0, f, c, t));
+        let wide = bih::wide::traverse_wide(records, 0, &bih.bounds, ray, strahl::robust::Robustness::default().slab_margin, |f, c, t| leaf(1, f, c, t));
+        assert_eq!(tested[0], tested[1], "{what} (culling {cull}): the wide records test other primitives");
+        assert!(best[0].map(|(i, h)| (i, h.t.to_bits())) == best[1].map(|(i, h)| (i, h.t.to_bits())), "{what}: closest hits differ");
+        // A record per inner node at most, plus, for a leaf of more than MAX_LEAF primitives
+        // (shallow trees), its chain: one record per three slots of primitives.
+        let inner = binary.nodes_visited - binary.leaves_visited;
+        let chains = if bih.stats.largest_leaf > strahl::layout::wide::MAX_LEAF { binary.leaves_visited + tested[0].len() as u32 / (3 * strahl::layout::wide::MAX_LEAF) } else { 0 };
+        assert!(wide.nodes_visited <= inner.max(1) + chains, "{what}: {} record visits for {inner} inner-node visits", wide.nodes_visited);
+        assert!(wide.deepest_stack <= bih::wide::stack_entries(params.max_depth), "{what}: wide stack of {} entries", wide.deepest_stack);
+    }
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -455,7 +492,7 @@ fn check_scene(tris: &[Tri], what: &str, seed: u64) -> RayCheck {
 
 #[test]
 fn params_and_constants() {
-    assert_eq!(BihParams::default(), BihParams { max_depth: 32, leaf_size: 2, object_leaf_size: 16, split: Split::Sah, instances: strahl::bih::Instances::Keep, empty_cut: 0.3, empty_cut_price: 0.0, sah_leaf_size: 0, triangle_layout: strahl::bih::RecordLayout::Padded, node_layout: strahl::bih::RecordLayout::Packed });
+    assert_eq!(BihParams::default(), BihParams { max_depth: 32, leaf_size: 2, object_leaf_size: 16, split: Split::Sah, instances: strahl::bih::Instances::Keep, empty_cut: 0.3, empty_cut_price: 0.0, sah_leaf_size: 0, triangle_layout: strahl::bih::RecordLayout::Padded, node_layout: strahl::bih::NodeLayout::Packed });
     assert_eq!(LEAF, 3);
     assert_eq!(std::mem::size_of::<BihNode>(), 16);
 }
@@ -958,4 +995,45 @@ fn centres_one_ulp_apart(params: &BihParams) {
         check_structure(&bih, &prim_boxes, &params);
         assert_eq!((bih.stats.leaves, bih.stats.largest_leaf), (4, 1));
     }
+}
+
+/// The wide records' encoding (src/layout.rs `WideBihNode`), on hand-made trees.
+#[test]
+fn wide_record_encoding() {
+    use strahl::layout::wide::{INNER, MAX_LEAF, NO_SPLIT};
+    // Root splits x; its left child is a leaf of 2, its right child splits y into leaves of 1 and 3.
+    let nodes = [BihNode::inner(0, 1, 0.5, 0.25), BihNode::leaf(0, 2), BihNode::inner(1, 3, 2.0, 1.5), BihNode::leaf(2, 1), BihNode::leaf(3, 3)];
+    let records = bih::wide::collapse(&nodes, 0, 7);
+    assert_eq!(records.len(), 1, "two levels fit one record");
+    let r = records[0];
+    assert_eq!((r.top_left_max, r.top_right_min, r.right_left_max, r.right_right_min), (0.5, 0.25, 2.0, 1.5));
+    assert_eq!(r.axes, NO_SPLIT << 2 | 1 << 4, "top x, the left half one leaf, the right half split on y");
+    assert_eq!([r.slot(0), r.slot(1), r.slot(2), r.slot(3)], [(0, 2), (0, 0), (2, 1), (3, 3)]);
+    // Three levels: the grandchildren that are inner nodes get records of their own, placed
+    // after `base` (absolute indices).
+    let deep = [
+        BihNode::inner(2, 1, 1.0, 0.0),
+        BihNode::inner(0, 3, 1.0, 0.0),
+        BihNode::leaf(4, 2),
+        BihNode::inner(1, 5, 1.0, 0.0),
+        BihNode::leaf(2, 2),
+        BihNode::leaf(0, 1),
+        BihNode::leaf(1, 1),
+    ];
+    let records = bih::wide::collapse(&deep, 0, 10);
+    assert_eq!(records.len(), 2);
+    assert_eq!(records[0].slot(0), (11, INNER), "slot 0 names record 11: node 3's own record");
+    assert_eq!([records[0].slot(1), records[0].slot(2), records[0].slot(3)], [(2, 2), (4, 2), (0, 0)]);
+    assert_eq!([records[1].slot(0), records[1].slot(1), records[1].slot(2), records[1].slot(3)], [(0, 1), (0, 0), (1, 1), (0, 0)]);
+    assert_eq!(records[1].axes, 1 | NO_SPLIT << 2 | NO_SPLIT << 4, "node 3 splits y; its children are leaves");
+    // A tree that is one leaf of 1100 primitives: a chain of two records without planes, four
+    // slots of up to MAX_LEAF each, the first record's last slot naming the second.
+    let records = bih::wide::collapse(&[BihNode::leaf(0, 1100)], 0, 0);
+    assert_eq!(records.len(), 2);
+    let m = MAX_LEAF;
+    assert_eq!([records[0].slot(0), records[0].slot(1), records[0].slot(2), records[0].slot(3)], [(0, m), (m, m), (2 * m, m), (1, INNER)]);
+    assert_eq!([records[1].slot(0), records[1].slot(1)], [(3 * m, m), (4 * m, 1100 - 4 * m)]);
+    assert_eq!((records[1].slot(2).1, records[1].slot(3).1), (0, 0));
+    assert!(records.iter().all(|r| r.axes == NO_SPLIT | NO_SPLIT << 2 | NO_SPLIT << 4));
+    assert_eq!(bih::wide::stack_entries(32), 51);
 }

@@ -4,7 +4,7 @@
 mod common;
 
 use glam::Vec3;
-use strahl::bih::BihParams;
+use strahl::bih::{BihParams, NodeLayout};
 use strahl::layout::GpuRay;
 use strahl::render::{Accel, Divergence, NodeMemory, RenderSettings, Renderer, SceneData};
 use strahl::scene::Scene;
@@ -37,10 +37,31 @@ fn incoherent_rays(data: &SceneData, n: usize) -> Vec<GpuRay> {
 #[test]
 fn trace_counters_account_for_every_ray_node_and_triangle() {
     let ctx = common::context();
-    let (_, data) = seed_data("spheres2");
+    let (scene, _) = seed_data("spheres2");
+    // Both node layouts: the binary tree's nodes and the wide records, each against the CPU
+    // reference's traversal of the same layout.
+    let mut counts = Vec::new();
+    for layout in [NodeLayout::Packed, NodeLayout::Wide] {
+        counts.push(check_trace_counters(&ctx, &scene, layout));
+    }
+    // The same triangles are tested; the wide records fetch fewer nodes (a third fewer or more:
+    // a record replaces its node and up to two children).
+    for (any, (&(binary_nodes, binary_triangles), &(wide_nodes, wide_triangles))) in counts[0].iter().zip(&counts[1]).enumerate() {
+        assert_eq!(binary_triangles, wide_triangles, "any-hit {any}: the same triangle tests");
+        eprintln!("any-hit {any}: {binary_nodes} node visits (binary), {wide_nodes} record visits (wide), {binary_triangles} triangle tests");
+        assert!(wide_nodes * 3 < binary_nodes * 2, "any-hit {any}: {wide_nodes} record visits against {binary_nodes} node visits");
+    }
+    common::assert_validation_clean(&ctx);
+}
+
+/// (nodes, triangles) the kernel counted for closest-hit and any-hit queries of 1000 incoherent
+/// rays in `scene` built with `layout`, after checking them against the CPU reference.
+fn check_trace_counters(ctx: &strahl::gpu::Context, scene: &Scene, layout: NodeLayout) -> [(u64, u64); 2] {
+    let data = SceneData::build(scene, &BihParams { node_layout: layout, ..BihParams::default() }).unwrap();
     let triangles = data.instanced_triangles();
-    let mut r = Renderer::new(&ctx, data).unwrap();
+    let mut r = Renderer::new(ctx, data).unwrap();
     let rays = incoherent_rays(r.data(), 1000);
+    let mut counted = [(0, 0); 2];
 
     // Off by default: nothing is counted.
     r.trace(&rays, Accel::Bih, NodeMemory::Storage, false).unwrap();
@@ -66,7 +87,8 @@ fn trace_counters_account_for_every_ray_node_and_triangle() {
             let (_, w) = strahl::reference::trace_scene_work(r.data(), &ray, Accel::Bih, any, &strahl::robust::Robustness::default());
             (n + (w.inner_nodes + w.leaves) as u64, t + w.triangles as u64)
         });
-        assert_eq!(cpu, (c.nodes, c.triangles), "any-hit {any}: CPU (nodes, triangles) against the GPU's");
+        assert_eq!(cpu, (c.nodes, c.triangles), "{layout:?} any-hit {any}: CPU (nodes, triangles) against the GPU's");
+        counted[any as usize] = (c.nodes, c.triangles);
         assert_eq!(d.subgroup_size, ctx.info.subgroup_size);
         let u = d.simd_utilisation(&c).unwrap();
         // Closest-hit: incoherent rays leave lanes idle. Any-hit may not: from inside the closed
@@ -81,8 +103,7 @@ fn trace_counters_account_for_every_ray_node_and_triangle() {
     let c = r.last_trace_divergence().unwrap().slots[0];
     assert_eq!((c.rays, c.nodes, c.triangles), (1000, 0, 1000 * triangles));
     assert_eq!(hits.iter().map(|h| h.work as u64).sum::<u64>(), 1000 * triangles);
-    drop(r);
-    common::assert_validation_clean(&ctx);
+    counted
 }
 
 #[test]

@@ -298,7 +298,7 @@ fn pipeline_statistics_show_the_dielectric_code_gone_where_the_driver_reports_th
     // Instruction-like statistics of the render kernel specialised for `effects`, by name.
     let statistics = |effects: Effects| -> Vec<(String, u64)> {
         let variant = strahl::render::Variant { effects, ..Default::default() };
-        let spec = variant.specialization(32, false, false);
+        let spec = variant.specialization(32, false, strahl::bih::NodeLayout::Padded);
         let entries: Vec<vk::SpecializationMapEntry> =
             spec.iter().enumerate().map(|(i, &(id, _))| vk::SpecializationMapEntry { constant_id: id, offset: 4 * i as u32, size: 4 }).collect();
         let data: Vec<u8> = spec.iter().flat_map(|&(_, v)| v.to_ne_bytes()).collect();

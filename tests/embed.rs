@@ -60,12 +60,19 @@ fn example_host_renders_with_strahl_on_its_own_device_validation_clean() {
 
 #[test]
 fn moving_instances_equals_a_fresh_build() {
+    for node_layout in [strahl::bih::NodeLayout::Packed, strahl::bih::NodeLayout::Wide] {
+        moving_instances_equals_a_fresh_build_with(node_layout);
+    }
+}
+
+fn moving_instances_equals_a_fresh_build_with(node_layout: strahl::bih::NodeLayout) {
     let mut scene = scene("spheres2.toml");
     // Leaves of one instance, so the object BIH has inner nodes to rebuild (the default's
     // leaves hold 16 and spheres2 has 10 instances).
-    let params = BihParams { object_leaf_size: 1, ..BihParams::default() };
+    let params = BihParams { object_leaf_size: 1, node_layout, ..BihParams::default() };
     let mut data = SceneData::build(&scene, &params).unwrap();
     let faces_before = data.nodes[..data.object_root as usize].to_vec();
+    let wide_faces_before = data.wide_nodes[..data.object_wide_root as usize].to_vec();
     let last = scene.instances.len() - 1;
     let moves = [
         (0, Mat4::from_translation(Vec3::new(0.3, 0.1, -0.2)) * scene.instances[0].object_to_world),
@@ -78,6 +85,10 @@ fn moving_instances_equals_a_fresh_build() {
     let fresh = SceneData::build(&scene, &params).unwrap();
     assert_eq!(data.nodes[..data.object_root as usize], faces_before[..], "face BIHs must stay");
     assert_eq!(data.nodes, fresh.nodes);
+    // The wide records too (none unless the layout is wide): the faces' stay, the objects' follow.
+    assert_eq!(data.wide_nodes[..data.object_wide_root as usize], wide_faces_before[..]);
+    assert_eq!((!data.wide_nodes.is_empty(), data.report.wide_records), (node_layout == strahl::bih::NodeLayout::Wide, fresh.report.wide_records));
+    assert_eq!(data.wide_nodes, fresh.wide_nodes);
     assert_eq!(data.instances, fresh.instances);
     assert_eq!(data.instance_order, fresh.instance_order);
     assert_eq!(data.lights, fresh.lights);

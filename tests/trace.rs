@@ -139,8 +139,11 @@ fn gpu_hits_equal_cpu_hits_with_and_without_empty_space_cuts() {
 /// the size, the hits (any-hit and closest, work counts included) and the rendered images (of
 /// the megakernel and of the wavefront kernels) are bit for bit those of the padded layouts, and
 /// the GPU still finds the CPU's hits, from the uniform node buffer too where the tree fits it.
+/// `--node-layout wide` (two levels per record) gives the same hits and images bit for bit with
+/// less work on every ray (a record visit replaces up to three node visits).
 #[test]
-fn packed_triangles_and_nodes_give_the_padded_layouts_hits_and_images_bit_for_bit() {
+fn packed_triangles_packed_and_wide_nodes_give_the_padded_layouts_hits_and_images_bit_for_bit() {
+    use strahl::bih::NodeLayout;
     use strahl::bih::RecordLayout::{Packed, Padded};
     let ctx = common::context();
     let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes");
@@ -150,7 +153,8 @@ fn packed_triangles_and_nodes_give_the_padded_layouts_hits_and_images_bit_for_bi
     for (name, scene) in [("room+5000", room), ("spheres1", spheres1), ("monkey", monkey)] {
         let camera = scene.camera(None).unwrap();
         let build = |triangle_layout, node_layout| SceneData::build(&scene, &BihParams { triangle_layout, node_layout, ..BihParams::default() }).unwrap();
-        let (padded, packed, packed_nodes) = (build(Padded, Padded), build(Packed, Padded), build(Padded, Packed));
+        let (padded, packed, packed_nodes, wide) =
+            (build(Padded, NodeLayout::Padded), build(Packed, NodeLayout::Padded), build(Padded, NodeLayout::Packed), build(Padded, NodeLayout::Wide));
         let n = padded.triangle_positions.len() as u64;
         assert_eq!((padded.corner_buffer_bytes(), packed.corner_buffer_bytes()), (48 * n, 36 * n), "{name}: corner buffer bytes");
         assert_eq!(packed.corner_bytes().len() as u64, 36 * n);
@@ -159,11 +163,17 @@ fn packed_triangles_and_nodes_give_the_padded_layouts_hits_and_images_bit_for_bi
         assert!(packed.report.to_string().contains("packed triangles") && !padded.report.to_string().contains("packed"));
         assert!(packed_nodes.report.to_string().contains("packed nodes") && !packed.report.to_string().contains("packed nodes"));
         assert!(packed_nodes.report.to_string().contains("BIH node size 12 bytes") && padded.report.to_string().contains("BIH node size 16 bytes"));
+        // A record holds one inner node and its two children: at least a third of the nodes
+        // (leaves hang in slots), at most every inner node.
+        let records = wide.wide_nodes.len() as u64;
+        assert!(records * 3 >= nodes / 2 && records <= nodes / 2 + 1, "{name}: {records} wide records for {nodes} nodes");
+        assert_eq!((wide.node_buffer_bytes(), wide.node_bytes().len() as u64, wide.report.wide_records as u64), (48 * records, 48 * records, records), "{name}: wide buffer bytes");
+        assert!(wide.report.to_string().contains("wide nodes") && wide.report.to_string().contains("BIH node size 48 bytes"), "{name}: {}", wide.report);
         let rays = random_rays(&padded, camera.position, 4096, 0x9ac ^ name.len() as u32);
         let gpu_rays = to_gpu(&rays);
         let settings = strahl::render::RenderSettings { width: 32, height: 24, frames: 2, bounces: 3, seed: 3, accel: Accel::Bih, nodes: NodeMemory::Storage, camera, tile: (8, 8) };
         let mut results = Vec::new();
-        for data in [padded, packed, packed_nodes] {
+        for data in [padded, packed, packed_nodes, wide] {
             // The uniform node buffer (monkey's tree fits it) stays padded whatever the layout.
             let fits_uniform = data.nodes.len() <= limits::UNIFORM_NODES as usize;
             let mut renderer = Renderer::new(&ctx, data).unwrap();
@@ -182,9 +192,21 @@ fn packed_triangles_and_nodes_give_the_padded_layouts_hits_and_images_bit_for_bi
         let hits = results[0].0.iter().filter(|h| h.instance != limits::NONE).count();
         assert!(hits > 1000, "{name}: {hits} of 4096 rays hit");
         let bits = |p: &Vec<glam::Vec3>| p.iter().flat_map(|v| v.to_array().map(f32::to_bits)).collect::<Vec<u32>>();
-        for (what, r) in [("packed triangles", &results[1]), ("packed nodes", &results[2])] {
-            assert!(results[0].0 == r.0, "{name}: closest hits differ with {what}");
-            assert!(results[0].1 == r.1, "{name}: any-hit results differ with {what}");
+        // Wide records count one visit per record, so their work is lower; everything else is equal.
+        let without_work = |hits: &[strahl::layout::GpuHit]| hits.iter().map(|h| (h.t.to_bits(), h.triangle, h.instance)).collect::<Vec<_>>();
+        for (k, (closest, any)) in [(&results[3].0, &results[0].0), (&results[3].1, &results[0].1)].into_iter().enumerate() {
+            assert!(closest.iter().zip(any).all(|(w, b)| w.work <= b.work), "{name}: a ray did more work with wide records");
+            let (w, b) = (closest.iter().map(|h| h.work as u64).sum::<u64>(), any.iter().map(|h| h.work as u64).sum::<u64>());
+            assert!(w < b, "{name}: wide records did not save work ({w} against {b}, query {k})");
+        }
+        for (what, r) in [("packed triangles", &results[1]), ("packed nodes", &results[2]), ("wide nodes", &results[3])] {
+            if what == "wide nodes" {
+                assert!(without_work(&results[0].0) == without_work(&r.0), "{name}: closest hits differ with {what}");
+                assert!(without_work(&results[0].1) == without_work(&r.1), "{name}: any-hit results differ with {what}");
+            } else {
+                assert!(results[0].0 == r.0, "{name}: closest hits differ with {what}");
+                assert!(results[0].1 == r.1, "{name}: any-hit results differ with {what}");
+            }
             assert_eq!(bits(&results[0].2), bits(&r.2), "{name}: images differ with {what}");
             assert_eq!(bits(&results[0].3), bits(&r.3), "{name}: wavefront images differ with {what}");
         }
@@ -353,4 +375,32 @@ fn the_object_leaf_size_sets_how_many_instances_a_leaf_scans() {
         let err = SceneData::build(&scene, &BihParams { empty_cut_price: bad, ..BihParams::default() }).unwrap_err();
         assert!(err.to_string().contains("empty cut price"), "{err}");
     }
+}
+
+/// Wide records on shallow trees, whose leaves exceed a slot's `MAX_LEAF` primitives and are
+/// split over chains of records: the GPU still finds the binary layout's hits bit for bit.
+#[test]
+fn wide_records_keep_the_hits_of_shallow_trees_with_chained_leaves() {
+    use strahl::bih::NodeLayout;
+    let ctx = common::context();
+    let monkey = Scene::load(&std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes/monkey.toml")).unwrap();
+    let camera = monkey.camera(None).unwrap();
+    let build = |node_layout| SceneData::build(&monkey, &BihParams { max_depth: 1, node_layout, ..BihParams::default() }).unwrap();
+    let (binary, wide) = (build(NodeLayout::Packed), build(NodeLayout::Wide));
+    assert!(binary.report.faces.largest_leaf > strahl::layout::wide::MAX_LEAF, "largest leaf {}", binary.report.faces.largest_leaf);
+    let rays = random_rays(&binary, camera.position, 2048, 0x51ab);
+    let gpu_rays = to_gpu(&rays);
+    let mut results = Vec::new();
+    for data in [binary, wide] {
+        let mut renderer = Renderer::new(&ctx, data).unwrap();
+        let closest = renderer.trace(&gpu_rays, Accel::Bih, NodeMemory::Storage, false).unwrap();
+        let any = renderer.trace(&gpu_rays, Accel::Bih, NodeMemory::Storage, true).unwrap();
+        results.push((closest, any));
+    }
+    let key = |hits: &[strahl::layout::GpuHit]| hits.iter().map(|h| (h.t.to_bits(), h.triangle, h.instance)).collect::<Vec<_>>();
+    assert!(key(&results[0].0) == key(&results[1].0), "closest hits differ with chained wide records");
+    assert!(key(&results[0].1) == key(&results[1].1), "any-hit results differ with chained wide records");
+    let hits = results[0].0.iter().filter(|h| h.instance != limits::NONE).count();
+    assert!(hits > 200, "{hits} of 2048 rays hit");
+    common::assert_validation_clean(&ctx);
 }

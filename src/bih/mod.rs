@@ -14,6 +14,7 @@
 
 pub mod build;
 pub mod traverse;
+pub mod wide;
 
 pub use crate::layout::BihNode;
 pub use build::build;
@@ -85,7 +86,7 @@ pub struct BihParams {
     /// padded (monkey −0.4…+0.3%) and raised strahl's trace throughput on all 24 of the seed
     /// scenes' batches by 0.3–2.1%, to at least the driver's ray tracing pipeline's on each; in
     /// the 1M-triangle room, with packed corners too, by 2.4–4.7% (docs/results/h200-packed-nodes).
-    pub node_layout: RecordLayout,
+    pub node_layout: NodeLayout,
 }
 
 /// "max depth 32, leaf size 2, object leaf size 16, sah split, instances keep, empty cut 0.3": every
@@ -108,10 +109,7 @@ impl std::fmt::Display for BihParams {
         if self.triangle_layout == RecordLayout::Packed {
             write!(f, ", packed triangles")?;
         }
-        match self.node_layout {
-            RecordLayout::Packed => write!(f, ", packed nodes")?,
-            RecordLayout::Padded => write!(f, ", padded nodes")?,
-        }
+        write!(f, ", {} nodes", self.node_layout.name())?;
         Ok(())
     }
 }
@@ -130,42 +128,67 @@ impl Default for BihParams {
     /// faster (2CylinderEngine the same). Empty-space cuts at 0.3: see `empty_cut`; packed
     /// nodes: see `node_layout`.
     fn default() -> Self {
-        BihParams { max_depth: 32, leaf_size: 2, object_leaf_size: 16, split: Split::Sah, instances: Instances::Keep, empty_cut: 0.3, empty_cut_price: 0.0, sah_leaf_size: 0, triangle_layout: RecordLayout::Padded, node_layout: RecordLayout::Packed }
+        BihParams { max_depth: 32, leaf_size: 2, object_leaf_size: 16, split: Split::Sah, instances: Instances::Keep, empty_cut: 0.3, empty_cut_price: 0.0, sah_leaf_size: 0, triangle_layout: RecordLayout::Padded, node_layout: NodeLayout::Packed }
     }
 }
 
-/// How a GPU copy of traversal data is laid out: the triangle corners (`--triangle-layout`) or
-/// the BIH nodes (`--node-layout`). Traversal, hits and images are the same for both (the same
-/// words); only the memory a ray touches differs. `BihParams::default()` packs the nodes and pads
-/// the corners: on the NVIDIA H200 packed nodes traced and rendered faster, packed corners
-/// slower (the 1M-triangle room's batches 0.9–5.3% slower, docs/results/h200-packed-nodes),
-/// though they shrink its corners from 45.8 MiB to 34.3 (docs/results/room-1m-work-lavapipe).
+/// How the GPU's copy of the triangle corners is laid out (`--triangle-layout`). Traversal, hits
+/// and images are the same for both (the same words); only the memory a ray touches differs.
+/// `BihParams::default()` pads the corners: on the NVIDIA H200 packed corners traced slower (the
+/// 1M-triangle room's batches 0.9–5.3% slower, docs/results/h200-packed-nodes), though they
+/// shrink its corners from 45.8 MiB to 34.3 (docs/results/room-1m-work-lavapipe).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, clap::ValueEnum)]
 #[serde(rename_all = "lowercase")]
 pub enum RecordLayout {
-    /// Each record in aligned 16-byte words: `layout::TrianglePositions` (every corner padded
-    /// to 16 bytes, 48 per triangle) or `layout::BihNode` (16 bytes).
+    /// `layout::TrianglePositions`: every corner padded to 16 bytes, 48 per triangle.
     #[default]
     Padded,
-    /// Packed, 4-byte aligned: `layout::PackedCorners` (nine floats, 36 bytes per triangle) or
-    /// `layout::PackedBihNode` (12 bytes).
+    /// `layout::PackedCorners`: nine floats, 36 bytes per triangle, 4-byte aligned.
     Packed,
 }
 
 impl RecordLayout {
-    /// Bytes of one BIH node in this layout.
-    pub fn node_size(self) -> usize {
-        match self {
-            RecordLayout::Padded => std::mem::size_of::<BihNode>(),
-            RecordLayout::Packed => std::mem::size_of::<crate::layout::PackedBihNode>(),
-        }
-    }
-
     /// Bytes of one triangle's corners in this layout.
     pub fn corner_size(self) -> usize {
         match self {
             RecordLayout::Padded => std::mem::size_of::<crate::layout::TrianglePositions>(),
             RecordLayout::Packed => std::mem::size_of::<crate::layout::PackedCorners>(),
+        }
+    }
+}
+
+/// How the BIH nodes are stored for the GPU's storage buffer (`--node-layout`). Traversal
+/// enters the same leaves in the same order with each, so hits and images are the same; only
+/// the memory a ray touches, and how many dependent fetches it waits on, differ.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum NodeLayout {
+    /// `layout::BihNode`: 16 bytes, one aligned load.
+    Padded,
+    /// `layout::PackedBihNode`: 12 bytes read as three words (the default; see
+    /// `BihParams::node_layout`).
+    #[default]
+    Packed,
+    /// `layout::WideBihNode`: two levels of the tree in one 48-byte record, so a ray's chain of
+    /// dependent node fetches is half as long ([`wide`]).
+    Wide,
+}
+
+impl NodeLayout {
+    /// Bytes of one record in this layout (a wide record holds up to three binary nodes).
+    pub fn node_size(self) -> usize {
+        match self {
+            NodeLayout::Padded => std::mem::size_of::<BihNode>(),
+            NodeLayout::Packed => std::mem::size_of::<crate::layout::PackedBihNode>(),
+            NodeLayout::Wide => std::mem::size_of::<crate::layout::WideBihNode>(),
+        }
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            NodeLayout::Padded => "padded",
+            NodeLayout::Packed => "packed",
+            NodeLayout::Wide => "wide",
         }
     }
 }

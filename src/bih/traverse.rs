@@ -20,6 +20,8 @@ pub struct TraversalStats {
     /// Nodes entered, inner and leaf.
     pub nodes_visited: u32,
     pub leaves_visited: u32,
+    /// The most entries the traversal stack held at once (what the GPU's fixed array must hold).
+    pub deepest_stack: u32,
 }
 
 #[derive(Clone, Copy, Default)]
@@ -159,6 +161,7 @@ pub fn traverse_with(
             if near_valid {
                 if far_valid {
                     stack.push(Entry { node: far, tnear: far_lo, tfar: far_hi });
+                    stats.deepest_stack = stats.deepest_stack.max(stack.len as u32);
                 }
                 Some((near, near_lo, near_hi))
             } else if far_valid {

@@ -14,7 +14,7 @@ mod accuracy;
 mod view;
 
 use clap::{Parser, Subcommand};
-use strahl::bih::{BihParams, Instances, RecordLayout, Split};
+use strahl::bih::{BihParams, Instances, NodeLayout, RecordLayout, Split};
 
 #[derive(Parser)]
 #[command(name = "strahl", version, about = "A Vulkan compute path tracer over a bounding interval hierarchy")]
@@ -59,10 +59,11 @@ pub struct BihArgs {
     /// `packed` (36 bytes): the same hits and images, less memory.
     #[arg(long = "triangle-layout", value_enum, default_value_t = BihParams::default().triangle_layout)]
     pub triangle_layout: RecordLayout,
-    /// The GPU's BIH nodes: `packed` (12 bytes, the default: faster on the H200) or `padded`
-    /// (16 bytes, one aligned load): the same hits and images.
+    /// The GPU's BIH nodes: `packed` (12 bytes, the default: faster on the H200), `padded`
+    /// (16 bytes, one aligned load) or `wide` (two levels of the tree per 48-byte record: half
+    /// the dependent fetches): the same hits and images.
     #[arg(long = "node-layout", value_enum, default_value_t = BihParams::default().node_layout)]
-    pub node_layout: RecordLayout,
+    pub node_layout: NodeLayout,
 }
 
 impl BihArgs {

@@ -2,7 +2,7 @@
 
 use glam::{DVec3, DVec4, Vec3, Vec4};
 
-use crate::bih;
+use crate::bih::{self, NodeLayout};
 use crate::geometry::{intersect_triangle_with, Aabb, Ray};
 use crate::layout::{GpuInstance, TrianglePositions};
 use crate::robust::{gamma, RayOffset, Robustness};
@@ -113,9 +113,10 @@ struct Query<'a> {
 /// time goes into walking the tree or into testing triangles.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct TraversalWork {
-    /// Inner BIH nodes visited, at both levels.
+    /// Inner BIH nodes visited, at both levels (with `NodeLayout::Wide`: records visited).
     pub inner_nodes: u32,
-    /// Leaves visited, at both levels.
+    /// Leaves visited, at both levels (none with `NodeLayout::Wide`: a record's slots hold its
+    /// leaves, which cost no fetch of their own).
     pub leaves: u32,
     /// Triangles tested.
     pub triangles: u32,
@@ -127,9 +128,20 @@ impl TraversalWork {
         self.inner_nodes + self.leaves + self.triangles
     }
 
-    fn add_nodes(&mut self, stats: &bih::traverse::TraversalStats) {
-        self.inner_nodes += stats.nodes_visited - stats.leaves_visited;
-        self.leaves += stats.leaves_visited;
+}
+
+/// One BIH of `data` traversed as the GPU's storage buffer holds it: the binary nodes from
+/// `root`, or with `NodeLayout::Wide` the wide records from `wide_root` (the same leaves in the
+/// same order). Returns the node visits as the kernel counts them: a record visit is one inner
+/// node (its slots hold the leaves, which are not fetched on their own).
+#[allow(clippy::too_many_arguments)]
+fn traverse_tree(data: &SceneData, root: u32, wide_root: u32, bounds: &Aabb, ray: &Ray, margin: bool, leaf: impl FnMut(u32, u32, f32) -> f32) -> TraversalWork {
+    if data.node_layout() == NodeLayout::Wide {
+        let stats = bih::wide::traverse_wide(&data.wide_nodes, wide_root, bounds, ray, margin, leaf);
+        TraversalWork { inner_nodes: stats.nodes_visited, leaves: 0, triangles: 0 }
+    } else {
+        let stats = bih::traverse::traverse_with(&data.nodes, root, bounds, ray, data.max_depth, margin, leaf);
+        TraversalWork { inner_nodes: stats.nodes_visited - stats.leaves_visited, leaves: stats.leaves_visited, triangles: 0 }
     }
 }
 
@@ -184,11 +196,13 @@ impl Query<'_> {
             let bounds = Aabb { min: mesh.bounds_min.into(), max: mesh.bounds_max.into() };
             let mut result = object_tmax;
             let margin = self.robust.slab_margin;
-            let stats = bih::traverse::traverse_with(&self.data.nodes, mesh.root_node, &bounds, &ray, self.data.max_depth, margin, |first, count, t| {
+            let data = self.data;
+            let nodes = traverse_tree(data, mesh.root_node, mesh.wide_root, &bounds, &ray, margin, |first, count, t| {
                 result = self.faces(instance, &ray, first, count, t);
                 result
             });
-            self.work.add_nodes(&stats);
+            self.work.inner_nodes += nodes.inner_nodes;
+            self.work.leaves += nodes.leaves;
             result
         } else {
             self.faces(instance, &ray, 0, mesh.triangle_count, object_tmax)
@@ -248,8 +262,9 @@ pub fn trace_scene_work(data: &SceneData, ray: &Ray, accel: Accel, any: bool, r:
         return (None, q.work);
     }
     if accel.object_bih() {
-        let stats = bih::traverse::traverse_with(&data.nodes, data.object_root, &data.bounds, ray, data.max_depth, r.slab_margin, |first, count, t| q.objects(ray, first, count, t));
-        q.work.add_nodes(&stats);
+        let nodes = traverse_tree(data, data.object_root, data.object_wide_root, &data.bounds, ray, r.slab_margin, |first, count, t| q.objects(ray, first, count, t));
+        q.work.inner_nodes += nodes.inner_nodes;
+        q.work.leaves += nodes.leaves;
     } else {
         q.objects(ray, 0, data.instances.len() as u32, ray.tmax);
     }

@@ -7,6 +7,7 @@ use gpu_allocator::MemoryLocation;
 
 use super::image::Image;
 use super::scene_data::{Accel, SceneData};
+use crate::bih::NodeLayout;
 use crate::error::{Error, Result, VkContext};
 use crate::gpu::pipeline::{self, check_subgroup_size, compute_pipeline_sized, descriptor_type, spirv, subgroup_request, Layouts, SubgroupRequest, BINDING_COUNT};
 use crate::gpu::context::time_at_sustained_clock;
@@ -153,13 +154,15 @@ impl Variant {
         Variant { accel: settings.accel, nodes: settings.nodes, tile: settings.tile, ..Variant::default() }
     }
 
-    /// `(constant id, value)` pairs for a scene whose BIH has `max_depth` and whose corners and
-    /// nodes are packed or not (`SceneData::packed_corners`, `SceneData::packed_nodes`).
-    pub fn specialization(&self, max_depth: u32, packed_corners: bool, packed_nodes: bool) -> Vec<(u32, u32)> {
+    /// `(constant id, value)` pairs for a scene whose BIH has `max_depth`, whose corners are
+    /// packed or not and whose nodes have the layout `nodes` (`SceneData::packed_corners`,
+    /// `SceneData::node_layout`).
+    pub fn specialization(&self, max_depth: u32, packed_corners: bool, nodes: NodeLayout) -> Vec<(u32, u32)> {
         vec![
             (spec::MAX_DEPTH, max_depth),
             (spec::PACKED_CORNERS, packed_corners as u32),
-            (spec::PACKED_NODES, packed_nodes as u32),
+            (spec::PACKED_NODES, (nodes == NodeLayout::Packed) as u32),
+            (spec::WIDE_NODES, (nodes == NodeLayout::Wide) as u32),
             (spec::OBJECT_BIH, self.accel.object_bih() as u32),
             (spec::FACE_BIH, self.accel.face_bih() as u32),
             (spec::NODES_IN_UNIFORM, (self.nodes == NodeMemory::Uniform) as u32),
@@ -615,12 +618,12 @@ impl<'c> Renderer<'c> {
             Kernel::LayoutProbe => ("layout_probe", spirv::LAYOUT_PROBE),
             Kernel::Wavefront(pass) => (pass.name(), pass.spirv(&key.variant)),
         };
-        let (packed, packed_nodes) = (self.data.packed_corners(), self.data.packed_nodes());
-        let spec = key.variant.specialization(self.data.max_depth, packed, packed_nodes);
+        let (packed, node_layout) = (self.data.packed_corners(), self.data.node_layout());
+        let spec = key.variant.specialization(self.data.max_depth, packed, node_layout);
         let v = &key.variant;
         let effects = if key.kernel.shades() { v.effects.names().join(" ") } else { "-".into() };
-        let label = format!("{name}{} {:?} {:?} tile {:?}, depth {}{}, effects {effects}{}", if v.float64_free { " (f64-free module)" } else { "" }, v.accel, v.nodes, v.tile, self.data.max_depth,
-            match (packed, packed_nodes) { (true, true) => ", packed triangles and nodes", (true, false) => ", packed triangles", (false, true) => ", packed nodes", _ => "" }, subgroup.map(|r| format!(", subgroup {}{}", r.size, if r.full { " full" } else { "" })).unwrap_or_default());
+        let label = format!("{name}{} {:?} {:?} tile {:?}, depth {}{}, {} nodes, effects {effects}{}", if v.float64_free { " (f64-free module)" } else { "" }, v.accel, v.nodes, v.tile, self.data.max_depth,
+            if packed { ", packed triangles" } else { "" }, node_layout.name(), subgroup.map(|r| format!(", subgroup {}{}", r.size, if r.full { " full" } else { "" })).unwrap_or_default());
         let cache = self.cache.as_ref().map_or(vk::PipelineCache::null(), |c| c.handle);
         let start = std::time::Instant::now();
         let p = compute_pipeline_sized(self.ctx, self.layouts.as_ref().unwrap(), &label, code, &spec, cache, subgroup)?;

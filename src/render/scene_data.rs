@@ -11,7 +11,7 @@ use std::time::Instant;
 use glam::{Mat4, Vec3};
 use rayon::prelude::*;
 
-use crate::bih::{self, Bih, BihParams, BihStats, Instances, RecordLayout};
+use crate::bih::{self, Bih, BihParams, BihStats, Instances, NodeLayout, RecordLayout};
 use crate::error::{Error, Result};
 use crate::geometry::{zero_area, Aabb};
 use crate::layout::*;
@@ -63,6 +63,8 @@ pub struct BuildReport {
     /// `Some(n)` when the scene's `n` instances were flattened into one mesh in world space
     /// ([`crate::bih::Instances`]); `faces` is then that mesh's BIH.
     pub flattened: Option<u32>,
+    /// Wide records of both levels (`NodeLayout::Wide`; 0 otherwise).
+    pub wide_records: u32,
     pub total_seconds: f64,
 }
 
@@ -78,7 +80,12 @@ impl std::fmt::Display for BuildReport {
         // The node storage buffer's record: what `--node-layout` chose.
         let node_size = p.node_layout.node_size();
         let nodes = (self.faces.nodes + self.objects.nodes) as usize;
-        write!(f, "BIH node size {node_size} bytes; {nodes} nodes = {} KiB; build + flatten {:.3} ms", nodes * node_size / 1024, self.total_seconds * 1e3)
+        if p.node_layout == NodeLayout::Wide {
+            let records = self.wide_records as usize;
+            write!(f, "BIH node size {node_size} bytes (wide: two levels per record); {nodes} nodes in {records} records = {} KiB; build + flatten {:.3} ms", records * node_size / 1024, self.total_seconds * 1e3)
+        } else {
+            write!(f, "BIH node size {node_size} bytes; {nodes} nodes = {} KiB; build + flatten {:.3} ms", nodes * node_size / 1024, self.total_seconds * 1e3)
+        }
     }
 }
 
@@ -87,6 +94,9 @@ impl std::fmt::Display for BuildReport {
 pub struct SceneData {
     /// Face BIHs of all meshes, then the object BIH; child indices are absolute.
     pub nodes: Vec<BihNode>,
+    /// With `NodeLayout::Wide`: the same trees as wide records, in the same order (each mesh's
+    /// from `GpuMesh::wide_root`, the objects' from `object_wide_root`); empty otherwise.
+    pub wide_nodes: Vec<WideBihNode>,
     pub triangle_positions: Vec<TrianglePositions>,
     pub triangles: Vec<GpuTriangle>,
     pub vertices: Vec<GpuVertex>,
@@ -101,6 +111,7 @@ pub struct SceneData {
     pub lights: Vec<GpuLight>,
     pub light_weight_total: f32,
     pub object_root: u32,
+    pub object_wide_root: u32,
     pub bounds: Aabb,
     pub environment: Vec3,
     pub max_depth: u32,
@@ -209,12 +220,17 @@ impl SceneData {
         let faces_seconds = faces_start.elapsed().as_secs_f64();
 
         let mut data = SceneData { max_depth: params.max_depth, environment: scene.environment, ..Default::default() };
+        data.report.params = *params;
         let mut face_stats = BihStats { build_seconds: faces_seconds, ..Default::default() };
         for (mesh, f) in scene.meshes.iter().zip(&flat) {
             let root_node = data.nodes.len() as u32;
             let vertex_base = data.vertices.len() as u32;
             let first_triangle = data.triangles.len() as u32;
             data.nodes.extend(f.bih.relocated_nodes(root_node));
+            let wide_root = data.wide_nodes.len() as u32;
+            if params.node_layout == NodeLayout::Wide {
+                data.wide_nodes.extend(bih::wide::collapse(&data.nodes, root_node, wide_root));
+            }
             data.vertices.extend((0..mesh.positions.len()).map(|i| GpuVertex {
                 normal: mesh.normals.get(i).copied().unwrap_or(Vec3::ZERO).into(),
                 uv: mesh.uvs.get(i).copied().unwrap_or_default().into(),
@@ -233,7 +249,7 @@ impl SceneData {
                 bounds_max: b.max.into(),
                 first_triangle,
                 triangle_count: f.triangles.len() as u32,
-                node_count: f.bih.nodes.len() as u32,
+                wide_root,
             });
             face_stats.nodes += f.bih.stats.nodes;
             face_stats.leaves += f.bih.stats.leaves;
@@ -254,6 +270,8 @@ impl SceneData {
         let objects = bih::build(&boxes, &params.for_objects());
         data.object_root = data.nodes.len() as u32;
         data.nodes.extend(objects.relocated_nodes(data.object_root));
+        data.object_wide_root = data.wide_nodes.len() as u32;
+        data.collapse_objects();
         data.bounds = if objects.bounds.is_empty() { Aabb { min: Vec3::ZERO, max: Vec3::ZERO } } else { objects.bounds };
         for &k in &objects.order {
             let (index, bounds) = placed[k as usize];
@@ -284,7 +302,7 @@ impl SceneData {
             data.texels.extend(t.texels.iter().map(|&c| u32::from_le_bytes(c)));
         }
         data.build_lights(scene);
-        data.report = BuildReport { params: *params, faces: face_stats, objects: objects.stats.clone(), flattened: None, total_seconds: start.elapsed().as_secs_f64() };
+        data.report = BuildReport { params: *params, faces: face_stats, objects: objects.stats.clone(), flattened: None, wide_records: data.wide_nodes.len() as u32, total_seconds: start.elapsed().as_secs_f64() };
         Ok(data)
     }
 
@@ -386,7 +404,7 @@ impl SceneData {
             // Relative to the scene's size: float positions carry ~1e-7 relative error, so 1e-5 of
             // the diagonal clears self-intersection at every scale without visible light leaks.
             ray_epsilon: (extent * 1e-5).max(1e-6),
-            _pad: 0,
+            object_wide_root: self.object_wide_root,
         }
     }
 
@@ -423,19 +441,33 @@ impl SceneData {
         (self.report.params.triangle_layout.corner_size() * self.triangle_positions.len()) as u64
     }
 
-    /// Whether the GPU's node storage buffer holds `PackedBihNode` (the `PACKED_NODES` constant).
-    pub fn packed_nodes(&self) -> bool {
-        self.report.params.node_layout == RecordLayout::Packed
+    /// How the GPU's node storage buffer holds the trees (the `PACKED_NODES` and `WIDE_NODES`
+    /// constants).
+    pub fn node_layout(&self) -> NodeLayout {
+        self.report.params.node_layout
     }
 
-    /// The GPU's node storage buffer: `nodes` as they are (padded), or packed to three words per
-    /// node. The CPU keeps the padded form (the reference and the uniform buffer read it).
+    /// The GPU's node storage buffer: `nodes` as they are (padded), packed to three words per
+    /// node, or the wide records. The CPU keeps the padded form (the reference and the uniform
+    /// buffer read it).
     pub fn node_bytes(&self) -> Vec<u8> {
-        if !self.packed_nodes() {
-            return bytemuck::cast_slice(&self.nodes).to_vec();
+        match self.node_layout() {
+            NodeLayout::Padded => bytemuck::cast_slice(&self.nodes).to_vec(),
+            NodeLayout::Packed => {
+                let packed: Vec<PackedBihNode> = self.nodes.iter().map(|n| PackedBihNode { header: n.header, left_max: n.left_max, right_min: n.right_min }).collect();
+                bytemuck::cast_slice(&packed).to_vec()
+            }
+            NodeLayout::Wide => bytemuck::cast_slice(&self.wide_nodes).to_vec(),
         }
-        let packed: Vec<PackedBihNode> = self.nodes.iter().map(|n| PackedBihNode { header: n.header, left_max: n.left_max, right_min: n.right_min }).collect();
-        bytemuck::cast_slice(&packed).to_vec()
+    }
+
+    /// With `NodeLayout::Wide`: replaces the object BIH's wide records (the last in the buffer)
+    /// with those of `nodes[object_root..]`, as built or rebuilt.
+    pub(crate) fn collapse_objects(&mut self) {
+        if self.node_layout() == NodeLayout::Wide {
+            self.wide_nodes.truncate(self.object_wide_root as usize);
+            self.wide_nodes.extend(bih::wide::collapse(&self.nodes, self.object_root, self.object_wide_root));
+        }
     }
 
     /// The uniform node buffer of `--nodes uniform` (the seed's constant memory): always padded
@@ -450,7 +482,8 @@ impl SceneData {
 
     /// Bytes of the GPU's node storage buffer.
     pub fn node_buffer_bytes(&self) -> u64 {
-        (self.report.params.node_layout.node_size() * self.nodes.len()) as u64
+        let records = if self.node_layout() == NodeLayout::Wide { self.wide_nodes.len() } else { self.nodes.len() };
+        (self.node_layout().node_size() * records) as u64
     }
 
     /// Bytes of device memory the arrays need.
