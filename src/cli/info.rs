@@ -58,8 +58,10 @@ pub fn run(args: InfoArgs) -> Result<(), strahl::Error> {
         let (w, h) = WORK_GRID;
         let [inner, leaves, triangles] = camera_work(&data, &camera, w, h).map(|k| k as f64 / (w * h) as f64);
         let total = inner + leaves + triangles;
+        // Wide records hold their leaves in their slots: a record visit is the only node fetch.
+        let nodes = if data.node_layout() == strahl::bih::NodeLayout::Wide { format!("{inner:.1} wide records") } else { format!("{inner:.1} inner nodes + {leaves:.1} leaves") };
         println!(
-            "traversal work per camera ray ({w}×{h} pixel centres, closest hit, CPU reference): {total:.1} = {inner:.1} inner nodes + {leaves:.1} leaves + {triangles:.1} triangles ({:.0}% node visits)",
+            "traversal work per camera ray ({w}×{h} pixel centres, closest hit, CPU reference): {total:.1} = {nodes} + {triangles:.1} triangles ({:.0}% node visits)",
             if total > 0.0 { 100.0 * (inner + leaves) / total } else { 0.0 }
         );
         println!("{}", strahl::scene::effects::Effects::of(&data));
