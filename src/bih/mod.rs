@@ -86,6 +86,8 @@ pub struct BihParams {
     /// padded (monkey −0.4…+0.3%) and raised strahl's trace throughput on all 24 of the seed
     /// scenes' batches by 0.3–2.1%, to at least the driver's ray tracing pipeline's on each; in
     /// the 1M-triangle room, with packed corners too, by 2.4–4.7% (docs/results/h200-packed-nodes).
+    /// Wide records halve the node fetches and are slower on the H200: the room's batches by
+    /// 20–29%, renders of spheres5 and monkey by 24–56% (docs/results/h200-wide-nodes).
     pub node_layout: NodeLayout,
 }
 
@@ -170,7 +172,8 @@ pub enum NodeLayout {
     #[default]
     Packed,
     /// `layout::WideBihNode`: two levels of the tree in one 48-byte record, so a ray's chain of
-    /// dependent node fetches is half as long ([`wide`]).
+    /// dependent node fetches is half as long ([`wide`]); slower on the NVIDIA H200 all the same
+    /// (see `BihParams::node_layout`).
     Wide,
 }
 

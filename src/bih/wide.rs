@@ -11,6 +11,11 @@
 //! empty leaves (no primitive to test) and, where a leaf of more than [`wide::MAX_LEAF`]
 //! primitives is split over a chain of records, a later part the closest hit has already passed.
 //!
+//! Measured on the NVIDIA H200 (docs/results/h200-wide-nodes) it is slower than the binary
+//! layout all the same: the room's trace batches by 20–29%, renders by 24–56%. A record costs
+//! three splits, the ordering of four slots and up to three four-word stack pushes, from a stack
+//! of [`stack_entries`] entries per level; an option for work on that cost, not the default.
+//!
 //! This is the CPU twin of glsl/bih_traverse_wide.glsl: change one, change the other.
 
 use super::{BihNode, TraversalStats};

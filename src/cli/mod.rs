@@ -61,7 +61,7 @@ pub struct BihArgs {
     pub triangle_layout: RecordLayout,
     /// The GPU's BIH nodes: `packed` (12 bytes, the default: faster on the H200), `padded`
     /// (16 bytes, one aligned load) or `wide` (two levels of the tree per 48-byte record: half
-    /// the dependent fetches): the same hits and images.
+    /// the dependent fetches, yet 20–56% slower on the H200): the same hits and images.
     #[arg(long = "node-layout", value_enum, default_value_t = BihParams::default().node_layout)]
     pub node_layout: NodeLayout,
 }
