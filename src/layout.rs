@@ -270,7 +270,8 @@ gpu_structs! {
         /// Global triangle index (BIH order).
         triangle: u32 => "uint",
         instance: u32 => "uint",
-        /// Nodes visited plus triangles tested, for traversal statistics.
+        /// Nodes (with `--node-layout wide`: records) visited plus triangles tested, for
+        /// traversal statistics.
         work: u32 => "uint",
     }
 

@@ -228,7 +228,7 @@ impl SceneData {
             let first_triangle = data.triangles.len() as u32;
             data.nodes.extend(f.bih.relocated_nodes(root_node));
             let wide_root = data.wide_nodes.len() as u32;
-            if params.node_layout == NodeLayout::Wide {
+            if data.node_layout() == NodeLayout::Wide {
                 data.wide_nodes.extend(bih::wide::collapse(&data.nodes, root_node, wide_root));
             }
             data.vertices.extend((0..mesh.positions.len()).map(|i| GpuVertex {
@@ -448,8 +448,8 @@ impl SceneData {
     }
 
     /// The GPU's node storage buffer: `nodes` as they are (padded), packed to three words per
-    /// node, or the wide records. The CPU keeps the padded form (the reference and the uniform
-    /// buffer read it).
+    /// node, or the wide records. The CPU keeps the padded nodes (the uniform buffer holds them,
+    /// and the reference reads them or, with `NodeLayout::Wide`, the wide records).
     pub fn node_bytes(&self) -> Vec<u8> {
         match self.node_layout() {
             NodeLayout::Padded => bytemuck::cast_slice(&self.nodes).to_vec(),
