@@ -7,6 +7,36 @@
 //                 inout Hit hit) that tests a leaf's primitives and shrinks hit.t.
 // Mirrors src/bih/traverse.rs step for step, so the CPU reference visits the same nodes.
 
+#ifndef STRAHL_BIH_SPLIT
+#define STRAHL_BIH_SPLIT
+
+// An inner node's split of the ray interval [lo, hi] by its planes on `axis` (0..2): whether
+// the right child is the near one, the near child's exit near_hi and the far child's entry
+// far_lo (the near child's interval is [lo, near_hi], the far child's [far_lo, hi]). Both
+// traversals (this one and bih_traverse_wide.glsl) split with it; src/bih/traverse.rs `split`
+// is its CPU twin.
+void bih_split(uint axis, float left_max, float right_min, vec3 origin, vec3 inv_dir, float lo, float hi,
+               out bool right_near, out float near_hi, out float far_lo) {
+    float tl = (left_max - origin[axis]) * inv_dir[axis];
+    float tr = (right_min - origin[axis]) * inv_dir[axis];
+    // The sign of 1/d, not of d, decides which child is near: d = -0 gives 1/d = -inf.
+    bool positive = inv_dir[axis] >= 0.0;
+    right_near = !positive;
+    float t_near_plane = positive ? tl : tr;
+    float t_far_plane = positive ? tr : tl;
+    if (SLAB_MARGIN) {
+        // Ize 2013: grow the near child's exit, shrink the far child's entry.
+        t_near_plane = widen_up(t_near_plane);
+        t_far_plane = widen_down(t_far_plane);
+    }
+    // 0 * inf = NaN when the origin lies on a plane with d = 0: the NaN-safe forms then
+    // leave the interval unclipped (conservative), whatever the driver's FMin does.
+    near_hi = nan_safe_min(hi, t_near_plane);
+    far_lo = nan_safe_max(lo, t_far_plane);
+}
+
+#endif
+
 
 void BIH_TRAVERSE(uint root, vec3 bmin, vec3 bmax, TraceRay ray, float tmin, uint context, inout Hit hit) {
     vec3 origin = ray.origin;
@@ -56,23 +86,11 @@ void BIH_TRAVERSE(uint root, vec3 bmin, vec3 bmax, TraceRay ray, float tmin, uin
                 break;
             }
             uint left = node.header >> 2;  // absolute: nodes of all BIHs share one buffer
-            float tl = (node.left_max - origin[axis]) * inv_dir[axis];
-            float tr = (node.right_min - origin[axis]) * inv_dir[axis];
-            // The sign of 1/d, not of d, decides which child is near: d = -0 gives 1/d = -inf.
-            bool positive = inv_dir[axis] >= 0.0;
-            uint near_child = positive ? left : left + 1u;
-            uint far_child = positive ? left + 1u : left;
-            float t_near_plane = positive ? tl : tr;
-            float t_far_plane = positive ? tr : tl;
-            if (SLAB_MARGIN) {
-                // Ize 2013: grow the near child's exit, shrink the far child's entry.
-                t_near_plane = widen_up(t_near_plane);
-                t_far_plane = widen_down(t_far_plane);
-            }
-            // 0 * inf = NaN when the origin lies on a plane with d = 0: the NaN-safe forms then
-            // leave the interval unclipped (conservative), whatever the driver's FMin does.
-            float near_hi = nan_safe_min(tfar, t_near_plane);
-            float far_lo = nan_safe_max(tnear, t_far_plane);
+            bool right_near;
+            float near_hi, far_lo;
+            bih_split(axis, node.left_max, node.right_min, origin, inv_dir, tnear, tfar, right_near, near_hi, far_lo);
+            uint near_child = right_near ? left + 1u : left;
+            uint far_child = right_near ? left : left + 1u;
             bool near_ok = tnear <= near_hi;
             bool far_ok = far_lo <= tfar;
             if (near_ok && far_ok) {

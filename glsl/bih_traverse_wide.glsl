@@ -4,32 +4,25 @@
 // A template like bih_traverse.glsl: before including, define
 //   BIH_TRAVERSE_WIDE  the function's name,
 //   BIH_LEAF           as for bih_traverse.glsl.
-// Mirrors src/bih/wide.rs `traverse_wide` step for step: the same intervals as the binary
-// traversal, from the same operations, so the same leaves are entered in the same order.
+// Include it after bih_traverse.glsl, whose bih_split it uses. Mirrors src/bih/wide.rs
+// `traverse_wide` step for step: the same intervals as the binary traversal, from the same
+// operations, so the same leaves are entered in the same order.
 
 #ifndef STRAHL_BIH_TRAVERSE_WIDE_SPLIT
 #define STRAHL_BIH_TRAVERSE_WIDE_SPLIT
 
-// A record's split of [lo, hi] on `axis` (WIDE_NO_SPLIT: no plane, both sides get all of it):
-// whether the right side is nearer, and the near and far sides' intervals. The operations of
-// an inner node in bih_traverse.glsl (whose comments say why each is as it is).
+// A record's split of [lo, hi] on `axis`: bih_split (bih_traverse.glsl), or for WIDE_NO_SPLIT
+// (no plane) the whole interval on both sides, the left side first.
 void wide_split(uint axis, float left_max, float right_min, vec3 origin, vec3 inv_dir, float lo, float hi,
                 out bool right_near, out float near_lo, out float near_hi, out float far_lo, out float far_hi) {
-    uint a = min(axis, 2u);  // no out-of-range component read for WIDE_NO_SPLIT
-    float tl = (left_max - origin[a]) * inv_dir[a];
-    float tr = (right_min - origin[a]) * inv_dir[a];
-    bool positive = inv_dir[a] >= 0.0;
-    float t_near_plane = positive ? tl : tr;
-    float t_far_plane = positive ? tr : tl;
-    if (SLAB_MARGIN) {
-        t_near_plane = widen_up(t_near_plane);
-        t_far_plane = widen_down(t_far_plane);
-    }
     bool split = axis != WIDE_NO_SPLIT;
-    right_near = split && !positive;
+    bool right;
+    float clipped_hi, clipped_lo;
+    bih_split(min(axis, 2u), left_max, right_min, origin, inv_dir, lo, hi, right, clipped_hi, clipped_lo);
+    right_near = split && right;
     near_lo = lo;
-    near_hi = split ? nan_safe_min(hi, t_near_plane) : hi;
-    far_lo = split ? nan_safe_max(lo, t_far_plane) : lo;
+    near_hi = split ? clipped_hi : hi;
+    far_lo = split ? clipped_lo : lo;
     far_hi = hi;
 }
 

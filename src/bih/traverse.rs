@@ -126,36 +126,9 @@ pub fn traverse_with(
             best = leaf(node.first_primitive(), node.primitive_count(), best);
             None
         } else {
-            let axis = node.axis() as usize;
-            // With a zero direction component and the origin exactly on a plane this is
-            // 0 * inf = NaN. Every min/max below takes the plane distance as its second
-            // argument: Rust's f32::min/max ignore a NaN and GLSL's min(x, y) = y < x ? y : x
-            // then returns x too, so a NaN plane leaves the interval unclipped on both sides
-            // (conservative: the ray lies in the plane, on the boundary of both children).
-            let mut t_left = (node.left_max - origin[axis]) * inv[axis];
-            let mut t_right = (node.right_min - origin[axis]) * inv[axis];
             let left = node.left_child();
-            let right = left + 1;
-            let positive = inv[axis] >= 0.0;
-            if margin {
-                // The near plane bounds the near child's exit (grow it), the far plane the far
-                // child's entry (shrink it). NaN stays NaN and is ignored by min/max below.
-                if positive {
-                    t_left = widen_up(t_left);
-                    t_right = widen_down(t_right);
-                } else {
-                    t_right = widen_up(t_right);
-                    t_left = widen_down(t_left);
-                }
-            }
-            // The sign of inv, not of the direction: a -0.0 component has inv = -inf and the
-            // ray then travels (infinitely slowly) towards -axis, which is what the plane
-            // distances above assume.
-            let (near, near_lo, near_hi, far, far_lo, far_hi) = if positive {
-                (left, tnear, tfar.min(t_left), right, tnear.max(t_right), tfar)
-            } else {
-                (right, tnear, tfar.min(t_right), left, tnear.max(t_left), tfar)
-            };
+            let (right_near, (near_lo, near_hi), (far_lo, far_hi)) = split(node.axis(), node.left_max, node.right_min, origin, inv, tnear, tfar, margin);
+            let (near, far) = if right_near { (left + 1, left) } else { (left, left + 1) };
             let near_valid = near_lo <= near_hi;
             let far_valid = far_lo <= far_hi;
             if near_valid {
@@ -193,6 +166,42 @@ pub fn traverse_with(
                 }
             }
         }
+    }
+}
+
+/// One inner node's split of the ray interval `[lo, hi]` by its planes `left_max` (the left
+/// child's upper one) and `right_min` (the right child's lower one) on `axis`: whether the right
+/// child is the near one, then the near child's interval and the far child's (either may be
+/// empty: lo > hi). Both CPU traversals (this one and `super::wide`'s) split with it, in the
+/// operations and order of the GLSL traversals' `bih_split`.
+#[allow(clippy::too_many_arguments)]
+pub(super) fn split(axis: u32, left_max: f32, right_min: f32, origin: Vec3, inv: Vec3, lo: f32, hi: f32, margin: bool) -> (bool, (f32, f32), (f32, f32)) {
+    let a = axis as usize;
+    // With a zero direction component and the origin exactly on a plane this is 0 * inf = NaN.
+    // Every min/max below takes the plane distance as its second argument: Rust's f32::min/max
+    // ignore a NaN and GLSL's min(x, y) = y < x ? y : x then returns x too, so a NaN plane leaves
+    // the interval unclipped on both sides (conservative: the ray lies in the plane, on the
+    // boundary of both children).
+    let mut t_left = (left_max - origin[a]) * inv[a];
+    let mut t_right = (right_min - origin[a]) * inv[a];
+    // The sign of inv, not of the direction: a -0.0 component has inv = -inf and the ray then
+    // travels (infinitely slowly) towards -axis, which is what the plane distances assume.
+    let positive = inv[a] >= 0.0;
+    if margin {
+        // The near plane bounds the near child's exit (grow it), the far plane the far child's
+        // entry (shrink it). NaN stays NaN and is ignored by min/max below.
+        if positive {
+            t_left = widen_up(t_left);
+            t_right = widen_down(t_right);
+        } else {
+            t_right = widen_up(t_right);
+            t_left = widen_down(t_left);
+        }
+    }
+    if positive {
+        (false, (lo, hi.min(t_left)), (lo.max(t_right), hi))
+    } else {
+        (true, (lo, hi.min(t_right)), (lo.max(t_left), hi))
     }
 }
 

@@ -19,7 +19,7 @@
 //! This is the CPU twin of glsl/bih_traverse_wide.glsl: change one, change the other.
 
 use super::{BihNode, TraversalStats};
-use crate::geometry::{widen_down, widen_up, Aabb, Ray};
+use crate::geometry::{Aabb, Ray};
 use crate::layout::{wide, WideBihNode};
 
 /// What a slot or a record holds before it is encoded: a binary node, or a run of primitives
@@ -140,33 +140,14 @@ impl WideBihNode {
     }
 }
 
-/// One split of the interval `[lo, hi]` by the planes `left_max` (the left side's upper one)
-/// and `right_min` (the right side's lower one) on `axis`: (whether the right side is nearer,
-/// the near side's interval, the far side's). The same operations, in the same order, as an
-/// inner node of [`super::traverse_with`]: its comments say why each is as it is.
+/// A record's split of `[lo, hi]`: [`super::traverse::split`], or for [`wide::NO_SPLIT`] (no
+/// plane) the whole interval on both sides, the left side first.
 #[allow(clippy::too_many_arguments)]
 fn split(axis: u32, left_max: f32, right_min: f32, origin: glam::Vec3, inv: glam::Vec3, lo: f32, hi: f32, margin: bool) -> (bool, (f32, f32), (f32, f32)) {
     if axis == wide::NO_SPLIT {
         return (false, (lo, hi), (lo, hi));
     }
-    let a = axis as usize;
-    let mut t_left = (left_max - origin[a]) * inv[a];
-    let mut t_right = (right_min - origin[a]) * inv[a];
-    let positive = inv[a] >= 0.0;
-    if margin {
-        if positive {
-            t_left = widen_up(t_left);
-            t_right = widen_down(t_right);
-        } else {
-            t_right = widen_up(t_right);
-            t_left = widen_down(t_left);
-        }
-    }
-    if positive {
-        (false, (lo, hi.min(t_left)), (lo.max(t_right), hi))
-    } else {
-        (true, (lo, hi.min(t_right)), (lo.max(t_left), hi))
-    }
+    super::traverse::split(axis, left_max, right_min, origin, inv, lo, hi, margin)
 }
 
 #[derive(Clone, Copy)]
