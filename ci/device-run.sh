@@ -9,7 +9,7 @@
 # SWEEP_ARGS their size, frames and scenes (default 960x540, 10 frames, the seed scenes),
 # EFFECTS_FRAMES and EFFECTS_REPEATS the effects bench's frames per render and repeats (defaults
 # 50 and 5).
-#   ci/device-run.sh verify trace peer peer1m room seed bins bench objleaf strategies effects sweep profile accuracy selftest
+#   ci/device-run.sh verify trace peer peer1m room sched seed bins bench objleaf strategies effects sweep profile accuracy selftest
 # Parts run in the order named. Everything issues 4 and 7 name is measured (docs/results/README.md);
 # what the calls of 2026-12-24 left (docs/results/h200-packed-nodes has the whole seed table with
 # today's defaults, on the H200): the depth sweep with the sustained-clock warm-up, and, for
@@ -77,7 +77,7 @@ left() { (( SECONDS - start < budget )); }
 # Seconds a part may still run: its own cap (CAP_<part>, defaults below) or what is left of the
 # budget, whichever is less. A part that overruns is cut, so the archive is always written; the
 # multi-scene parts write one folder per scene, so a cut keeps the scenes done.
-declare -A caps=([bins]=120 [objleaf]=150 [verify]=30 [trace]=35 [peer]=150 [peer1m]=60 [room]=240 [bench]=200 [strategies]=180 [effects]=60 [profile]=25 [sweep]=150 [accuracy]=150 [seed]=40 [selftest]=300)
+declare -A caps=([sched]=300 [bins]=120 [objleaf]=150 [verify]=30 [trace]=35 [peer]=150 [peer1m]=60 [room]=240 [bench]=200 [strategies]=180 [effects]=60 [profile]=25 [sweep]=150 [accuracy]=150 [seed]=40 [selftest]=300)
 # Extra BIH options for every bench, trace and sweep command (e.g. "--leaf-size 4"): BIH_ARGS,
 # or BIH_ARGS_<part> for one part (so one call can measure rows at two leaf sizes).
 part_bih_args() { local v; v=$(printenv "BIH_ARGS_$1" || echo "${BIH_ARGS:-}"); read -r -a bih_args <<< "$v"; }
@@ -150,6 +150,26 @@ for what in "$@"; do
                 done
             done
         done
+        ;;
+    sched)
+        # The trace kernel's schedules (`--trace-schedule grid|persistent`, `--trace-refill N`):
+        # the 1M room with the driver first (the ratio's denominator), then the grid and the
+        # persistent lanes at each refill of SCHED_REFILLS (default "1 4 8 16 32"); the seed
+        # scenes with the grid and each refill of SCHED_SEED_REFILLS (default "8 16"); then both
+        # backends on the room with SCHED_PEER_REFILL (default 16) for the hits' cross-check.
+        room_scene=(--scenes scenes/base.toml --generated 1000000)
+        timeout $(prem) $bin bench --trace --backend rtpipeline "${room_scene[@]}" --out "$out/sched/room-driver" --repeats 10 > /dev/null 2>"$out/sched-room-driver.err" || tail -2 "$out/sched-room-driver.err"
+        for r in grid ${SCHED_REFILLS:-1 4 8 16 32}; do
+            (( $(prem) > 1 )) || { echo "sched: skipped room $r"; continue; }
+            if [[ $r == grid ]]; then s=(--trace-schedule grid); else s=(--trace-schedule persistent --trace-refill $r); fi
+            timeout $(prem) $bin bench --trace --backend bih "${bih_args[@]}" "${s[@]}" "${room_scene[@]}" --out "$out/sched/room-$r" --repeats 10 > /dev/null 2>"$out/sched-room-$r.err" || tail -2 "$out/sched-room-$r.err"
+        done
+        for r in grid ${SCHED_SEED_REFILLS:-8 16}; do
+            (( $(prem) > 1 )) || { echo "sched: skipped seed $r"; continue; }
+            if [[ $r == grid ]]; then s=(--trace-schedule grid); else s=(--trace-schedule persistent --trace-refill $r); fi
+            timeout $(prem) $bin bench --trace --backend bih "${bih_args[@]}" "${s[@]}" --out "$out/sched/seed-$r" --repeats 10 > /dev/null 2>"$out/sched-seed-$r.err" || tail -2 "$out/sched-seed-$r.err"
+        done
+        (( $(prem) > 1 )) && timeout $(prem) $bin bench --trace --backend both "${bih_args[@]}" --trace-schedule persistent --trace-refill ${SCHED_PEER_REFILL:-16} "${room_scene[@]}" --out "$out/sched/room-peer" --repeats 10 2>&1 | tail -12
         ;;
     seed)
         timeout $(prem) env STRAHL=$bin LINEAR_FRAMES=16 ci/seed-times.sh > "$out/seed-times.md" 2>&1; cat "$out/seed-times.md" ;;

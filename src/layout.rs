@@ -244,7 +244,7 @@ gpu_structs! {
     }
 
     /// Rays the render kernel cast, by kind (every ray counted, for rays-per-second figures).
-    struct RayCounters (16 bytes) {
+    struct RayCounters (20 bytes) {
         camera: u32 => "uint",
         /// Continuation rays after a scattering event.
         bounce: u32 => "uint",
@@ -254,6 +254,9 @@ gpu_structs! {
         /// glsl/common.glsl, compiled in by `LOOP_PROBE`): non-zero means loops were ended by
         /// force, so the image or hits are wrong.
         loops_cut: u32 => "uint",
+        /// The next ray of the persistent trace kernel's queue (glsl/trace_persistent.comp):
+        /// zeroed before each dispatch, advanced by one atomic per refilling subgroup.
+        trace_queue: u32 => "uint",
     }
 
     /// A ray for the batch trace kernel (`trace.comp`).

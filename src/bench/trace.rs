@@ -25,7 +25,7 @@ use crate::geometry::Ray;
 use crate::layout::{limits, GpuHit, GpuRay};
 use crate::reference::{exact_closest_hit, exact_triangle};
 use crate::reference::sampling::{pcg_hash, sample_cosine};
-use crate::render::{Accel, NodeMemory, Renderer, SceneData};
+use crate::render::{Accel, NodeMemory, Renderer, SceneData, TraceSchedule};
 use crate::rtpipeline::{CrossCheck, RtPipeline, Verdict};
 
 /// Whose traversal `strahl bench --trace` measures.
@@ -82,6 +82,9 @@ pub struct TraceRow {
     /// separate pipeline with the counters compiled in: the timed one has none). None for the
     /// driver and on a device without the subgroup operations the counters need.
     pub nodes_per_ray: Option<f64>,
+    /// How strahl's trace kernel scheduled the rays (`TraceSchedule::name`: `grid` or
+    /// `persistent/N`, the schedule that ran, after any fallback); None for the driver.
+    pub schedule: Option<String>,
     pub median_ms: f64,
     pub mrays_per_second: f64,
     pub repeat_ms: Vec<f64>,
@@ -141,6 +144,7 @@ fn row(scene: &str, triangles: u64, backend: &str, accel: &str, batch: &str, any
         hits: hits.iter().filter(|h| h.instance != limits::NONE).count() as u64,
         work_per_ray: (backend == "strahl" && !hits.is_empty()).then(|| hits.iter().map(|h| h.work as f64).sum::<f64>() / hits.len() as f64),
         nodes_per_ray: None,
+        schedule: None,
         median_ms: median * 1e3,
         mrays_per_second: rays as f64 / median / 1e6,
         repeat_ms: times.iter().map(|t| t * 1e3).collect(),
@@ -208,7 +212,8 @@ type Traced = (Vec<GpuHit>, Vec<f64>);
 /// [`Error::NoDevice`](crate::Error::NoDevice), before anything is measured; `both` there measures strahl alone and says why in `peer_skipped`.
 #[allow(clippy::too_many_arguments)]
 pub fn run(
-    ctx: &Context, scenes: &[SceneSource], width: u32, height: u32, repeats: u32, accel: Accel, backend: Backend, bih: &BihParams, mut progress: impl FnMut(&str),
+    ctx: &Context, scenes: &[SceneSource], width: u32, height: u32, repeats: u32, accel: Accel, backend: Backend, bih: &BihParams, schedule: TraceSchedule,
+    mut progress: impl FnMut(&str),
 ) -> Result<TraceReport> {
     let mut report = TraceReport::default();
     let missing = if backend.driver() { crate::rtpipeline::unsupported(ctx) } else { None };
@@ -226,6 +231,9 @@ pub fn run(
         let data = SceneData::build(&scene, bih)?;
         let ao_tmax = 0.1 * data.bounds.extent().length();
         let mut renderer = if backend.strahl() { Some(Renderer::new(ctx, data.clone())?) } else { None };
+        if let Some(r) = &mut renderer {
+            r.set_trace_schedule(schedule);
+        }
         let mut peer = if driver { Some(RtPipeline::new(ctx, &data)?) } else { None };
         if let Some(p) = &peer {
             report.builds.push(BuildRow {
@@ -267,6 +275,8 @@ pub fn run(
             if let Some((hits, times)) = &strahl {
                 let mut strahl_row = row(&name, triangles, "strahl", accel.name(), batch, any, rays.len(), hits, times);
                 if let Some(r) = &mut renderer {
+                    let ran = if r.trace_runs_persistent(accel, NodeMemory::Storage) { schedule } else { TraceSchedule::Grid };
+                    strahl_row.schedule = Some(ran.name());
                     strahl_row.nodes_per_ray = nodes_per_ray(r, &rays, accel, any)?;
                 }
                 report.rows.push(strahl_row);
@@ -336,6 +346,7 @@ pub struct TraceSettings {
     pub repeats: u32,
     pub backend: Backend,
     pub bih: BihParams,
+    pub schedule: TraceSchedule,
 }
 
 impl TraceReport {
@@ -344,8 +355,8 @@ impl TraceReport {
     pub fn write(&self, dir: &std::path::Path, provenance: &Provenance, settings: TraceSettings, command: &str) -> Result<Vec<std::path::PathBuf>> {
         let backend = settings.backend.name();
         let md = format!(
-            "# strahl bench --trace\n\n{}\n\n{}×{} rays per batch, median of {} timed dispatches, each recorded after untimed ones that hold a GPU at its sustained clock (50 ms of them, a second before the first; none on a CPU device); backend {backend}, whose repeats alternate with the other's in two rounds when both run; strahl's BIH: {}. work/ray: strahl's BIH nodes visited plus triangles tested per ray, as its kernel counts them (exact); nodes/ray: the node visits among them (the rest are triangle tests), counted in one more, untimed dispatch.\n\nReproduce: `{command}`\n\n{}",
-            provenance.line(), settings.width, settings.height, settings.repeats, settings.bih, report_markdown(self)
+            "# strahl bench --trace\n\n{}\n\n{}×{} rays per batch, median of {} timed dispatches, each recorded after untimed ones that hold a GPU at its sustained clock (50 ms of them, a second before the first; none on a CPU device); backend {backend}, whose repeats alternate with the other's in two rounds when both run; strahl's BIH: {}; strahl's trace schedule: {} (`grid`: one ray per invocation; `persistent/N`: persistent lanes refilled from a ray queue once N of a subgroup's lanes are idle; each row's JSON `schedule` says which ran). work/ray: strahl's BIH nodes visited plus triangles tested per ray, as its kernel counts them (exact); nodes/ray: the node visits among them (the rest are triangle tests), counted in one more, untimed dispatch.\n\nReproduce: `{command}`\n\n{}",
+            provenance.line(), settings.width, settings.height, settings.repeats, settings.bih, settings.schedule.name(), report_markdown(self)
         );
         #[derive(Serialize)]
         struct File<'a> {
@@ -357,10 +368,11 @@ impl TraceReport {
             height: u32,
             repeats: u32,
             bih: BihParams,
+            schedule: String,
             #[serde(flatten)]
             report: &'a TraceReport,
         }
-        let json = File { provenance, command, backend, width: settings.width, height: settings.height, repeats: settings.repeats, bih: settings.bih, report: self };
+        let json = File { provenance, command, backend, width: settings.width, height: settings.height, repeats: settings.repeats, bih: settings.bih, schedule: settings.schedule.name(), report: self };
         super::write_text_files(dir, vec![("trace.md", md), ("trace.json", serde_json::to_string_pretty(&json).unwrap())])
     }
 }

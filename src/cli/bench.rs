@@ -8,6 +8,15 @@ use strahl::bench::{self, BenchOptions};
 use strahl::gpu::{Context, ContextOptions};
 use strahl::render::Accel;
 
+/// `--trace-schedule`'s values (`strahl::render::TraceSchedule` with `--trace-refill`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+enum TraceScheduleArg {
+    /// One ray per invocation.
+    Grid,
+    /// Persistent lanes refilled from a ray queue.
+    Persistent,
+}
+
 #[derive(clap::Args)]
 pub struct BenchArgs {
     /// Folder for bench.json, bench.csv, bench.md and bench.png (or trace.*, or sweep*).
@@ -85,6 +94,15 @@ pub struct BenchArgs {
     /// or `both` on the same rays, with the ratio and a cross-check of their hits.
     #[arg(long, value_enum, default_value_t = bench::trace::Backend::Bih)]
     backend: bench::trace::Backend,
+    /// How --trace's kernel hands rays to invocations: `grid` (one ray each) or `persistent`
+    /// (lanes take the next ray from a queue when theirs is done: Aila & Laine 2009; the same
+    /// hits and work; full BIH only, others run the grid).
+    #[arg(long, value_enum, default_value_t = TraceScheduleArg::Grid, requires = "trace")]
+    trace_schedule: TraceScheduleArg,
+    /// With --trace-schedule persistent: a subgroup refills once this many of its lanes are idle
+    /// (1: at once; the subgroup size: only when all are).
+    #[arg(long, default_value_t = 16, value_parser = clap::value_parser!(u32).range(1..))]
+    trace_refill: u32,
     #[arg(long)]
     device: Option<usize>,
     /// Sweeps instead of the seed table: BIH max depth 1..N, leaf size and split heuristic per
@@ -170,12 +188,16 @@ pub fn run(a: BenchArgs) -> Result<(), strahl::Error> {
     let bar = progress_bar();
     if a.trace {
         let sources = o.sources();
+        let schedule = match a.trace_schedule {
+            TraceScheduleArg::Grid => strahl::render::TraceSchedule::Grid,
+            TraceScheduleArg::Persistent => strahl::render::TraceSchedule::Persistent { refill: a.trace_refill },
+        };
         bar.set_length(sources.len() as u64);
-        let report = bench::trace::run(&ctx, &sources, o.measure.width, o.measure.height, o.measure.repeats, a.accel, a.backend, &o.bih, |name| {
+        let report = bench::trace::run(&ctx, &sources, o.measure.width, o.measure.height, o.measure.repeats, a.accel, a.backend, &o.bih, schedule, |name| {
             bar.set_message(name.to_string());
             bar.inc(1);
         })?;
-        let settings = bench::trace::TraceSettings { width: o.measure.width, height: o.measure.height, repeats: o.measure.repeats, backend: a.backend, bih: o.bih };
+        let settings = bench::trace::TraceSettings { width: o.measure.width, height: o.measure.height, repeats: o.measure.repeats, backend: a.backend, bih: o.bih, schedule };
         let written = report.write(&a.out, &bench::Provenance::of(&ctx), settings, &command)?;
         finish(&bar, written, &bench::trace::report_markdown(&report));
         return Ok(());

@@ -32,6 +32,30 @@ pub enum NodeMemory {
     Uniform,
 }
 
+/// How the batch trace kernel hands rays to invocations (`Renderer::set_trace_schedule`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
+pub enum TraceSchedule {
+    /// One ray per invocation (glsl/trace.comp): a subgroup runs until its longest ray is done.
+    #[default]
+    Grid,
+    /// Persistent lanes (glsl/trace_persistent.comp, Aila & Laine 2009, section 4): a lane whose
+    /// ray is done takes the next from a queue, once at least `refill` lanes of its subgroup are
+    /// idle (1: at once; the subgroup size: only when all are, which replaces no ray mid-flight).
+    /// The same hits and work per ray. Runs the full BIH over storage-buffer binary nodes
+    /// without divergence counters; any other trace falls back to `Grid`.
+    Persistent { refill: u32 },
+}
+
+impl TraceSchedule {
+    /// The name the bench reports: `grid` or `persistent/N`.
+    pub fn name(self) -> String {
+        match self {
+            TraceSchedule::Grid => "grid".into(),
+            TraceSchedule::Persistent { refill } => format!("persistent/{refill}"),
+        }
+    }
+}
+
 /// What one render does.
 #[derive(Clone, Debug)]
 pub struct RenderSettings {
@@ -85,6 +109,8 @@ impl RayTotals {
 pub(crate) enum Kernel {
     Render,
     Trace,
+    /// glsl/trace_persistent.comp (`TraceSchedule::Persistent`).
+    TracePersistent,
     LayoutProbe,
     /// A pass of the wavefront execution model (src/render/wavefront.rs).
     Wavefront(super::wavefront::Pass),
@@ -228,6 +254,8 @@ pub struct Renderer<'c> {
     trace_divergence: Option<Divergence>,
     /// Russian roulette of later renders (`set_russian_roulette`).
     roulette: Option<u32>,
+    /// How later batch traces schedule their rays (`set_trace_schedule`).
+    trace_schedule: TraceSchedule,
     /// Pipelines come from the f64-free modules: the device lacks shaderFloat64, or
     /// `force_float64_free` asked for them.
     float64_free: bool,
@@ -302,6 +330,7 @@ impl<'c> Renderer<'c> {
             divergence: false,
             trace_divergence: None,
             roulette: None,
+            trace_schedule: TraceSchedule::Grid,
             float64_free: !ctx.info.shader_float64,
             // The device's default size, required where the device has subgroup size control
             // (a default outside the device's own range would be a driver bug: then none).
@@ -595,7 +624,7 @@ impl<'c> Renderer<'c> {
         // probe uses no subgroup operation.
         let local = match key.kernel {
             Kernel::Render => Some((key.variant.tile.0, key.variant.tile.1, 1)),
-            Kernel::Trace => Some((limits::GROUP_1D, 1, 1)),
+            Kernel::Trace | Kernel::TracePersistent => Some((limits::GROUP_1D, 1, 1)),
             Kernel::LayoutProbe => None,
             Kernel::Wavefront(pass) => Some(pass.local_size(key.variant.tile)),
         };
@@ -615,6 +644,7 @@ impl<'c> Renderer<'c> {
         let (name, code) = match key.kernel {
             Kernel::Render => ("render", key.variant.module(spirv::RENDER, spirv::RENDER_NO_FLOAT64, spirv::RENDER_CLOCK)),
             Kernel::Trace => ("trace", key.variant.module(spirv::TRACE, spirv::TRACE_NO_FLOAT64, spirv::TRACE_CLOCK)),
+            Kernel::TracePersistent => ("trace_persistent", key.variant.module(spirv::TRACE_PERSISTENT, spirv::TRACE_PERSISTENT_NO_FLOAT64, spirv::TRACE_PERSISTENT_CLOCK)),
             Kernel::LayoutProbe => ("layout_probe", spirv::LAYOUT_PROBE),
             Kernel::Wavefront(pass) => (pass.name(), pass.spirv(&key.variant)),
         };
@@ -975,7 +1005,8 @@ impl<'c> Renderer<'c> {
                 return Err(Error::TooBig(format!("{} ends shader loops after {limit} iterations; a linear scan of {worst} triangles exceeds it", self.ctx.info.name)));
             }
         }
-        let pipeline = self.pipeline(PipelineKey { kernel: Kernel::Trace, variant: Variant { accel, nodes, tile: (1, 1), ..Variant::default() } })?;
+        let (kernel, push) = self.trace_kernel(rays.len() as u32, accel, nodes, any_hit);
+        let pipeline = self.pipeline(PipelineKey { kernel, variant: Variant { accel, nodes, tile: (1, 1), ..Variant::default() } })?;
         // Only the scene constants matter to the trace kernel; the camera part is unused.
         let camera = Camera { position: glam::Vec3::ZERO, forward: glam::Vec3::NEG_Z, up: glam::Vec3::Y, yfov: 1.0 };
         let params = self.data.frame_params(&camera, 1, 1, 0, 0);
@@ -998,7 +1029,7 @@ impl<'c> Renderer<'c> {
             self.ctx.device.cmd_pipeline_barrier(cmd, vk::PipelineStageFlags::TRANSFER, vk::PipelineStageFlags::COMPUTE_SHADER,
                 vk::DependencyFlags::empty(), &barrier, &[], &[]);
             self.bind(cmd, pipeline);
-            self.push(cmd, &[rays.len() as u32, any_hit as u32]);
+            self.push(cmd, &push);
             self.ctx.device.cmd_dispatch(cmd, groups, 1, 1);
         })?;
         let cut = self.read_counters()?.loops_cut;
@@ -1017,28 +1048,73 @@ impl<'c> Renderer<'c> {
             return Err(Error::NoDevice(format!("{} has no timestamp queries on its compute queue", self.ctx.info.name)));
         }
         let hits = self.trace(rays, accel, nodes, any_hit)?;
-        let pipeline = self.pipeline(PipelineKey { kernel: Kernel::Trace, variant: Variant { accel, nodes, tile: (1, 1), ..Variant::default() } })?;
+        let (kernel, push) = self.trace_kernel(rays.len() as u32, accel, nodes, any_hit);
+        let pipeline = self.pipeline(PipelineKey { kernel, variant: Variant { accel, nodes, tile: (1, 1), ..Variant::default() } })?;
         let groups = (rays.len() as u32).div_ceil(limits::GROUP_1D);
-        let count = rays.len() as u32;
-        let times = time_at_sustained_clock(self.ctx.info.clock_lead_seconds, repeats, |lead| self.time_trace_dispatch(pipeline, groups, count, any_hit, lead))?;
+        let queue = kernel == Kernel::TracePersistent;
+        let times = time_at_sustained_clock(self.ctx.info.clock_lead_seconds, repeats, |lead| self.time_trace_dispatch(pipeline, groups, push, queue, lead))?;
         Ok((hits, times))
+    }
+
+    /// How later batch traces (`trace`, `trace_timed`) schedule their rays; the default is
+    /// [`TraceSchedule::Grid`]. A schedule the trace can't run with falls back to the grid
+    /// (see [`TraceSchedule::Persistent`]); [`Renderer::trace_runs_persistent`] says which runs.
+    pub fn set_trace_schedule(&mut self, schedule: TraceSchedule) {
+        self.trace_schedule = schedule;
+    }
+
+    /// Whether a trace with `accel` and `nodes` runs the persistent kernel under the schedule set.
+    pub fn trace_runs_persistent(&self, accel: Accel, nodes: NodeMemory) -> bool {
+        let wide = self.data.node_layout() == crate::bih::NodeLayout::Wide && nodes == NodeMemory::Storage;
+        matches!(self.trace_schedule, TraceSchedule::Persistent { .. })
+            && accel == Accel::Bih
+            && !wide
+            && !self.divergence
+            && self.ctx.info.subgroup_operations.contains(vk::SubgroupFeatureFlags::BALLOT)
+    }
+
+    /// The kernel a batch trace of `count` rays runs, and its push constants (glsl/trace.comp,
+    /// glsl/trace_persistent.comp).
+    fn trace_kernel(&self, count: u32, accel: Accel, nodes: NodeMemory, any_hit: bool) -> (Kernel, [u32; 4]) {
+        match self.trace_schedule {
+            TraceSchedule::Persistent { refill } if self.trace_runs_persistent(accel, nodes) => {
+                // Under a loop limiter (lavapipe's: glsl/common.glsl) an invocation's loops
+                // count together over all its rays: two each still replaces rays mid-flight.
+                let rays_per_lane = if self.ctx.info.loop_iteration_limit.is_some() { 2 } else { 0 };
+                (Kernel::TracePersistent, [count, any_hit as u32, refill.max(1), rays_per_lane])
+            }
+            _ => (Kernel::Trace, [count, any_hit as u32, 0, 0]),
+        }
     }
 
     /// GPU seconds of one trace dispatch over the uploaded batch, recorded after `lead` untimed
     /// ones in the same command buffer (they keep the clocks up: `time_at_sustained_clock`).
-    fn time_trace_dispatch(&self, pipeline: vk::Pipeline, groups: u32, count: u32, any_hit: bool, lead: u32) -> Result<f64> {
+    /// With `queue` (the persistent kernel) the ray queue is zeroed before each dispatch.
+    fn time_trace_dispatch(&self, pipeline: vk::Pipeline, groups: u32, push: [u32; 4], queue: bool, lead: u32) -> Result<f64> {
         let ts = self.timestamps;
+        let counters = self.scene.buffers[binding::COUNTERS as usize].raw;
+        let queue_offset = std::mem::offset_of!(RayCounters, trace_queue) as u64;
         self.ctx.submit_and_wait("trace rays (timed)", |cmd| unsafe {
             let d = &self.ctx.device;
             d.cmd_reset_query_pool(cmd, ts, 0, 2);
             self.bind(cmd, pipeline);
-            self.push(cmd, &[count, any_hit as u32]);
-            // Each dispatch rewrites the hits: write-after-write between them.
-            let order = [vk::MemoryBarrier::default().src_access_mask(vk::AccessFlags::SHADER_WRITE).dst_access_mask(vk::AccessFlags::SHADER_WRITE)];
+            self.push(cmd, &push);
+            let reset_queue = || {
+                if queue {
+                    d.cmd_fill_buffer(cmd, counters, queue_offset, 4, 0);
+                    let filled = [vk::MemoryBarrier::default().src_access_mask(vk::AccessFlags::TRANSFER_WRITE).dst_access_mask(vk::AccessFlags::SHADER_READ | vk::AccessFlags::SHADER_WRITE)];
+                    d.cmd_pipeline_barrier(cmd, vk::PipelineStageFlags::TRANSFER, vk::PipelineStageFlags::COMPUTE_SHADER, vk::DependencyFlags::empty(), &filled, &[], &[]);
+                }
+            };
+            // Each dispatch rewrites the hits (write-after-write between them), and with the
+            // queue its counter, which the next fill overwrites.
+            let order = [vk::MemoryBarrier::default().src_access_mask(vk::AccessFlags::SHADER_WRITE).dst_access_mask(vk::AccessFlags::SHADER_WRITE | vk::AccessFlags::TRANSFER_WRITE)];
             for _ in 0..lead {
+                reset_queue();
                 d.cmd_dispatch(cmd, groups, 1, 1);
-                d.cmd_pipeline_barrier(cmd, vk::PipelineStageFlags::COMPUTE_SHADER, vk::PipelineStageFlags::COMPUTE_SHADER, vk::DependencyFlags::empty(), &order, &[], &[]);
+                d.cmd_pipeline_barrier(cmd, vk::PipelineStageFlags::COMPUTE_SHADER, vk::PipelineStageFlags::COMPUTE_SHADER | vk::PipelineStageFlags::TRANSFER, vk::DependencyFlags::empty(), &order, &[], &[]);
             }
+            reset_queue();
             // Written once the lead dispatches have finished their compute stage.
             d.cmd_write_timestamp(cmd, vk::PipelineStageFlags::COMPUTE_SHADER, ts, 0);
             d.cmd_dispatch(cmd, groups, 1, 1);
