@@ -31,7 +31,8 @@ layout(set = 0, binding = BINDING_HITS, scalar) writeonly buffer Hits { GpuHit h
 // refill: a subgroup takes rays from the queue once at least this many of its lanes are idle (or
 // all of them are); rays_per_lane: the most rays one invocation takes (0: no limit), so that a
 // driver with a loop limiter (lavapipe: glsl/common.glsl) can bound each invocation's loops. The
-// dispatch has an invocation per ray, so any limit still leaves every ray a taker.
+// dispatch has at least ray_count / rays_per_lane invocations (Renderer::trace_kernel), so
+// every ray has a taker.
 layout(push_constant) uniform Push { uint ray_count; uint any_hit; uint refill; uint rays_per_lane; } push;
 
 // Where a lane's ray is.

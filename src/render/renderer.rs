@@ -1005,7 +1005,7 @@ impl<'c> Renderer<'c> {
                 return Err(Error::TooBig(format!("{} ends shader loops after {limit} iterations; a linear scan of {worst} triangles exceeds it", self.ctx.info.name)));
             }
         }
-        let (kernel, push) = self.trace_kernel(rays.len() as u32, accel, nodes, any_hit);
+        let (kernel, push, groups) = self.trace_kernel(rays.len() as u32, accel, nodes, any_hit);
         let pipeline = self.pipeline(PipelineKey { kernel, variant: Variant { accel, nodes, tile: (1, 1), ..Variant::default() } })?;
         // Only the scene constants matter to the trace kernel; the camera part is unused.
         let camera = Camera { position: glam::Vec3::ZERO, forward: glam::Vec3::NEG_Z, up: glam::Vec3::Y, yfov: 1.0 };
@@ -1014,7 +1014,6 @@ impl<'c> Renderer<'c> {
         self.replace_buffer(binding::RAYS, "rays", 0, Some(bytemuck::cast_slice(rays)))?;
         let hit_bytes = (rays.len() * std::mem::size_of::<GpuHit>()) as u64;
         self.replace_buffer(binding::HITS, "hits", hit_bytes, None)?;
-        let groups = (rays.len() as u32).div_ceil(limits::GROUP_1D);
         let counting = self.divergence;
         let counters = self.scene.buffers[binding::COUNTERS as usize].raw;
         self.ctx.submit_and_wait("trace rays", |cmd| unsafe {
@@ -1043,17 +1042,21 @@ impl<'c> Renderer<'c> {
 
     /// Traces the same batch `repeats` times and returns the hits and the GPU seconds of each
     /// repeat's dispatch alone (upload and readback excluded), for throughput measurements.
+    /// The hits are those the last timed dispatch wrote (into a zeroed buffer).
     pub fn trace_timed(&mut self, rays: &[GpuRay], accel: Accel, nodes: NodeMemory, any_hit: bool, repeats: u32) -> Result<(Vec<GpuHit>, Vec<f64>)> {
         if self.timestamps == vk::QueryPool::null() {
             return Err(Error::NoDevice(format!("{} has no timestamp queries on its compute queue", self.ctx.info.name)));
         }
         let hits = self.trace(rays, accel, nodes, any_hit)?;
-        let (kernel, push) = self.trace_kernel(rays.len() as u32, accel, nodes, any_hit);
+        let (kernel, push, groups) = self.trace_kernel(rays.len() as u32, accel, nodes, any_hit);
         let pipeline = self.pipeline(PipelineKey { kernel, variant: Variant { accel, nodes, tile: (1, 1), ..Variant::default() } })?;
-        let groups = (rays.len() as u32).div_ceil(limits::GROUP_1D);
         let queue = kernel == Kernel::TracePersistent;
         let times = time_at_sustained_clock(self.ctx.info.clock_lead_seconds, repeats, |lead| self.time_trace_dispatch(pipeline, groups, push, queue, lead))?;
-        Ok((hits, times))
+        if hits.is_empty() {
+            return Ok((hits, times));
+        }
+        let bytes = self.scene.buffers[binding::HITS as usize].download(self.ctx, std::mem::size_of_val(hits.as_slice()) as u64)?;
+        Ok((bytemuck::cast_slice(&bytes).to_vec(), times))
     }
 
     /// How later batch traces (`trace`, `trace_timed`) schedule their rays; the default is
@@ -1073,36 +1076,49 @@ impl<'c> Renderer<'c> {
             && self.ctx.info.subgroup_operations.contains(vk::SubgroupFeatureFlags::BALLOT)
     }
 
-    /// The kernel a batch trace of `count` rays runs, and its push constants (glsl/trace.comp,
-    /// glsl/trace_persistent.comp).
-    fn trace_kernel(&self, count: u32, accel: Accel, nodes: NodeMemory, any_hit: bool) -> (Kernel, [u32; 4]) {
+    /// The kernel a batch trace of `count` rays runs, its push constants and its workgroups
+    /// (glsl/trace.comp, glsl/trace_persistent.comp).
+    fn trace_kernel(&self, count: u32, accel: Accel, nodes: NodeMemory, any_hit: bool) -> (Kernel, [u32; 4], u32) {
         match self.trace_schedule {
             TraceSchedule::Persistent { refill } if self.trace_runs_persistent(accel, nodes) => {
-                // Under a loop limiter (lavapipe's: glsl/common.glsl) an invocation's loops
-                // count together over all its rays: two each still replaces rays mid-flight.
+                // Under a loop limiter (lavapipe's: glsl/common.glsl) an invocation's loops count
+                // together over all its rays, so each takes at most two, and the dispatch is
+                // half the grid: every lane must then take a second ray (the refill is exercised
+                // wherever the tests run). Elsewhere a lane takes rays until the queue is dry,
+                // and the grid's workgroups start as the GPU has room (those that find the
+                // queue empty end at once).
                 let rays_per_lane = if self.ctx.info.loop_iteration_limit.is_some() { 2 } else { 0 };
-                (Kernel::TracePersistent, [count, any_hit as u32, refill.max(1), rays_per_lane])
+                let lanes = count.div_ceil(rays_per_lane.max(1));
+                (Kernel::TracePersistent, [count, any_hit as u32, refill.max(1), rays_per_lane], lanes.div_ceil(limits::GROUP_1D))
             }
-            _ => (Kernel::Trace, [count, any_hit as u32, 0, 0]),
+            _ => (Kernel::Trace, [count, any_hit as u32, 0, 0], count.div_ceil(limits::GROUP_1D)),
         }
     }
 
     /// GPU seconds of one trace dispatch over the uploaded batch, recorded after `lead` untimed
     /// ones in the same command buffer (they keep the clocks up: `time_at_sustained_clock`).
-    /// With `queue` (the persistent kernel) the ray queue is zeroed before each dispatch.
+    /// With `queue` (the persistent kernel) the ray queue is zeroed before each dispatch; the
+    /// hits buffer is zeroed before the timed one, so that what it holds after is that
+    /// dispatch's work alone.
     fn time_trace_dispatch(&self, pipeline: vk::Pipeline, groups: u32, push: [u32; 4], queue: bool, lead: u32) -> Result<f64> {
         let ts = self.timestamps;
         let counters = self.scene.buffers[binding::COUNTERS as usize].raw;
+        let hits = self.scene.buffers[binding::HITS as usize].raw;
         let queue_offset = std::mem::offset_of!(RayCounters, trace_queue) as u64;
         self.ctx.submit_and_wait("trace rays (timed)", |cmd| unsafe {
             let d = &self.ctx.device;
             d.cmd_reset_query_pool(cmd, ts, 0, 2);
             self.bind(cmd, pipeline);
             self.push(cmd, &push);
-            let reset_queue = || {
+            let filled = [vk::MemoryBarrier::default().src_access_mask(vk::AccessFlags::TRANSFER_WRITE).dst_access_mask(vk::AccessFlags::SHADER_READ | vk::AccessFlags::SHADER_WRITE)];
+            let reset = |timed: bool| {
+                if timed {
+                    d.cmd_fill_buffer(cmd, hits, 0, vk::WHOLE_SIZE, 0);
+                }
                 if queue {
                     d.cmd_fill_buffer(cmd, counters, queue_offset, 4, 0);
-                    let filled = [vk::MemoryBarrier::default().src_access_mask(vk::AccessFlags::TRANSFER_WRITE).dst_access_mask(vk::AccessFlags::SHADER_READ | vk::AccessFlags::SHADER_WRITE)];
+                }
+                if timed || queue {
                     d.cmd_pipeline_barrier(cmd, vk::PipelineStageFlags::TRANSFER, vk::PipelineStageFlags::COMPUTE_SHADER, vk::DependencyFlags::empty(), &filled, &[], &[]);
                 }
             };
@@ -1110,11 +1126,11 @@ impl<'c> Renderer<'c> {
             // queue its counter, which the next fill overwrites.
             let order = [vk::MemoryBarrier::default().src_access_mask(vk::AccessFlags::SHADER_WRITE).dst_access_mask(vk::AccessFlags::SHADER_WRITE | vk::AccessFlags::TRANSFER_WRITE)];
             for _ in 0..lead {
-                reset_queue();
+                reset(false);
                 d.cmd_dispatch(cmd, groups, 1, 1);
                 d.cmd_pipeline_barrier(cmd, vk::PipelineStageFlags::COMPUTE_SHADER, vk::PipelineStageFlags::COMPUTE_SHADER | vk::PipelineStageFlags::TRANSFER, vk::DependencyFlags::empty(), &order, &[], &[]);
             }
-            reset_queue();
+            reset(true);
             // Written once the lead dispatches have finished their compute stage.
             d.cmd_write_timestamp(cmd, vk::PipelineStageFlags::COMPUTE_SHADER, ts, 0);
             d.cmd_dispatch(cmd, groups, 1, 1);

@@ -1,0 +1,131 @@
+//! The persistent trace kernel (`TraceSchedule::Persistent`, glsl/trace_persistent.comp) against
+//! the grid kernel (glsl/trace.comp): the same hit and the same work (node visits plus triangle
+//! tests) for every ray, bit for bit, because each ray's traversal is the same — only which
+//! invocation runs it, and when, differs. On lavapipe each lane takes exactly two rays
+//! (`Renderer::trace_kernel` halves the dispatch under a loop limiter), so every lane's second
+//! ray starts from a refilled state: a state the refill forgets to reset shows here.
+
+mod common;
+
+use strahl::bench::{generated, trace};
+use strahl::bih::{BihParams, NodeLayout};
+use strahl::layout::{limits, GpuRay};
+use strahl::render::{Accel, NodeMemory, Renderer, SceneData, TraceSchedule};
+use strahl::scene::Scene;
+
+/// Camera rays plus rays the kernel must reject or clip (non-finite origin and direction, a
+/// zero direction, tmin past tmax, a short window): 1005 rays, not a whole number of workgroups.
+fn camera_batch(data: &SceneData, scene: &Scene) -> Vec<GpuRay> {
+    let camera = scene.camera(None).unwrap();
+    let mut rays = trace::camera_rays(data, &camera, 40, 25);
+    let p: [f32; 3] = camera.position.into();
+    let ahead: [f32; 3] = camera.forward.into();
+    rays.extend([
+        GpuRay { origin: [f32::NAN, p[1], p[2]], tmin: 0.0, direction: ahead, tmax: f32::INFINITY },
+        GpuRay { origin: p, tmin: 0.0, direction: [f32::INFINITY, 0.0, 1.0], tmax: f32::INFINITY },
+        GpuRay { origin: p, tmin: 0.0, direction: [0.0, 0.0, 0.0], tmax: f32::INFINITY },
+        GpuRay { origin: p, tmin: 5.0, direction: ahead, tmax: 1.0 },
+        GpuRay { origin: p, tmin: 0.5, direction: ahead, tmax: 2.0 },
+    ]);
+    rays
+}
+
+/// The grid kernel's hits and the persistent kernel's, refilling at once and only when a whole
+/// subgroup is idle, on camera rays, a diffuse bounce from every camera hit and AO rays.
+fn assert_schedules_agree(name: &str, renderer: &mut Renderer, scene: &Scene, accel: Accel, nodes: NodeMemory) {
+    let data = renderer.data().clone();
+    let camera = camera_batch(&data, scene);
+    renderer.set_trace_schedule(TraceSchedule::Grid);
+    let camera_hits = renderer.trace(&camera, accel, nodes, false).unwrap();
+    let hit = camera_hits.iter().filter(|h| h.instance != limits::NONE).count();
+    assert!(hit > camera.len() / 2, "{name}: {hit} of {} camera rays hit", camera.len());
+    let diffuse = trace::secondary_rays(&data, &camera, &camera_hits, f32::INFINITY);
+    let ao = trace::secondary_rays(&data, &camera, &camera_hits, 0.1 * data.bounds.extent().length());
+    let subgroup = renderer.subgroup_size();
+    for (batch, rays, any) in [("camera", &camera, false), ("diffuse", &diffuse, false), ("ao", &ao, true), ("camera any-hit", &camera, true)] {
+        renderer.set_trace_schedule(TraceSchedule::Grid);
+        let grid = renderer.trace(rays, accel, nodes, any).unwrap();
+        for refill in [1, subgroup] {
+            renderer.set_trace_schedule(TraceSchedule::Persistent { refill });
+            assert!(renderer.trace_runs_persistent(accel, nodes), "{name}: {accel:?} {nodes:?} runs the persistent kernel");
+            let persistent = renderer.trace(rays, accel, nodes, any).unwrap();
+            let differ = grid.iter().zip(&persistent).filter(|(g, p)| g != p).count();
+            assert_eq!(differ, 0, "{name} {batch}, refill {refill}: {differ} of {} rays differ in hit or work", rays.len());
+            assert_eq!(persistent.len(), grid.len());
+        }
+    }
+}
+
+#[test]
+fn persistent_lanes_give_every_ray_the_grid_kernels_hit_and_work() {
+    let ctx = common::context();
+    let scene_dir = std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/scenes"));
+    let room = generated::room_with_cloud(scene_dir, 3000, 1).unwrap();
+    let monkey = Scene::load(common::scene_file("monkey").as_ref()).unwrap();
+    let spheres = Scene::load(common::scene_file("spheres2").as_ref()).unwrap();
+    // Object leaves of one instance: the object level has inner nodes, pushes and pops of its
+    // own under the face level's entries, and leaves whose one instance the ray may miss.
+    let one_per_leaf = BihParams { object_leaf_size: 1, ..BihParams::default() };
+    for (name, scene, params) in [("room+3000", &room, BihParams::default()), ("monkey", &monkey, one_per_leaf), ("spheres2", &spheres, one_per_leaf), ("spheres2 padded", &spheres, BihParams { node_layout: NodeLayout::Padded, ..BihParams::default() })] {
+        let data = SceneData::build(scene, &params).unwrap();
+        let fits_uniform = data.nodes.len() <= limits::UNIFORM_NODES as usize;
+        let mut renderer = Renderer::new(&ctx, data).unwrap();
+        assert_schedules_agree(name, &mut renderer, scene, Accel::Bih, NodeMemory::Storage);
+        if fits_uniform {
+            assert_schedules_agree(name, &mut renderer, scene, Accel::Bih, NodeMemory::Uniform);
+        }
+    }
+    common::assert_validation_clean(&ctx);
+}
+
+/// What the persistent kernel doesn't run — other hierarchies, wide records in the storage
+/// buffer, the divergence counters — traces with the grid kernel under the persistent schedule,
+/// with the grid's hits; wide records in the uniform buffer are binary there, so they run it.
+#[test]
+fn the_persistent_schedule_falls_back_to_the_grid_where_its_kernel_does_not_apply() {
+    let ctx = common::context();
+    let scene = Scene::load(common::scene_file("base").as_ref()).unwrap();
+    let wide = BihParams { node_layout: NodeLayout::Wide, ..BihParams::default() };
+    let data = SceneData::build(&scene, &wide).unwrap();
+    assert!(data.nodes.len() <= limits::UNIFORM_NODES as usize, "base's nodes fit the uniform buffer");
+    let rays = camera_batch(&data, &scene);
+    let mut renderer = Renderer::new(&ctx, data).unwrap();
+    let persistent = TraceSchedule::Persistent { refill: 1 };
+    for accel in [Accel::Faces, Accel::Objects, Accel::Linear] {
+        renderer.set_trace_schedule(TraceSchedule::Grid);
+        let grid = renderer.trace(&rays, accel, NodeMemory::Storage, false).unwrap();
+        renderer.set_trace_schedule(persistent);
+        assert!(!renderer.trace_runs_persistent(accel, NodeMemory::Storage), "{accel:?} runs the grid kernel");
+        assert_eq!(renderer.trace(&rays, accel, NodeMemory::Storage, false).unwrap(), grid, "{accel:?}");
+    }
+    assert!(!renderer.trace_runs_persistent(Accel::Bih, NodeMemory::Storage), "wide records in the storage buffer run the grid kernel");
+    assert!(renderer.trace_runs_persistent(Accel::Bih, NodeMemory::Uniform), "the uniform buffer's binary nodes run the persistent kernel");
+    assert_schedules_agree("base wide", &mut renderer, &scene, Accel::Bih, NodeMemory::Uniform);
+    renderer.set_divergence_counters(true).unwrap();
+    assert!(!renderer.trace_runs_persistent(Accel::Bih, NodeMemory::Uniform), "the divergence counters run the grid kernel");
+    renderer.set_trace_schedule(TraceSchedule::Grid);
+    assert!(!renderer.trace_runs_persistent(Accel::Bih, NodeMemory::Uniform), "the grid schedule runs the grid kernel");
+    drop(renderer);
+    common::assert_validation_clean(&ctx);
+}
+
+/// `trace_timed` zeroes the ray queue before each dispatch of the clock lead and the timed one
+/// (a queue left full would leave every later dispatch's rays untraced: stale hits in a
+/// zeroed buffer would not match), validation-clean.
+#[test]
+fn timed_persistent_traces_refill_the_queue_before_every_dispatch() {
+    let mut ctx = common::context();
+    let scene = Scene::load(common::scene_file("cube").as_ref()).unwrap();
+    let data = SceneData::build(&scene, &BihParams::default()).unwrap();
+    let rays = camera_batch(&data, &scene);
+    let grid = Renderer::new(&ctx, data.clone()).unwrap().trace(&rays, Accel::Bih, NodeMemory::Storage, false).unwrap();
+    ctx.info.clock_lead_seconds = 0.002;
+    let mut renderer = Renderer::new(&ctx, data).unwrap();
+    renderer.set_trace_schedule(TraceSchedule::Persistent { refill: 4 });
+    let (hits, times) = renderer.trace_timed(&rays, Accel::Bih, NodeMemory::Storage, false, 3).unwrap();
+    assert_eq!(hits, grid);
+    assert_eq!(times.len(), 3);
+    assert!(times.iter().all(|t| t.is_finite() && *t > 0.0), "{times:?}");
+    drop(renderer);
+    common::assert_validation_clean(&ctx);
+}
