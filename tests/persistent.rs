@@ -129,3 +129,53 @@ fn timed_persistent_traces_refill_the_queue_before_every_dispatch() {
     drop(renderer);
     common::assert_validation_clean(&ctx);
 }
+
+/// `strahl bench --trace --trace-schedule persistent --trace-refill N`: every strahl row says the
+/// schedule that ran (the persistent lanes for the BIH, the grid for --accel linear), with the
+/// grid's exact work per ray; the report names the schedule asked for. A refill of 0 and a
+/// schedule without --trace are one error line each and write nothing.
+#[test]
+fn bench_trace_reports_the_schedule_each_row_ran() {
+    let _gpu = common::gpu_lock();
+    let cube = common::scene_file("cube");
+    let run = |extra: &[&str]| {
+        let dir = common::temp_dir("schedule");
+        let mut args = vec!["bench", "--trace", "--quick", "--width", "32", "--height", "24", "--repeats", "1", "--scenes", cube.as_str(), "--out", dir.to_str().unwrap()];
+        args.extend(extra);
+        let out = common::strahl(&args);
+        assert!(out.status.success(), "{extra:?}: {}", String::from_utf8_lossy(&out.stderr));
+        let json: serde_json::Value = serde_json::from_slice(&std::fs::read(dir.join("trace.json")).unwrap()).unwrap();
+        let md = std::fs::read_to_string(dir.join("trace.md")).unwrap();
+        let _ = std::fs::remove_dir_all(&dir);
+        (json, md)
+    };
+    let work = |json: &serde_json::Value| json["rows"].as_array().unwrap().iter().map(|r| r["work_per_ray"].as_f64().unwrap()).collect::<Vec<_>>();
+    let (grid, _) = run(&[]);
+    assert_eq!(grid["schedule"], "grid");
+    assert!(grid["rows"].as_array().unwrap().iter().all(|r| r["schedule"] == "grid"));
+    let (persistent, md) = run(&["--trace-schedule", "persistent", "--trace-refill", "4"]);
+    assert_eq!(persistent["schedule"], "persistent/4");
+    assert!(md.contains("strahl's trace schedule: persistent/4"), "{md}");
+    let rows = persistent["rows"].as_array().unwrap();
+    assert_eq!(rows.len(), 3);
+    assert!(rows.iter().all(|r| r["schedule"] == "persistent/4"), "{rows:?}");
+    assert_eq!(work(&persistent), work(&grid), "the same work per ray");
+    let (linear, _) = run(&["--trace-schedule", "persistent", "--accel", "linear"]);
+    assert_eq!(linear["schedule"], "persistent/16", "the default refill");
+    assert!(linear["rows"].as_array().unwrap().iter().all(|r| r["schedule"] == "grid"), "--accel linear runs the grid kernel");
+
+    for (what, args) in [
+        ("a refill of 0", vec!["bench", "--trace", "--quick", "--trace-schedule", "persistent", "--trace-refill", "0", "--scenes", cube.as_str()]),
+        ("a schedule without --trace", vec!["bench", "--quick", "--trace-schedule", "persistent", "--scenes", cube.as_str()]),
+    ] {
+        let dir = common::temp_dir("schedule-bad");
+        let mut args = args.clone();
+        args.extend(["--out", dir.to_str().unwrap()]);
+        let out = common::strahl(&args);
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success() && !stderr.contains("panicked"), "{what}: {stderr}");
+        assert!(stderr.contains("error"), "{what}: {stderr}");
+        assert!(!dir.join("trace.json").exists() && !dir.join("bench.json").exists(), "{what}: no output");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}
