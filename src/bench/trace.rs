@@ -125,6 +125,10 @@ pub struct TraceReport {
     pub builds: Vec<BuildRow>,
     /// Why the driver's peer did not run (`both` on a device without its ray tracing).
     pub peer_skipped: Option<String>,
+    /// The driver's statistics (registers, local memory, ...) of strahl's trace kernel as the
+    /// first scene's batches ran it (Markdown, from `crate::profile`), where the device offers
+    /// VK_KHR_pipeline_executable_properties; captured after that scene's timings.
+    pub shader_statistics: Option<String>,
 }
 
 /// The median of `times` and the row it makes.
@@ -246,6 +250,7 @@ pub fn run(
             });
         }
         let cam = camera_rays(&data, &camera, width, height);
+        let cam_sample: Vec<GpuRay> = cam.iter().take(256).copied().collect();
         let cam_hits = match (&mut renderer, &mut peer) {
             (Some(r), _) => r.trace_timed(&cam, accel, NodeMemory::Storage, false, 1)?.0,
             (None, Some(p)) => p.trace(&cam, false)?,
@@ -309,8 +314,25 @@ pub fn run(
         // The peer's structures go before the renderer's buffers (both before the next scene's).
         drop(peer);
         drop(renderer);
+        if backend.strahl() && report.shader_statistics.is_none() && ctx.executable_properties.is_some() {
+            report.shader_statistics = Some(kernel_statistics(ctx, data, accel, schedule, &cam_sample)?);
+        }
     }
     Ok(report)
+}
+
+/// The shader statistics of the trace kernel `accel` and `schedule` run on `data`: a fresh
+/// renderer compiles its pipeline while a profiler is attached (which captures them), for a
+/// few rays, untimed.
+fn kernel_statistics(ctx: &Context, data: SceneData, accel: Accel, schedule: TraceSchedule, rays: &[GpuRay]) -> Result<String> {
+    let profiler = crate::profile::Profiler::attach(ctx)?;
+    let mut renderer = Renderer::new(ctx, data)?;
+    renderer.set_trace_schedule(schedule);
+    let traced = renderer.trace(rays, accel, NodeMemory::Storage, false);
+    drop(renderer);
+    let profile = profiler.finish();
+    traced?;
+    Ok(profile.shader_statistics_markdown())
 }
 
 /// The node visits per ray of `rays` (see [`TraceRow::nodes_per_ray`]); the renderer's counters
@@ -423,6 +445,9 @@ pub fn report_markdown(report: &TraceReport) -> String {
                 }
             }
         }
+    }
+    if let Some(stats) = &report.shader_statistics {
+        s += &format!("\n## strahl's trace kernel\n\nThe driver's shader statistics of the kernel that traced the first scene's batches (compiled once more, untimed, with statistics capture).\n\n{stats}");
     }
     s
 }
