@@ -160,6 +160,12 @@ fn bench_trace_reports_the_schedule_each_row_ran() {
     assert_eq!(rows.len(), 3);
     assert!(rows.iter().all(|r| r["schedule"] == "persistent/4"), "{rows:?}");
     assert_eq!(work(&persistent), work(&grid), "the same work per ray");
+    for r in rows {
+        let balance = r["lane_balance"].as_f64().unwrap();
+        assert!(balance > 0.0 && balance <= 1.0, "{r}");
+        assert!(r["subgroup_size"].as_u64().unwrap() >= 1, "{r}");
+    }
+    assert!(md.contains("| lane balance |"), "{md}");
     let (linear, _) = run(&["--trace-schedule", "persistent", "--accel", "linear"]);
     assert_eq!(linear["schedule"], "persistent/16", "the default refill");
     assert!(linear["rows"].as_array().unwrap().iter().all(|r| r["schedule"] == "grid"), "--accel linear runs the grid kernel");
@@ -178,4 +184,16 @@ fn bench_trace_reports_the_schedule_each_row_ran() {
         assert!(!dir.join("trace.json").exists() && !dir.join("bench.json").exists(), "{what}: no output");
         let _ = std::fs::remove_dir_all(&dir);
     }
+}
+
+/// `lane_balance`: per subgroup of consecutive rays, mean work ÷ the largest, summed alike.
+#[test]
+fn lane_balance_is_the_mean_over_the_longest_lane_per_subgroup() {
+    let hit = |work: u32| strahl::layout::GpuHit { t: 1.0, triangle: 0, instance: 0, work };
+    let hits: Vec<_> = [1, 3, 2, 2, 4].into_iter().map(hit).collect();
+    // Subgroups (1, 3), (2, 2), (4): means 2, 2, 4 over largest 3, 2, 4.
+    let b = trace::lane_balance(&hits, 2).unwrap();
+    assert!((b - 8.0 / 9.0).abs() < 1e-12, "{b}");
+    assert_eq!(trace::lane_balance(&hits, 1), Some(1.0), "one lane per subgroup is always balanced");
+    assert_eq!(trace::lane_balance(&[hit(0), hit(0)], 2), None, "no work, no balance");
 }

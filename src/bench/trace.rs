@@ -82,6 +82,15 @@ pub struct TraceRow {
     /// separate pipeline with the counters compiled in: the timed one has none). None for the
     /// driver and on a device without the subgroup operations the counters need.
     pub nodes_per_ray: Option<f64>,
+    /// How evenly the work falls on the lanes of a grid-scheduled subgroup: over every run of
+    /// `subgroup_size` consecutive rays (a subgroup of the grid kernel), the mean work per ray
+    /// divided by the largest, summed and divided alike (exact, from the kernel's counts). 1 means
+    /// every lane works as long as the longest; were a subgroup as slow as its longest ray, the
+    /// inverse would be the most that refilling idle lanes (`--trace-schedule persistent`)
+    /// could gain. None for the driver.
+    pub lane_balance: Option<f64>,
+    /// The subgroup size `lane_balance` is of (the renderer's).
+    pub subgroup_size: Option<u32>,
     /// How strahl's trace kernel scheduled the rays (`TraceSchedule::name`: `grid` or
     /// `persistent/N`, the schedule that ran, after any fallback); None for the driver.
     pub schedule: Option<String>,
@@ -148,6 +157,8 @@ fn row(scene: &str, triangles: u64, backend: &str, accel: &str, batch: &str, any
         hits: hits.iter().filter(|h| h.instance != limits::NONE).count() as u64,
         work_per_ray: (backend == "strahl" && !hits.is_empty()).then(|| hits.iter().map(|h| h.work as f64).sum::<f64>() / hits.len() as f64),
         nodes_per_ray: None,
+        lane_balance: None,
+        subgroup_size: None,
         schedule: None,
         median_ms: median * 1e3,
         mrays_per_second: rays as f64 / median / 1e6,
@@ -282,6 +293,8 @@ pub fn run(
                 if let Some(r) = &mut renderer {
                     let ran = if r.trace_runs_persistent(accel, NodeMemory::Storage) { schedule } else { TraceSchedule::Grid };
                     strahl_row.schedule = Some(ran.name());
+                    strahl_row.subgroup_size = Some(r.subgroup_size());
+                    strahl_row.lane_balance = lane_balance(hits, r.subgroup_size() as usize);
                     strahl_row.nodes_per_ray = nodes_per_ray(r, &rays, accel, any)?;
                 }
                 report.rows.push(strahl_row);
@@ -335,6 +348,16 @@ fn kernel_statistics(ctx: &Context, data: SceneData, accel: Accel, schedule: Tra
     Ok(profile.shader_statistics_markdown())
 }
 
+/// `TraceRow::lane_balance` of `hits` in subgroups of `width` consecutive rays.
+pub fn lane_balance(hits: &[GpuHit], width: usize) -> Option<f64> {
+    let (mut mean, mut max) = (0.0, 0.0);
+    for lanes in hits.chunks(width.max(1)) {
+        mean += lanes.iter().map(|h| h.work as f64).sum::<f64>() / lanes.len() as f64;
+        max += lanes.iter().map(|h| h.work).max().unwrap_or(0) as f64;
+    }
+    (max > 0.0).then(|| mean / max)
+}
+
 /// The node visits per ray of `rays` (see [`TraceRow::nodes_per_ray`]); the renderer's counters
 /// are off again afterwards.
 fn nodes_per_ray(r: &mut Renderer, rays: &[GpuRay], accel: Accel, any: bool) -> Result<Option<f64>> {
@@ -348,11 +371,12 @@ fn nodes_per_ray(r: &mut Renderer, rays: &[GpuRay], accel: Accel, any: bool) -> 
 }
 
 pub fn markdown(rows: &[TraceRow]) -> String {
-    let mut s = String::from("| scene | triangles | backend | accel | batch | query | rays | hits | work/ray | nodes/ray | median ms | Mrays/s |\n|---|---|---|---|---|---|---|---|---|---|---|---|\n");
+    let mut s = String::from("| scene | triangles | backend | accel | batch | query | rays | hits | work/ray | nodes/ray | lane balance | median ms | Mrays/s |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|\n");
     for r in rows {
         let work = r.work_per_ray.map_or("–".to_string(), |w| format!("{w:.2}"));
         let nodes = r.nodes_per_ray.map_or("–".to_string(), |w| format!("{w:.2}"));
-        s += &format!("| {} | {} | {} | {} | {} | {} | {} | {} | {work} | {nodes} | {:.3} | {:.1} |\n", r.scene, r.triangles, r.backend, r.accel, r.batch, r.query, r.rays, r.hits, r.median_ms, r.mrays_per_second);
+        let balance = r.lane_balance.map_or("–".to_string(), |b| format!("{b:.3}"));
+        s += &format!("| {} | {} | {} | {} | {} | {} | {} | {} | {work} | {nodes} | {balance} | {:.3} | {:.1} |\n", r.scene, r.triangles, r.backend, r.accel, r.batch, r.query, r.rays, r.hits, r.median_ms, r.mrays_per_second);
     }
     s
 }
@@ -377,7 +401,7 @@ impl TraceReport {
     pub fn write(&self, dir: &std::path::Path, provenance: &Provenance, settings: TraceSettings, command: &str) -> Result<Vec<std::path::PathBuf>> {
         let backend = settings.backend.name();
         let md = format!(
-            "# strahl bench --trace\n\n{}\n\n{}×{} rays per batch, median of {} timed dispatches, each recorded after untimed ones that hold a GPU at its sustained clock (50 ms of them, a second before the first; none on a CPU device); backend {backend}, whose repeats alternate with the other's in two rounds when both run; strahl's BIH: {}; strahl's trace schedule: {} (`grid`: one ray per invocation; `persistent/N`: persistent lanes refilled from a ray queue once N of a subgroup's lanes are idle; each row's JSON `schedule` says which ran). work/ray: strahl's BIH nodes visited plus triangles tested per ray, as its kernel counts them (exact); nodes/ray: the node visits among them (the rest are triangle tests), counted in one more, untimed dispatch.\n\nReproduce: `{command}`\n\n{}",
+            "# strahl bench --trace\n\n{}\n\n{}×{} rays per batch, median of {} timed dispatches, each recorded after untimed ones that hold a GPU at its sustained clock (50 ms of them, a second before the first; none on a CPU device); backend {backend}, whose repeats alternate with the other's in two rounds when both run; strahl's BIH: {}; strahl's trace schedule: {} (`grid`: one ray per invocation; `persistent/N`: persistent lanes refilled from a ray queue once N of a subgroup's lanes are idle; each row's JSON `schedule` says which ran). work/ray: strahl's BIH nodes visited plus triangles tested per ray, as its kernel counts them (exact); nodes/ray: the node visits among them (the rest are triangle tests), counted in one more, untimed dispatch; lane balance: over each subgroup of consecutive rays, the mean work per ray ÷ the largest (exact; were a subgroup as slow as its longest ray, its inverse would be the most that refilling idle lanes, `--trace-schedule persistent`, could gain).\n\nReproduce: `{command}`\n\n{}",
             provenance.line(), settings.width, settings.height, settings.repeats, settings.bih, settings.schedule.name(), report_markdown(self)
         );
         #[derive(Serialize)]
