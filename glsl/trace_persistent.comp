@@ -5,9 +5,9 @@
 // order (src/bih/traverse.rs), scheduled differently.
 //
 // Why: with one ray per invocation a subgroup runs as long as its longest ray, and the rays of
-// one subgroup differ widely in work. In the 1M-triangle room, the exact work per ray of 32
-// consecutive rays averages 0.49 of the longest's (camera), 0.25 (diffuse) and 0.32 (AO)
-// (docs/results/persistent-lavapipe): the rest of the lanes idle. Here a lane whose ray is done
+// one subgroup differ widely in work. In the 1M-triangle room, the exact work per ray of 8
+// consecutive rays (lavapipe's subgroup) averages 0.60 of the longest's (camera), 0.37 (diffuse)
+// and 0.43 (AO) (`lane balance` in docs/results/persistent-lavapipe): the rest of the lanes idle. Here a lane whose ray is done
 // takes the next ray from a queue shared by the whole dispatch, so the subgroup keeps its lanes
 // busy until the queue runs dry.
 //
