@@ -152,24 +152,25 @@ for what in "$@"; do
         done
         ;;
     sched)
-        # The trace kernel's schedules (`--trace-schedule grid|persistent`, `--trace-refill N`):
-        # the 1M room with the driver first (the ratio's denominator), then the grid and the
-        # persistent lanes at each refill of SCHED_REFILLS (default "1 4 8 16 32"); the seed
-        # scenes with the grid and each refill of SCHED_SEED_REFILLS (default "8 16"); then both
-        # backends on the room with SCHED_PEER_REFILL (default 16) for the hits' cross-check.
+        # The trace kernel's schedules (`--trace-schedule grid|persistent`, `--trace-refill N`) on
+        # the 1M room: both backends with the grid (the ratio and the hits' cross-check; the
+        # backends' repeats alternate), strahl's persistent lanes at each refill of SCHED_REFILLS
+        # (default "1 8 16 32"), both backends with the persistent lanes at SCHED_PEER_REFILL
+        # (default 16); then the seed scenes, strahl alone, with the grid and with that refill.
         room_scene=(--scenes scenes/base.toml --generated 1000000)
-        timeout $(prem) $bin bench --trace --backend rtpipeline "${room_scene[@]}" --out "$out/sched/room-driver" --repeats 10 > /dev/null 2>"$out/sched-room-driver.err" || tail -2 "$out/sched-room-driver.err"
-        for r in grid ${SCHED_REFILLS:-1 4 8 16 32}; do
+        peer_refill=${SCHED_PEER_REFILL:-16}
+        timeout $(prem) $bin bench --trace --backend both "${bih_args[@]}" --trace-schedule grid "${room_scene[@]}" --out "$out/sched/room-peer-grid" --repeats 10 > /dev/null 2>"$out/sched-room-peer-grid.err" || tail -2 "$out/sched-room-peer-grid.err"
+        for r in ${SCHED_REFILLS:-1 8 16 32}; do
             (( $(prem) > 1 )) || { echo "sched: skipped room $r"; continue; }
-            if [[ $r == grid ]]; then s=(--trace-schedule grid); else s=(--trace-schedule persistent --trace-refill $r); fi
-            timeout $(prem) $bin bench --trace --backend bih "${bih_args[@]}" "${s[@]}" "${room_scene[@]}" --out "$out/sched/room-$r" --repeats 10 > /dev/null 2>"$out/sched-room-$r.err" || tail -2 "$out/sched-room-$r.err"
+            timeout $(prem) $bin bench --trace --backend bih "${bih_args[@]}" --trace-schedule persistent --trace-refill $r "${room_scene[@]}" --out "$out/sched/room-$r" --repeats 10 > /dev/null 2>"$out/sched-room-$r.err" || tail -2 "$out/sched-room-$r.err"
         done
-        for r in grid ${SCHED_SEED_REFILLS:-8 16}; do
+        (( $(prem) > 1 )) && timeout $(prem) $bin bench --trace --backend both "${bih_args[@]}" --trace-schedule persistent --trace-refill $peer_refill "${room_scene[@]}" --out "$out/sched/room-peer-$peer_refill" --repeats 10 > /dev/null 2>"$out/sched-room-peer.err" || tail -2 "$out/sched-room-peer.err"
+        for r in grid $peer_refill; do
             (( $(prem) > 1 )) || { echo "sched: skipped seed $r"; continue; }
             if [[ $r == grid ]]; then s=(--trace-schedule grid); else s=(--trace-schedule persistent --trace-refill $r); fi
             timeout $(prem) $bin bench --trace --backend bih "${bih_args[@]}" "${s[@]}" --out "$out/sched/seed-$r" --repeats 10 > /dev/null 2>"$out/sched-seed-$r.err" || tail -2 "$out/sched-seed-$r.err"
         done
-        (( $(prem) > 1 )) && timeout $(prem) $bin bench --trace --backend both "${bih_args[@]}" --trace-schedule persistent --trace-refill ${SCHED_PEER_REFILL:-16} "${room_scene[@]}" --out "$out/sched/room-peer" --repeats 10 2>&1 | tail -12
+        grep -h "room+1000000\|spheres5" "$out"/sched/*/trace.md 2>/dev/null | head -40
         ;;
     seed)
         timeout $(prem) env STRAHL=$bin LINEAR_FRAMES=16 ci/seed-times.sh > "$out/seed-times.md" 2>&1; cat "$out/seed-times.md" ;;
