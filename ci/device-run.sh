@@ -152,25 +152,29 @@ for what in "$@"; do
         done
         ;;
     sched)
-        # The trace kernel's schedules (`--trace-schedule grid|persistent`, `--trace-refill N`) on
-        # the 1M room: both backends with the grid (the ratio and the hits' cross-check; the
-        # backends' repeats alternate), strahl's persistent lanes at each refill of SCHED_REFILLS
-        # (default "1 8 16 32"), both backends with the persistent lanes at SCHED_PEER_REFILL
-        # (default 16); then the seed scenes, strahl alone, with the grid and with that refill.
+        # The trace kernel's schedules (`--trace-schedule grid|persistent`, `--trace-refill N`),
+        # in order of need: the 1M room with both backends and the grid (the ratio and the hits'
+        # cross-check; the backends' repeats alternate); the room with every control build
+        # carried as target/device/strahl-NAME (its default trace); the room with both backends
+        # and the persistent lanes at SCHED_PEER_REFILL (default 8); the seed scenes, strahl
+        # alone, with the grid, the control builds and that refill; then the room at each other
+        # refill of SCHED_REFILLS (default "16").
         room_scene=(--scenes scenes/base.toml --generated 1000000)
-        peer_refill=${SCHED_PEER_REFILL:-16}
-        timeout $(prem) $bin bench --trace --backend both "${bih_args[@]}" --trace-schedule grid "${room_scene[@]}" --out "$out/sched/room-peer-grid" --repeats 10 > /dev/null 2>"$out/sched-room-peer-grid.err" || tail -2 "$out/sched-room-peer-grid.err"
-        for r in ${SCHED_REFILLS:-1 8 16 32}; do
-            (( $(prem) > 1 )) || { echo "sched: skipped room $r"; continue; }
-            timeout $(prem) $bin bench --trace --backend bih "${bih_args[@]}" --trace-schedule persistent --trace-refill $r "${room_scene[@]}" --out "$out/sched/room-$r" --repeats 10 > /dev/null 2>"$out/sched-room-$r.err" || tail -2 "$out/sched-room-$r.err"
-        done
-        (( $(prem) > 1 )) && timeout $(prem) $bin bench --trace --backend both "${bih_args[@]}" --trace-schedule persistent --trace-refill $peer_refill "${room_scene[@]}" --out "$out/sched/room-peer-$peer_refill" --repeats 10 > /dev/null 2>"$out/sched-room-peer.err" || tail -2 "$out/sched-room-peer.err"
-        for r in grid $peer_refill; do
-            (( $(prem) > 1 )) || { echo "sched: skipped seed $r"; continue; }
-            if [[ $r == grid ]]; then s=(--trace-schedule grid); else s=(--trace-schedule persistent --trace-refill $r); fi
-            timeout $(prem) $bin bench --trace --backend bih "${bih_args[@]}" "${s[@]}" --out "$out/sched/seed-$r" --repeats 10 > /dev/null 2>"$out/sched-seed-$r.err" || tail -2 "$out/sched-seed-$r.err"
-        done
-        grep -h "room+1000000\|spheres5" "$out"/sched/*/trace.md 2>/dev/null | head -40
+        peer_refill=${SCHED_PEER_REFILL:-8}
+        persistent=(--trace-schedule persistent --trace-refill $peer_refill)
+        run_trace() {  # NAME BINARY ARGS...: one trace bench into sched/NAME
+            local name=$1 b=$2; shift 2
+            (( $(prem) > 1 )) || { echo "sched: skipped $name"; return; }
+            timeout $(prem) $b bench --trace "${bih_args[@]}" "$@" --out "$out/sched/$name" --repeats 10 > /dev/null 2>"$out/sched-$name.err" || tail -2 "$out/sched-$name.err"
+        }
+        run_trace room-peer-grid $bin --backend both --trace-schedule grid "${room_scene[@]}"
+        for b in target/device/strahl-*; do [[ -x $b ]] && run_trace "room-${b##*strahl-}" $b --backend bih "${room_scene[@]}"; done
+        run_trace room-peer-$peer_refill $bin --backend both "${persistent[@]}" "${room_scene[@]}"
+        run_trace seed-grid $bin --backend bih --trace-schedule grid
+        for b in target/device/strahl-*; do [[ -x $b ]] && run_trace "seed-${b##*strahl-}" $b --backend bih; done
+        run_trace seed-$peer_refill $bin --backend bih "${persistent[@]}"
+        for r in ${SCHED_REFILLS:-16}; do run_trace room-$r $bin --backend bih --trace-schedule persistent --trace-refill $r "${room_scene[@]}"; done
+        grep -h "room+1000000 | 1000086" "$out"/sched/*/trace.md 2>/dev/null | head -40
         ;;
     seed)
         timeout $(prem) env STRAHL=$bin LINEAR_FRAMES=16 ci/seed-times.sh > "$out/seed-times.md" 2>&1; cat "$out/seed-times.md" ;;

@@ -10,17 +10,20 @@
 #ifndef STRAHL_BIH_SPLIT
 #define STRAHL_BIH_SPLIT
 
-// An inner node's split of the ray interval [lo, hi] by its planes on `axis` (0..2): whether
-// the right child is the near one, the near child's exit near_hi and the far child's entry
-// far_lo (the near child's interval is [lo, near_hi], the far child's [far_lo, hi]). Both
-// traversals (this one and bih_traverse_wide.glsl) split with it; src/bih/traverse.rs `split`
-// is its CPU twin.
-void bih_split(uint axis, float left_max, float right_min, vec3 origin, vec3 inv_dir, float lo, float hi,
+// An inner node's split of the ray interval [lo, hi] by its planes, given the ray's origin and
+// reciprocal direction on the node's axis: whether the right child is the near one, the near
+// child's exit near_hi and the far child's entry far_lo (the near child's interval is
+// [lo, near_hi], the far child's [far_lo, hi]). Both traversals (this one and
+// bih_traverse_wide.glsl) and glsl/trace_persistent.comp split with it; src/bih/traverse.rs
+// `split` is its CPU twin. It takes the axis's components, not the vectors and the axis: with
+// the vectors as parameters the H200 traced 5-39% slower (docs/results/h200-persistent), the
+// dynamic component index then applying to the parameters' copies.
+void bih_split(float left_max, float right_min, float origin_a, float inv_dir_a, float lo, float hi,
                out bool right_near, out float near_hi, out float far_lo) {
-    float tl = (left_max - origin[axis]) * inv_dir[axis];
-    float tr = (right_min - origin[axis]) * inv_dir[axis];
+    float tl = (left_max - origin_a) * inv_dir_a;
+    float tr = (right_min - origin_a) * inv_dir_a;
     // The sign of 1/d, not of d, decides which child is near: d = -0 gives 1/d = -inf.
-    bool positive = inv_dir[axis] >= 0.0;
+    bool positive = inv_dir_a >= 0.0;
     right_near = !positive;
     float t_near_plane = positive ? tl : tr;
     float t_far_plane = positive ? tr : tl;
@@ -88,7 +91,7 @@ void BIH_TRAVERSE(uint root, vec3 bmin, vec3 bmax, TraceRay ray, float tmin, uin
             uint left = node.header >> 2;  // absolute: nodes of all BIHs share one buffer
             bool right_near;
             float near_hi, far_lo;
-            bih_split(axis, node.left_max, node.right_min, origin, inv_dir, tnear, tfar, right_near, near_hi, far_lo);
+            bih_split(node.left_max, node.right_min, origin[axis], inv_dir[axis], tnear, tfar, right_near, near_hi, far_lo);
             uint near_child = right_near ? left + 1u : left;
             uint far_child = right_near ? left : left + 1u;
             bool near_ok = tnear <= near_hi;

@@ -18,7 +18,8 @@ void wide_split(uint axis, float left_max, float right_min, vec3 origin, vec3 in
     bool split = axis != WIDE_NO_SPLIT;
     bool right;
     float clipped_hi, clipped_lo;
-    bih_split(min(axis, 2u), left_max, right_min, origin, inv_dir, lo, hi, right, clipped_hi, clipped_lo);
+    uint a = min(axis, 2u);  // no out-of-range component read for WIDE_NO_SPLIT
+    bih_split(left_max, right_min, origin[a], inv_dir[a], lo, hi, right, clipped_hi, clipped_lo);
     right_near = split && right;
     near_lo = lo;
     near_hi = split ? clipped_hi : hi;

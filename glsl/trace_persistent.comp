@@ -144,7 +144,7 @@ void main() {
             uint left = node.header >> 2;
             bool right_near;
             float near_hi, far_lo;
-            bih_split(axis, node.left_max, node.right_min, ray.origin, ray.inv_dir, tnear, tfar, right_near, near_hi, far_lo);
+            bih_split(node.left_max, node.right_min, ray.origin[axis], ray.inv_dir[axis], tnear, tfar, right_near, near_hi, far_lo);
             uint near_child = right_near ? left + 1u : left;
             uint far_child = right_near ? left : left + 1u;
             bool near_ok = tnear <= near_hi;
