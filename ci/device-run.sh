@@ -22,13 +22,12 @@
 #   CAP_bench=400 BUDGET=560 ci/device-run.sh bench      (all 8 seed scenes took 275 s on the H200)
 #   SWEEPS=depth CAP_sweep=560 BUDGET=560 ci/device-run.sh sweep
 #   ci/device-run.sh room          (the driver, then the 1M room by leaf size, cut, cut price, layouts and SAH leaves; about 20 s a variant)
-# The next call (about six minutes; `ci/device-prepare.sh` with no wrappers, carry [".gl",
-# "target/device", ".models", ".fonts"]): packed nodes, the default since 2026-12-24, on the H100
-# (its seed-scene rows against the driver were made with padded nodes), and spheres5's and
-# spheres4's rows. The wide records (`--node-layout wide`) were measured on the H200 on
-# 2026-12-24 (docs/results/h200-wide-nodes: slower on the room and in renders); their seed-scene
-# batches against the driver were not (the peer part ran past its cap: give it 200 s):
-#   BUDGET=400 PEER_GLOBAL=0 CAP_peer=150 ROOM_LEAVES=2 ROOM_CUTS="0.3 1" ROOM_PRICES=0 ROOM_LAYOUTS=nodes-only CAP_room=100 BENCH_SCENES="spheres5 spheres4" CAP_bench=100 ci/device-run.sh peer room bench
+# The next call (`ci/device-prepare.sh`, carry [".gl", "target/device", ".models", ".fonts"]): the
+# persistent trace lanes on the seed scenes, which no call has measured yet (both 2026-12-24
+# calls' caps cut them; docs/results/h200-persistent), and everything on the H100, whose seed-scene
+# rows against the driver were made with padded nodes:
+#   BUDGET=420 CAP_sched=400 ci/device-run.sh sched      (about 300 s on the H200 without controls)
+#   BUDGET=400 PEER_GLOBAL=0 CAP_peer=150 BENCH_SCENES="spheres5 spheres4" CAP_bench=100 ci/device-run.sh peer bench
 # (`peer` over the seed scenes took 139 s on the H100 on 2026-12-22, so its cap is 150 s.)
 # The 18:21 results were made with leaf size 4, the default until that day (now 2):
 # BIH_ARGS="--leaf-size 4" passes it to every bench, trace and sweep command for rows that must

@@ -167,7 +167,7 @@ fn bench_trace_reports_the_schedule_each_row_ran() {
     }
     assert!(md.contains("| lane balance |"), "{md}");
     let (linear, _) = run(&["--trace-schedule", "persistent", "--accel", "linear"]);
-    assert_eq!(linear["schedule"], "persistent/16", "the default refill");
+    assert_eq!(linear["schedule"], "persistent/8", "the default refill");
     assert!(linear["rows"].as_array().unwrap().iter().all(|r| r["schedule"] == "grid"), "--accel linear runs the grid kernel");
 
     for (what, args) in [
