@@ -16,8 +16,8 @@
 // [lo, near_hi], the far child's [far_lo, hi]). Both traversals (this one and
 // bih_traverse_wide.glsl) and glsl/trace_persistent.comp split with it; src/bih/traverse.rs
 // `split` is its CPU twin. It takes the axis's components, not the vectors and the axis: with
-// the vectors as parameters the H200 traced 5-39% slower (docs/results/h200-persistent), the
-// dynamic component index then applying to the parameters' copies.
+// the vectors as parameters (and the component picked inside) the H200's driver gave the trace
+// kernel 96 registers instead of 64 and it traced 5-39% slower (docs/results/h200-persistent).
 void bih_split(float left_max, float right_min, float origin_a, float inv_dir_a, float lo, float hi,
                out bool right_near, out float near_hi, out float far_lo) {
     float tl = (left_max - origin_a) * inv_dir_a;
