@@ -999,6 +999,19 @@ impl<'c> Renderer<'c> {
         if rays.is_empty() {
             return Ok(Vec::new());
         }
+        self.trace_submit(rays, accel, nodes, any_hit)?;
+        self.download_hits(rays.len())
+    }
+
+    /// The hits buffer's first `count` hits.
+    fn download_hits(&self, count: usize) -> Result<Vec<GpuHit>> {
+        let bytes = self.scene.buffers[binding::HITS as usize].download(self.ctx, (count * std::mem::size_of::<GpuHit>()) as u64)?;
+        Ok(bytemuck::cast_slice(&bytes).to_vec())
+    }
+
+    /// Uploads a non-empty batch and the scene constants and traces it once into the hits
+    /// buffer, with the loop-limit checks, and reads the divergence counters when compiled in.
+    fn trace_submit(&mut self, rays: &[GpuRay], accel: Accel, nodes: NodeMemory, any_hit: bool) -> Result<()> {
         if let (Some(limit), false) = (self.ctx.info.loop_iteration_limit, accel.face_bih()) {
             let worst = self.data.instanced_triangles() + self.data.instances.len() as u64;
             if worst > limit {
@@ -1035,9 +1048,8 @@ impl<'c> Renderer<'c> {
         if cut > 0 {
             return Err(self.loops_cut_error(cut, accel, None));
         }
-        let bytes = self.scene.buffers[binding::HITS as usize].download(self.ctx, hit_bytes)?;
         self.trace_divergence = if counting { Some(self.read_divergence()?) } else { None };
-        Ok(bytemuck::cast_slice(&bytes).to_vec())
+        Ok(())
     }
 
     /// Traces the same batch `repeats` times and returns the hits and the GPU seconds of each
@@ -1047,16 +1059,15 @@ impl<'c> Renderer<'c> {
         if self.timestamps == vk::QueryPool::null() {
             return Err(Error::NoDevice(format!("{} has no timestamp queries on its compute queue", self.ctx.info.name)));
         }
-        let hits = self.trace(rays, accel, nodes, any_hit)?;
+        if !rays.is_empty() {
+            self.trace_submit(rays, accel, nodes, any_hit)?;
+        }
         let (kernel, push, groups) = self.trace_kernel(rays.len() as u32, accel, nodes, any_hit);
         let pipeline = self.pipeline(PipelineKey { kernel, variant: Variant { accel, nodes, tile: (1, 1), ..Variant::default() } })?;
         let queue = kernel == Kernel::TracePersistent;
         let times = time_at_sustained_clock(self.ctx.info.clock_lead_seconds, repeats, |lead| self.time_trace_dispatch(pipeline, groups, push, queue, lead))?;
-        if hits.is_empty() {
-            return Ok((hits, times));
-        }
-        let bytes = self.scene.buffers[binding::HITS as usize].download(self.ctx, std::mem::size_of_val(hits.as_slice()) as u64)?;
-        Ok((bytemuck::cast_slice(&bytes).to_vec(), times))
+        let hits = if rays.is_empty() { Vec::new() } else { self.download_hits(rays.len())? };
+        Ok((hits, times))
     }
 
     /// How later batch traces (`trace`, `trace_timed`) schedule their rays; the default is
