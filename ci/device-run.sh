@@ -76,7 +76,7 @@ left() { (( SECONDS - start < budget )); }
 # Seconds a part may still run: its own cap (CAP_<part>, defaults below) or what is left of the
 # budget, whichever is less. A part that overruns is cut, so the archive is always written; the
 # multi-scene parts write one folder per scene, so a cut keeps the scenes done.
-declare -A caps=([sched]=300 [bins]=120 [objleaf]=150 [verify]=30 [trace]=35 [peer]=150 [peer1m]=60 [room]=240 [bench]=200 [strategies]=180 [effects]=60 [profile]=25 [sweep]=150 [accuracy]=150 [seed]=40 [selftest]=300)
+declare -A caps=([variants]=540 [sched]=300 [bins]=120 [objleaf]=150 [verify]=30 [trace]=35 [peer]=150 [peer1m]=60 [room]=240 [bench]=200 [strategies]=180 [effects]=60 [profile]=25 [sweep]=150 [accuracy]=150 [seed]=40 [selftest]=300)
 # Extra BIH options for every bench, trace and sweep command (e.g. "--leaf-size 4"): BIH_ARGS,
 # or BIH_ARGS_<part> for one part (so one call can measure rows at two leaf sizes).
 part_bih_args() { local v; v=$(printenv "BIH_ARGS_$1" || echo "${BIH_ARGS:-}"); read -r -a bih_args <<< "$v"; }
@@ -166,14 +166,40 @@ for what in "$@"; do
             (( $(prem) > 1 )) || { echo "sched: skipped $name"; return; }
             timeout $(prem) $b bench --trace "${bih_args[@]}" "$@" --out "$out/sched/$name" --repeats 10 > /dev/null 2>"$out/sched-$name.err" || tail -2 "$out/sched-$name.err"
         }
-        run_trace room-peer-grid $bin --backend both --trace-schedule grid "${room_scene[@]}"
-        for b in target/device/strahl-*; do [[ -x $b ]] && run_trace "room-${b##*strahl-}" $b --backend bih "${room_scene[@]}"; done
-        run_trace room-peer-$peer_refill $bin --backend both "${persistent[@]}" "${room_scene[@]}"
+        if [[ ${SCHED_ROOM:-1} != 0 ]]; then  # SCHED_ROOM=0: the seed scenes only
+            run_trace room-peer-grid $bin --backend both --trace-schedule grid "${room_scene[@]}"
+            for b in target/device/strahl-*; do [[ -x $b ]] && run_trace "room-${b##*strahl-}" $b --backend bih "${room_scene[@]}"; done
+            run_trace room-peer-$peer_refill $bin --backend both "${persistent[@]}" "${room_scene[@]}"
+        fi
         run_trace seed-grid $bin --backend bih --trace-schedule grid
         for b in target/device/strahl-*; do [[ -x $b ]] && run_trace "seed-${b##*strahl-}" $b --backend bih; done
         run_trace seed-$peer_refill $bin --backend bih "${persistent[@]}"
-        for r in ${SCHED_REFILLS:-16}; do run_trace room-$r $bin --backend bih --trace-schedule persistent --trace-refill $r "${room_scene[@]}"; done
+        [[ ${SCHED_ROOM:-1} == 0 ]] || for r in ${SCHED_REFILLS:-16}; do run_trace room-$r $bin --backend bih --trace-schedule persistent --trace-refill $r "${room_scene[@]}"; done
         grep -h "room+1000000 | 1000086" "$out"/sched/*/trace.md 2>/dev/null | head -40
+        ;;
+    variants)
+        # Before/after of trace-kernel builds on the 1M room: the driver once (the ratios'
+        # denominator), then this binary (`now`) and every build carried as
+        # target/device/strahl-NAME, each with the grid and with the persistent lanes (refill
+        # VARIANT_REFILL, default 8), strahl alone, VARIANT_ROUNDS times (default 1), then `now`
+        # again (`now-end`), so drift through the call shows against the first rows.
+        room_scene=(--scenes scenes/base.toml --generated 1000000)
+        timeout $(prem) $bin bench --trace --backend rtpipeline "${room_scene[@]}" --out "$out/variants/driver" --repeats 10 > /dev/null 2>"$out/variants-driver.err" || tail -2 "$out/variants-driver.err"
+        variant() {  # NAME BINARY
+            for s in grid persistent; do
+                (( $(prem) > 1 )) || { echo "variants: skipped $1-$s"; continue; }
+                timeout $(prem) $2 bench --trace --backend bih "${bih_args[@]}" --trace-schedule $s --trace-refill "${VARIANT_REFILL:-8}" "${room_scene[@]}" --out "$out/variants/$1-$s" --repeats 10 > /dev/null 2>"$out/variants-$1-$s.err" || tail -2 "$out/variants-$1-$s.err"
+            done
+        }
+        for r in $(seq 1 "${VARIANT_ROUNDS:-1}"); do
+            for b in $bin target/device/strahl-*; do
+                [[ -x $b ]] || continue
+                n=$(basename "$b"); n=${n#strahl-}; [[ $b == "$bin" ]] && n=now
+                variant "$n-r$r" "$b"
+            done
+        done
+        variant now-end $bin
+        for f in "$out"/variants/*/trace.md; do echo "${f%/trace.md}" | sed 's|.*/||'; grep -h "room+1000000 | 1000086" "$f" | cut -d'|' -f4,6,13,14; done 2>/dev/null | head -80
         ;;
     seed)
         timeout $(prem) env STRAHL=$bin LINEAR_FRAMES=16 ci/seed-times.sh > "$out/seed-times.md" 2>&1; cat "$out/seed-times.md" ;;

@@ -52,10 +52,11 @@ void main() {
     float tmin = 0.0;
     TraceRay ray;
     Hit hit = hit_init(0.0, false);
-    // Both levels' pending subtrees on one stack (MAX_DEPTH entries per level).
-    uint stack_node[2 * MAX_DEPTH];
-    float stack_near[2 * MAX_DEPTH];
-    float stack_far[2 * MAX_DEPTH];
+    // Both levels' pending subtrees on one stack (MAX_DEPTH entries per level). An entry is one
+    // vector (node, near t's bits, far t's bits), written and read whole: on the NVIDIA H100
+    // this kernel traced the 1M room 2.5-3.4% faster than with three arrays (bih_traverse.glsl's
+    // form, where the same change cost the grid kernel up to 2.6%; docs/results/h100-stack-entries).
+    uvec3 stack[2 * MAX_DEPTH];
     uint sp = 0u;
     uint face_base = 0u;
     bool in_face = false;
@@ -121,10 +122,11 @@ void main() {
                 bool found = false;
                 while (sp > bottom) {
                     sp--;
-                    if (stack_near[sp] <= hit.t) {
-                        node_index = stack_node[sp];
-                        tnear = stack_near[sp];
-                        tfar = min(stack_far[sp], hit.t);
+                    uvec3 entry = stack[sp];
+                    if (uintBitsToFloat(entry.y) <= hit.t) {
+                        node_index = entry.x;
+                        tnear = uintBitsToFloat(entry.y);
+                        tfar = min(uintBitsToFloat(entry.z), hit.t);
                         found = true;
                         break;
                     }
@@ -150,9 +152,7 @@ void main() {
             bool near_ok = tnear <= near_hi;
             bool far_ok = far_lo <= tfar;
             if (near_ok && far_ok) {
-                stack_node[sp] = far_child;
-                stack_near[sp] = far_lo;
-                stack_far[sp] = tfar;
+                stack[sp] = uvec3(far_child, floatBitsToUint(far_lo), floatBitsToUint(tfar));
                 sp++;
                 node_index = near_child;
                 tfar = min(near_hi, hit.t);
