@@ -9,7 +9,7 @@
 # SWEEP_ARGS their size, frames and scenes (default 960x540, 10 frames, the seed scenes),
 # EFFECTS_FRAMES and EFFECTS_REPEATS the effects bench's frames per render and repeats (defaults
 # 50 and 5).
-#   ci/device-run.sh verify trace peer peer1m room sched seed bins bench objleaf strategies effects sweep profile accuracy selftest
+#   ci/device-run.sh verify trace peer peer1m room sched variants seed bins bench objleaf strategies effects sweep profile accuracy selftest
 # Parts run in the order named. Everything issues 4 and 7 name is measured (docs/results/README.md);
 # what the calls of 2026-12-24 left (docs/results/h200-packed-nodes has the whole seed table with
 # today's defaults, on the H200): the depth sweep with the sustained-clock warm-up, and, for
@@ -22,13 +22,13 @@
 #   CAP_bench=400 BUDGET=560 ci/device-run.sh bench      (all 8 seed scenes took 275 s on the H200)
 #   SWEEPS=depth CAP_sweep=560 BUDGET=560 ci/device-run.sh sweep
 #   ci/device-run.sh room          (the driver, then the 1M room by leaf size, cut, cut price, layouts and SAH leaves; about 20 s a variant)
-# The next call (`ci/device-prepare.sh`, carry [".gl", "target/device", ".models", ".fonts"]): the
-# persistent trace lanes on the seed scenes, which no call has measured yet (both 2026-12-24
-# calls' caps cut them; docs/results/h200-persistent), and everything on the H100, whose seed-scene
-# rows against the driver were made with padded nodes:
-#   BUDGET=420 CAP_sched=400 ci/device-run.sh sched      (about 300 s on the H200 without controls)
-#   BUDGET=400 PEER_GLOBAL=0 CAP_peer=150 BENCH_SCENES="spheres5 spheres4" CAP_bench=100 ci/device-run.sh peer bench
-# (`peer` over the seed scenes took 139 s on the H100 on 2026-12-22, so its cap is 150 s.)
+# The next call (`ci/device-prepare.sh`, carry [".gl", "target/device", ".fonts"], no wrappers or
+# control builds in target/device): the persistent trace lanes on the seed scenes, which no call
+# has measured yet (the caps cut them in all four 2026-12-24 calls that tried; the grid's seed
+# run alone takes about 110 s on the H100):
+#   SCHED_ROOM=0 BUDGET=260 CAP_sched=250 ci/device-run.sh sched
+# Trace-kernel builds against this one: `variants` (docs/results/h100-stack-entries; about 21 s
+# a build and schedule); tree options as wrappers there too (docs/results/h100-room-options).
 # The 18:21 results were made with leaf size 4, the default until that day (now 2):
 # BIH_ARGS="--leaf-size 4" passes it to every bench, trace and sweep command for rows that must
 # match them, BIH_ARGS_bench (say) to one part only (`strahl accuracy` always builds the default

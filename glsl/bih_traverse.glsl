@@ -51,7 +51,7 @@ void BIH_TRAVERSE(uint root, vec3 bmin, vec3 bmax, TraceRay ray, float tmin, uin
     // A stack entry per level is enough: at most one far child is pushed per inner node on the path.
     // Three arrays, not one of vector entries as glsl/trace_persistent.comp keeps: with vector
     // entries this kernel traced the 1M room's camera batch 2.6% slower on the NVIDIA H100 and
-    // the seed scenes 0.4-3% (docs/results/h100-stack-entries).
+    // the seed scenes 0.1-2.8% (docs/results/h100-stack-entries).
     uint stack_node[MAX_DEPTH];
     float stack_near[MAX_DEPTH];
     float stack_far[MAX_DEPTH];
