@@ -23,10 +23,10 @@
 #   SWEEPS=depth CAP_sweep=560 BUDGET=560 ci/device-run.sh sweep
 #   ci/device-run.sh room          (the driver, then the 1M room by leaf size, cut, cut price, layouts and SAH leaves; about 20 s a variant)
 # The next call (`ci/device-prepare.sh`, carry [".gl", "target/device", ".fonts"], no wrappers or
-# control builds in target/device): the persistent trace lanes on the seed scenes, which no call
-# has measured yet (the caps cut them in all four 2026-12-24 calls that tried; the grid's seed
-# run alone takes about 110 s on the H100):
-#   SCHED_ROOM=0 BUDGET=260 CAP_sched=250 ci/device-run.sh sched
+# control builds in target/device): the persistent trace lanes on the five seed scenes not yet
+# measured with them (spheres5, monkey and base: docs/results/h100-persistent-seed, 65 s on the
+# H100 for both schedules):
+#   SCHED_ROOM=0 BUDGET=200 CAP_sched=190 BIH_ARGS_sched="--scenes scenes/cube.toml scenes/spheres1.toml scenes/spheres2.toml scenes/spheres3.toml scenes/spheres4.toml" ci/device-run.sh sched
 # Trace-kernel builds against this one: `variants` (docs/results/h100-stack-entries; about 21 s
 # a build and schedule); tree options as wrappers there too (docs/results/h100-room-options).
 # The 18:21 results were made with leaf size 4, the default until that day (now 2):
