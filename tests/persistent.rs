@@ -10,7 +10,7 @@ mod common;
 use strahl::bench::{generated, trace};
 use strahl::bih::{BihParams, NodeLayout};
 use strahl::layout::{limits, GpuRay};
-use strahl::render::{Accel, NodeMemory, Renderer, SceneData, TraceSchedule};
+use strahl::render::{Accel, NodeMemory, Renderer, SceneData, TraceSchedule, AUTO_PERSISTENT_WORK};
 use strahl::scene::Scene;
 
 /// Camera rays plus rays the kernel must reject or clip (non-finite origin and direction, a
@@ -150,9 +150,15 @@ fn bench_trace_reports_the_schedule_each_row_ran() {
         (json, md)
     };
     let work = |json: &serde_json::Value| json["rows"].as_array().unwrap().iter().map(|r| r["work_per_ray"].as_f64().unwrap()).collect::<Vec<_>>();
-    let (grid, _) = run(&[]);
+    let (grid, _) = run(&["--trace-schedule", "grid"]);
     assert_eq!(grid["schedule"], "grid");
     assert!(grid["rows"].as_array().unwrap().iter().all(|r| r["schedule"] == "grid"));
+    // The default: auto, which runs the grid for the cube's short rays.
+    let (auto, md) = run(&[]);
+    assert_eq!(auto["schedule"], "auto/8");
+    assert!(md.contains("strahl's trace schedule: auto/8"), "{md}");
+    assert!(auto["rows"].as_array().unwrap().iter().all(|r| r["schedule"] == "grid"), "{auto}");
+    assert_eq!(work(&auto), work(&grid), "the same work per ray");
     let (persistent, md) = run(&["--trace-schedule", "persistent", "--trace-refill", "4"]);
     assert_eq!(persistent["schedule"], "persistent/4");
     assert!(md.contains("strahl's trace schedule: persistent/4"), "{md}");
@@ -184,6 +190,44 @@ fn bench_trace_reports_the_schedule_each_row_ran() {
         assert!(!dir.join("trace.json").exists() && !dir.join("bench.json").exists(), "{what}: no output");
         let _ = std::fs::remove_dir_all(&dir);
     }
+}
+
+/// `TraceSchedule::Auto` (the default) runs the persistent lanes for a batch of long rays (the
+/// 1M room's kind, here a room with 20k triangles whose camera rays average well above
+/// `AUTO_PERSISTENT_WORK`) and the grid for short ones (the cube's, well below), with the same
+/// hits and work as the grid; `last_trace_schedule` says which ran. Where the persistent kernel
+/// can't run (divergence counters), it runs the grid whatever the rays.
+#[test]
+fn auto_runs_the_persistent_lanes_for_long_rays_and_the_grid_for_short_ones() {
+    let ctx = common::context();
+    let scene_dir = std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/scenes"));
+    let room = generated::room_with_cloud(scene_dir, 20_000, 1).unwrap();
+    let cube = Scene::load(common::scene_file("cube").as_ref()).unwrap();
+    for (name, scene, long) in [("room+20000", &room, true), ("cube", &cube, false)] {
+        let data = SceneData::build(scene, &BihParams::default()).unwrap();
+        let rays = camera_batch(&data, scene);
+        let mut renderer = Renderer::new(&ctx, data).unwrap();
+        assert_eq!(renderer.trace_schedule(), TraceSchedule::Auto { refill: 8 }, "the default");
+        renderer.set_trace_schedule(TraceSchedule::Grid);
+        let grid = renderer.trace(&rays, Accel::Bih, NodeMemory::Storage, false).unwrap();
+        // The premise, from the grid's own exact counts: far from the bound on either side.
+        let mean = grid.iter().map(|h| h.work as f64).sum::<f64>() / grid.len() as f64;
+        if long {
+            assert!(mean > 1.2 * AUTO_PERSISTENT_WORK, "{name}: {mean} work per ray");
+        } else {
+            assert!(mean < 0.5 * AUTO_PERSISTENT_WORK, "{name}: {mean} work per ray");
+        }
+        renderer.set_trace_schedule(TraceSchedule::Auto { refill: 8 });
+        let auto = renderer.trace(&rays, Accel::Bih, NodeMemory::Storage, false).unwrap();
+        let expected = if long { TraceSchedule::Persistent { refill: 8 } } else { TraceSchedule::Grid };
+        assert_eq!(renderer.last_trace_schedule(), expected, "{name}: {mean} work per ray");
+        assert!(grid == auto, "{name}: auto's hits and work are the grid's");
+        renderer.set_divergence_counters(true).unwrap();
+        renderer.trace(&rays, Accel::Bih, NodeMemory::Storage, false).unwrap();
+        assert_eq!(renderer.last_trace_schedule(), TraceSchedule::Grid, "{name}: with divergence counters");
+        renderer.set_divergence_counters(false).unwrap();
+    }
+    common::assert_validation_clean(&ctx);
 }
 
 /// `lane_balance`: per subgroup of consecutive rays, mean work ÷ the largest, summed alike.

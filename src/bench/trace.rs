@@ -250,6 +250,8 @@ pub fn run(
             r.set_trace_schedule(schedule);
         }
         let mut peer = if driver { Some(RtPipeline::new(ctx, &data)?) } else { None };
+        // The schedule strahl's first batch (camera) ran: its kernel's statistics are reported.
+        let mut scene_ran: Option<TraceSchedule> = None;
         if let Some(p) = &peer {
             report.builds.push(BuildRow {
                 scene: name.clone(),
@@ -291,7 +293,8 @@ pub fn run(
             if let Some((hits, times)) = &strahl {
                 let mut strahl_row = row(&name, triangles, "strahl", accel.name(), batch, any, rays.len(), hits, times);
                 if let Some(r) = &mut renderer {
-                    let ran = if r.trace_runs_persistent(accel, NodeMemory::Storage) { schedule } else { TraceSchedule::Grid };
+                    let ran = r.last_trace_schedule();
+                    scene_ran.get_or_insert(ran);
                     strahl_row.schedule = Some(ran.name());
                     strahl_row.subgroup_size = Some(r.subgroup_size());
                     strahl_row.lane_balance = lane_balance(hits, r.subgroup_size() as usize);
@@ -328,7 +331,7 @@ pub fn run(
         drop(peer);
         drop(renderer);
         if backend.strahl() && report.shader_statistics.is_none() && ctx.executable_properties.is_some() {
-            report.shader_statistics = Some(kernel_statistics(ctx, data, accel, schedule, &cam_sample)?);
+            report.shader_statistics = Some(kernel_statistics(ctx, data, accel, scene_ran.unwrap_or(schedule), &cam_sample)?);
         }
     }
     Ok(report)

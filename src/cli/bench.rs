@@ -15,6 +15,8 @@ enum TraceScheduleArg {
     Grid,
     /// Persistent lanes refilled from a ray queue.
     Persistent,
+    /// Per batch: persistent lanes where its rays are long, the grid elsewhere.
+    Auto,
 }
 
 #[derive(clap::Args)]
@@ -94,12 +96,14 @@ pub struct BenchArgs {
     /// or `both` on the same rays, with the ratio and a cross-check of their hits.
     #[arg(long, value_enum, default_value_t = bench::trace::Backend::Bih)]
     backend: bench::trace::Backend,
-    /// How --trace's kernel hands rays to invocations: `grid` (one ray each) or `persistent`
+    /// How --trace's kernel hands rays to invocations: `grid` (one ray each), `persistent`
     /// (lanes take the next ray from a queue when theirs is done: Aila & Laine 2009; the same
-    /// hits and work; full BIH only, others run the grid).
-    #[arg(long, value_enum, default_value_t = TraceScheduleArg::Grid, requires = "trace")]
+    /// hits and work; full BIH only, others run the grid) or `auto` (persistent lanes for a
+    /// batch whose sampled rays average at least 64 work each, the grid otherwise; each row of
+    /// trace.json names the one that ran).
+    #[arg(long, value_enum, default_value_t = TraceScheduleArg::Auto, requires = "trace")]
     trace_schedule: TraceScheduleArg,
-    /// With --trace-schedule persistent: a subgroup refills once this many of its lanes are idle
+    /// With --trace-schedule persistent or auto: a subgroup refills once this many of its lanes are idle
     /// (1: at once; the subgroup size: only when all are). 8 was the fastest of 1, 8, 16 and 32
     /// on the NVIDIA H200's 1M room (docs/results/h200-persistent).
     #[arg(long, default_value_t = 8, value_parser = clap::value_parser!(u32).range(1..))]
@@ -192,6 +196,7 @@ pub fn run(a: BenchArgs) -> Result<(), strahl::Error> {
         let schedule = match a.trace_schedule {
             TraceScheduleArg::Grid => strahl::render::TraceSchedule::Grid,
             TraceScheduleArg::Persistent => strahl::render::TraceSchedule::Persistent { refill: a.trace_refill },
+            TraceScheduleArg::Auto => strahl::render::TraceSchedule::Auto { refill: a.trace_refill },
         };
         bar.set_length(sources.len() as u64);
         let report = bench::trace::run(&ctx, &sources, o.measure.width, o.measure.height, o.measure.repeats, a.accel, a.backend, &o.bih, schedule, |name| {

@@ -33,10 +33,9 @@ pub enum NodeMemory {
 }
 
 /// How the batch trace kernel hands rays to invocations (`Renderer::set_trace_schedule`).
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum TraceSchedule {
     /// One ray per invocation (glsl/trace.comp): a subgroup runs until its longest ray is done.
-    #[default]
     Grid,
     /// Persistent lanes (glsl/trace_persistent.comp, Aila & Laine 2009, section 4): a lane whose
     /// ray is done takes the next from a queue, once at least `refill` lanes of its subgroup are
@@ -44,17 +43,40 @@ pub enum TraceSchedule {
     /// The same hits and work per ray. Runs the full BIH over storage-buffer binary nodes
     /// without divergence counters; any other trace falls back to `Grid`.
     Persistent { refill: u32 },
+    /// Per batch, `Persistent` where its rays are long and `Grid` where they are short: the
+    /// mean exact work of a sample of the batch's rays, traced on the CPU
+    /// (`reference::trace_scene_with`, which counts what the kernels count), against
+    /// [`AUTO_PERSISTENT_WORK`]. The default, with refill 8.
+    Auto { refill: u32 },
+}
+
+impl Default for TraceSchedule {
+    fn default() -> Self {
+        TraceSchedule::Auto { refill: 8 }
+    }
 }
 
 impl TraceSchedule {
-    /// The name the bench reports: `grid` or `persistent/N`.
+    /// The name the bench reports: `grid`, `persistent/N` or `auto/N`.
     pub fn name(self) -> String {
         match self {
             TraceSchedule::Grid => "grid".into(),
             TraceSchedule::Persistent { refill } => format!("persistent/{refill}"),
+            TraceSchedule::Auto { refill } => format!("auto/{refill}"),
         }
     }
 }
+
+/// The mean work per ray (node visits plus triangle tests) from which [`TraceSchedule::Auto`]
+/// runs the persistent lanes. On the NVIDIA H100 they were 0.54-0.93x the grid's speed on every
+/// batch of spheres5, monkey and base, whose rays do 6.7-18.3 work each
+/// (docs/results/h100-persistent-seed), and 1.03-1.36x on the 1M room's, which do 106-199
+/// (docs/results/h100-stack-entries). The bound lies between the two; where between them the
+/// schedules cross over has not been measured.
+pub const AUTO_PERSISTENT_WORK: f64 = 64.0;
+
+/// How many of a batch's rays (evenly spaced) [`TraceSchedule::Auto`] traces on the CPU.
+const AUTO_SAMPLE_RAYS: usize = 256;
 
 /// What one render does.
 #[derive(Clone, Debug)]
@@ -254,8 +276,10 @@ pub struct Renderer<'c> {
     trace_divergence: Option<Divergence>,
     /// Russian roulette of later renders (`set_russian_roulette`).
     roulette: Option<u32>,
-    /// How later batch traces schedule their rays (`set_trace_schedule`).
+    /// How later batch traces schedule their rays (`set_trace_schedule`), and what the last
+    /// one ran (`Grid` or `Persistent`).
     trace_schedule: TraceSchedule,
+    last_trace_schedule: TraceSchedule,
     /// Pipelines come from the f64-free modules: the device lacks shaderFloat64, or
     /// `force_float64_free` asked for them.
     float64_free: bool,
@@ -330,7 +354,8 @@ impl<'c> Renderer<'c> {
             divergence: false,
             trace_divergence: None,
             roulette: None,
-            trace_schedule: TraceSchedule::Grid,
+            trace_schedule: TraceSchedule::default(),
+            last_trace_schedule: TraceSchedule::Grid,
             float64_free: !ctx.info.shader_float64,
             // The device's default size, required where the device has subgroup size control
             // (a default outside the device's own range would be a driver bug: then none).
@@ -1018,7 +1043,8 @@ impl<'c> Renderer<'c> {
                 return Err(Error::TooBig(format!("{} ends shader loops after {limit} iterations; a linear scan of {worst} triangles exceeds it", self.ctx.info.name)));
             }
         }
-        let (kernel, push, groups) = self.trace_kernel(rays.len() as u32, accel, nodes, any_hit);
+        self.last_trace_schedule = self.resolve_trace_schedule(rays, accel, nodes, any_hit);
+        let (kernel, push, groups) = self.trace_kernel(self.last_trace_schedule, rays.len() as u32, any_hit);
         let pipeline = self.pipeline(PipelineKey { kernel, variant: Variant { accel, nodes, tile: (1, 1), ..Variant::default() } })?;
         // Only the scene constants matter to the trace kernel; the camera part is unused.
         let camera = Camera { position: glam::Vec3::ZERO, forward: glam::Vec3::NEG_Z, up: glam::Vec3::Y, yfov: 1.0 };
@@ -1059,10 +1085,12 @@ impl<'c> Renderer<'c> {
         if self.timestamps == vk::QueryPool::null() {
             return Err(Error::NoDevice(format!("{} has no timestamp queries on its compute queue", self.ctx.info.name)));
         }
-        if !rays.is_empty() {
+        if rays.is_empty() {
+            self.last_trace_schedule = TraceSchedule::Grid;
+        } else {
             self.trace_submit(rays, accel, nodes, any_hit)?;
         }
-        let (kernel, push, groups) = self.trace_kernel(rays.len() as u32, accel, nodes, any_hit);
+        let (kernel, push, groups) = self.trace_kernel(self.last_trace_schedule, rays.len() as u32, any_hit);
         let pipeline = self.pipeline(PipelineKey { kernel, variant: Variant { accel, nodes, tile: (1, 1), ..Variant::default() } })?;
         let queue = kernel == Kernel::TracePersistent;
         let times = time_at_sustained_clock(self.ctx.info.clock_lead_seconds, repeats, |lead| self.time_trace_dispatch(pipeline, groups, push, queue, lead))?;
@@ -1071,27 +1099,64 @@ impl<'c> Renderer<'c> {
     }
 
     /// How later batch traces (`trace`, `trace_timed`) schedule their rays; the default is
-    /// [`TraceSchedule::Grid`]. A schedule the trace can't run with falls back to the grid
-    /// (see [`TraceSchedule::Persistent`]); [`Renderer::trace_runs_persistent`] says which runs.
+    /// [`TraceSchedule::Auto`]. A schedule the trace can't run with falls back to the grid
+    /// (see [`TraceSchedule::Persistent`]); [`Renderer::trace_runs_persistent`] says where it
+    /// can, [`Renderer::last_trace_schedule`] what the last batch ran.
     pub fn set_trace_schedule(&mut self, schedule: TraceSchedule) {
         self.trace_schedule = schedule;
     }
 
-    /// Whether a trace with `accel` and `nodes` runs the persistent kernel under the schedule set.
+    /// The schedule set for later batch traces.
+    pub fn trace_schedule(&self) -> TraceSchedule {
+        self.trace_schedule
+    }
+
+    /// Whether a trace with `accel` and `nodes` can run the persistent kernel under the schedule
+    /// set (under `Auto`, a batch of long rays then does).
     pub fn trace_runs_persistent(&self, accel: Accel, nodes: NodeMemory) -> bool {
         let wide = self.data.node_layout() == crate::bih::NodeLayout::Wide && nodes == NodeMemory::Storage;
-        matches!(self.trace_schedule, TraceSchedule::Persistent { .. })
+        matches!(self.trace_schedule, TraceSchedule::Persistent { .. } | TraceSchedule::Auto { .. })
             && accel == Accel::Bih
             && !wide
             && !self.divergence
             && self.ctx.info.subgroup_operations.contains(vk::SubgroupFeatureFlags::BALLOT)
     }
 
-    /// The kernel a batch trace of `count` rays runs, its push constants and its workgroups
-    /// (glsl/trace.comp, glsl/trace_persistent.comp).
-    fn trace_kernel(&self, count: u32, accel: Accel, nodes: NodeMemory, any_hit: bool) -> (Kernel, [u32; 4], u32) {
+    /// The schedule the last batch trace ran: `Grid` or `Persistent` (what `Auto` chose).
+    pub fn last_trace_schedule(&self) -> TraceSchedule {
+        self.last_trace_schedule
+    }
+
+    /// The schedule a batch runs under the one set: `Grid` or `Persistent`.
+    fn resolve_trace_schedule(&self, rays: &[GpuRay], accel: Accel, nodes: NodeMemory, any_hit: bool) -> TraceSchedule {
+        if !self.trace_runs_persistent(accel, nodes) {
+            return TraceSchedule::Grid;
+        }
         match self.trace_schedule {
-            TraceSchedule::Persistent { refill } if self.trace_runs_persistent(accel, nodes) => {
+            TraceSchedule::Auto { refill } if self.sampled_work_per_ray(rays, accel, any_hit) >= AUTO_PERSISTENT_WORK => TraceSchedule::Persistent { refill },
+            TraceSchedule::Persistent { refill } => TraceSchedule::Persistent { refill },
+            _ => TraceSchedule::Grid,
+        }
+    }
+
+    /// The mean exact work per ray (nodes visited plus triangles tested, as the kernels count
+    /// it) of up to `AUTO_SAMPLE_RAYS` evenly spaced rays of the batch, traced on the CPU.
+    fn sampled_work_per_ray(&self, rays: &[GpuRay], accel: Accel, any_hit: bool) -> f64 {
+        let step = rays.len().div_ceil(AUTO_SAMPLE_RAYS).max(1);
+        let (mut work, mut count) = (0u64, 0u64);
+        for r in rays.iter().step_by(step) {
+            let ray = crate::geometry::Ray { origin: r.origin.into(), direction: r.direction.into(), tmin: r.tmin, tmax: r.tmax };
+            work += crate::reference::trace_scene_with(&self.data, &ray, accel, any_hit, &self.robustness).1 as u64;
+            count += 1;
+        }
+        if count == 0 { 0.0 } else { work as f64 / count as f64 }
+    }
+
+    /// The kernel a batch trace of `count` rays runs under `schedule` (`Grid` or `Persistent`),
+    /// its push constants and its workgroups (glsl/trace.comp, glsl/trace_persistent.comp).
+    fn trace_kernel(&self, schedule: TraceSchedule, count: u32, any_hit: bool) -> (Kernel, [u32; 4], u32) {
+        match schedule {
+            TraceSchedule::Persistent { refill } => {
                 // Under a loop limiter (lavapipe's: glsl/common.glsl) an invocation's loops count
                 // together over all its rays, so each takes at most two, and the dispatch is
                 // half the grid: every lane must then take a second ray (the refill is exercised
