@@ -9,7 +9,7 @@
 # SWEEP_ARGS their size, frames and scenes (default 960x540, 10 frames, the seed scenes),
 # EFFECTS_FRAMES and EFFECTS_REPEATS the effects bench's frames per render and repeats (defaults
 # 50 and 5).
-#   ci/device-run.sh verify trace peer peer1m room sched variants seed bins bench objleaf strategies effects sweep profile accuracy selftest
+#   ci/device-run.sh verify trace peer peer1m room sched variants crossover seed bins bench objleaf strategies effects sweep profile accuracy selftest
 # Parts run in the order named. Everything issues 4 and 7 name is measured (docs/results/README.md);
 # what the calls of 2026-12-24 left (docs/results/h200-packed-nodes has the whole seed table with
 # today's defaults, on the H200): the depth sweep with the sustained-clock warm-up, and, for
@@ -23,10 +23,12 @@
 #   SWEEPS=depth CAP_sweep=560 BUDGET=560 ci/device-run.sh sweep
 #   ci/device-run.sh room          (the driver, then the 1M room by leaf size, cut, cut price, layouts and SAH leaves; about 20 s a variant)
 # The next call (`ci/device-prepare.sh`, carry [".gl", "target/device", ".fonts"], no wrappers or
-# control builds in target/device): the persistent trace lanes on the five seed scenes not yet
-# measured with them (spheres5, monkey and base: docs/results/h100-persistent-seed, 65 s on the
-# H100 for both schedules):
-#   SCHED_ROOM=0 BUDGET=200 CAP_sched=190 BIH_ARGS_sched="--scenes scenes/cube.toml scenes/spheres1.toml scenes/spheres2.toml scenes/spheres3.toml scenes/spheres4.toml" ci/device-run.sh sched
+# control builds in target/device): where the persistent lanes overtake the grid, which sets
+# `--trace-schedule auto`'s bound (64 work per ray, chosen between the seed scenes' 6.7-18.3 and
+# the 1M room's 106-199 without a point in between: docs/results/h100-persistent-seed), then the
+# persistent lanes on the five seed scenes not yet measured with them (spheres5, monkey and base
+# took 65 s on the H100 for both schedules):
+#   CAP_crossover=240 BUDGET=430 CAP_sched=190 SCHED_ROOM=0 BIH_ARGS_sched="--scenes scenes/cube.toml scenes/spheres1.toml scenes/spheres2.toml scenes/spheres3.toml scenes/spheres4.toml" ci/device-run.sh crossover sched
 # Trace-kernel builds against this one: `variants` (docs/results/h100-stack-entries; about 21 s
 # a build and schedule); tree options as wrappers there too (docs/results/h100-room-options).
 # The 18:21 results were made with leaf size 4, the default until that day (now 2):
@@ -76,7 +78,7 @@ left() { (( SECONDS - start < budget )); }
 # Seconds a part may still run: its own cap (CAP_<part>, defaults below) or what is left of the
 # budget, whichever is less. A part that overruns is cut, so the archive is always written; the
 # multi-scene parts write one folder per scene, so a cut keeps the scenes done.
-declare -A caps=([variants]=540 [sched]=300 [bins]=120 [objleaf]=150 [verify]=30 [trace]=35 [peer]=150 [peer1m]=60 [room]=240 [bench]=200 [strategies]=180 [effects]=60 [profile]=25 [sweep]=150 [accuracy]=150 [seed]=40 [selftest]=300)
+declare -A caps=([crossover]=240 [variants]=540 [sched]=300 [bins]=120 [objleaf]=150 [verify]=30 [trace]=35 [peer]=150 [peer1m]=60 [room]=240 [bench]=200 [strategies]=180 [effects]=60 [profile]=25 [sweep]=150 [accuracy]=150 [seed]=40 [selftest]=300)
 # Extra BIH options for every bench, trace and sweep command (e.g. "--leaf-size 4"): BIH_ARGS,
 # or BIH_ARGS_<part> for one part (so one call can measure rows at two leaf sizes).
 part_bih_args() { local v; v=$(printenv "BIH_ARGS_$1" || echo "${BIH_ARGS:-}"); read -r -a bih_args <<< "$v"; }
@@ -201,6 +203,17 @@ for what in "$@"; do
         variant now-end $bin
         for f in "$out"/variants/*/trace.md; do echo "${f%/trace.md}" | sed 's|.*/||'; grep -h "room+1000000 | 1000086" "$f" | cut -d'|' -f4,6,13,14; done 2>/dev/null | head -80
         ;;
+    crossover)
+        # Where the persistent lanes overtake the grid (`--trace-schedule auto`'s bound,
+        # AUTO_PERSISTENT_WORK in src/render/renderer.rs): the base room with clouds of
+        # CROSSOVER_SIZES triangles (default 1000 to 300000: rays of about 40 to 110 work each on
+        # lavapipe's quick batches), strahl alone, under the grid, the persistent lanes (refill 8)
+        # and auto, each over every size in one run (trace.md has the work per ray beside each
+        # row, trace.json the schedule auto chose).
+        for s in grid persistent auto; do
+            (( $(prem) > 1 )) || { echo "crossover: skipped $s"; continue; }
+            timeout $(prem) $bin bench --trace --backend bih "${bih_args[@]}" --trace-schedule $s --scenes scenes/base.toml --generated "${CROSSOVER_SIZES:-1000,3000,10000,30000,100000,300000}" --out "$out/crossover/$s" --repeats 10 > /dev/null 2>"$out/crossover-$s.err" || tail -2 "$out/crossover-$s.err"
+        done ;;
     seed)
         timeout $(prem) env STRAHL=$bin LINEAR_FRAMES=16 ci/seed-times.sh > "$out/seed-times.md" 2>&1; cat "$out/seed-times.md" ;;
     bins)
