@@ -25,7 +25,7 @@ use crate::geometry::Ray;
 use crate::layout::{limits, GpuHit, GpuRay};
 use crate::reference::{exact_closest_hit, exact_triangle};
 use crate::reference::sampling::{pcg_hash, sample_cosine};
-use crate::render::{Accel, NodeMemory, Renderer, SceneData, TraceSchedule};
+use crate::render::{Accel, NodeMemory, Renderer, SceneData, TraceSchedule, AUTO_PERSISTENT_WORK};
 use crate::rtpipeline::{CrossCheck, RtPipeline, Verdict};
 
 /// Whose traversal `strahl bench --trace` measures.
@@ -92,7 +92,8 @@ pub struct TraceRow {
     /// The subgroup size `lane_balance` is of (the renderer's).
     pub subgroup_size: Option<u32>,
     /// How strahl's trace kernel scheduled the rays (`TraceSchedule::name`: `grid` or
-    /// `persistent/N`, the schedule that ran, after any fallback); None for the driver.
+    /// `persistent/N`, the schedule that ran, after `auto`'s choice or any fallback); None for
+    /// the driver.
     pub schedule: Option<String>,
     pub median_ms: f64,
     pub mrays_per_second: f64,
@@ -404,7 +405,7 @@ impl TraceReport {
     pub fn write(&self, dir: &std::path::Path, provenance: &Provenance, settings: TraceSettings, command: &str) -> Result<Vec<std::path::PathBuf>> {
         let backend = settings.backend.name();
         let md = format!(
-            "# strahl bench --trace\n\n{}\n\n{}×{} rays per batch, median of {} timed dispatches, each recorded after untimed ones that hold a GPU at its sustained clock (50 ms of them, a second before the first; none on a CPU device); backend {backend}, whose repeats alternate with the other's in two rounds when both run; strahl's BIH: {}; strahl's trace schedule: {} (`grid`: one ray per invocation; `persistent/N`: persistent lanes refilled from a ray queue once N of a subgroup's lanes are idle; each row's JSON `schedule` says which ran). work/ray: strahl's BIH nodes visited plus triangles tested per ray, as its kernel counts them (exact); nodes/ray: the node visits among them (the rest are triangle tests), counted in one more, untimed dispatch; lane balance: over each subgroup of consecutive rays, the mean work per ray ÷ the largest (exact; were a subgroup as slow as its longest ray, its inverse would be the most that refilling idle lanes, `--trace-schedule persistent`, could gain).\n\nReproduce: `{command}`\n\n{}",
+            "# strahl bench --trace\n\n{}\n\n{}×{} rays per batch, median of {} timed dispatches, each recorded after untimed ones that hold a GPU at its sustained clock (50 ms of them, a second before the first; none on a CPU device); backend {backend}, whose repeats alternate with the other's in two rounds when both run; strahl's BIH: {}; strahl's trace schedule: {} (`grid`: one ray per invocation; `persistent/N`: persistent lanes refilled from a ray queue once N of a subgroup's lanes are idle; `auto/N`: per batch, `persistent/N` where a sample of its rays averages at least {AUTO_PERSISTENT_WORK} work each, else `grid`; each row's JSON `schedule` says which ran). work/ray: strahl's BIH nodes visited plus triangles tested per ray, as its kernel counts them (exact); nodes/ray: the node visits among them (the rest are triangle tests), counted in one more, untimed dispatch; lane balance: over each subgroup of consecutive rays, the mean work per ray ÷ the largest (exact; were a subgroup as slow as its longest ray, its inverse would be the most that refilling idle lanes, `--trace-schedule persistent`, could gain).\n\nReproduce: `{command}`\n\n{}",
             provenance.line(), settings.width, settings.height, settings.repeats, settings.bih, settings.schedule.name(), report_markdown(self)
         );
         #[derive(Serialize)]
