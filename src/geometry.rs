@@ -17,6 +17,13 @@ pub struct Ray {
     pub tmax: f32,
 }
 
+/// The CPU's form of a batch ray (the GPU layout's `GpuRay`: origin, tmin, direction, tmax).
+impl From<&crate::layout::GpuRay> for Ray {
+    fn from(r: &crate::layout::GpuRay) -> Self {
+        Ray { origin: r.origin.into(), direction: r.direction.into(), tmin: r.tmin, tmax: r.tmax }
+    }
+}
+
 impl Ray {
     pub fn new(origin: Vec3, direction: Vec3) -> Self {
         Ray { origin, direction, tmin: 0.0, tmax: f32::INFINITY }

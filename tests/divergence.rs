@@ -83,7 +83,7 @@ fn check_trace_counters(ctx: &strahl::gpu::Context, scene: &Scene, layout: NodeL
         // The CPU reference walks the same nodes and tests the same triangles: its split of the
         // work (`strahl info`'s) is the kernel's, kind by kind.
         let cpu = rays.iter().fold((0u64, 0u64), |(n, t), g| {
-            let ray = strahl::geometry::Ray { origin: g.origin.into(), direction: g.direction.into(), tmin: g.tmin, tmax: g.tmax };
+            let ray = strahl::geometry::Ray::from(g);
             let (_, w) = strahl::reference::trace_scene_work(r.data(), &ray, Accel::Bih, any, &strahl::robust::Robustness::default());
             (n + (w.inner_nodes + w.leaves) as u64, t + w.triangles as u64)
         });

@@ -430,7 +430,7 @@ fn instance_records_and_the_triangle_mapping_reproduce_strahls_hits() {
     let mut agree = 0;
     let mut hits = 0;
     for ray in &rays {
-        let r = Ray { origin: ray.origin.into(), direction: ray.direction.into(), tmin: ray.tmin, tmax: ray.tmax };
+        let r = Ray::from(ray);
         let (strahl_hit, _) = strahl::reference::trace::trace_scene(&data, &r, Accel::Bih, false);
         let driver_hit = model.closest(ray);
         match (strahl_hit, driver_hit) {

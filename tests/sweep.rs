@@ -57,7 +57,7 @@ fn bih_and_linear_trace_the_same_triangles_in_a_generated_scene() {
     // And against the CPU's linear scan, independently of the GPU's: same triangle, same t.
     let data = renderer.data();
     for ((r, b), l) in rays.iter().zip(&bih).zip(&linear) {
-        let ray = Ray { origin: r.origin.into(), direction: r.direction.into(), tmin: r.tmin, tmax: r.tmax };
+        let ray = Ray::from(r);
         let (cpu, work) = trace_scene(data, &ray, Accel::Linear, false);
         assert_eq!(work, 3000, "a linear scan tests every triangle");
         assert_eq!(l.work, 3000, "the GPU's linear scan counts every triangle");

@@ -309,8 +309,7 @@ pub fn run(
                     // Whoever disagrees is judged by the f64 brute force over the whole scene.
                     let mut check = CrossCheck::new(strahl, hits, any);
                     let ray = |i: u64| {
-                        let r = &rays[i as usize];
-                        Ray { origin: r.origin.into(), direction: r.direction.into(), tmin: r.tmin, tmax: r.tmax }
+                        Ray::from(&rays[i as usize])
                     };
                     check.judge(any, |i| exact_closest_hit(&data, &ray(i)), |i, triangle, instance| exact_triangle(&data, &ray(i), triangle, instance).map(|(_, m)| m));
                     let n = report.rows.len();

@@ -104,9 +104,9 @@ pub struct BenchArgs {
     #[arg(long, value_enum, default_value_t = TraceScheduleArg::Auto, requires = "trace")]
     trace_schedule: TraceScheduleArg,
     /// With --trace-schedule persistent or auto: a subgroup refills once this many of its lanes are idle
-    /// (1: at once; the subgroup size: only when all are). 8 was the fastest of 1, 8, 16 and 32
-    /// on the NVIDIA H200's 1M room (docs/results/h200-persistent).
-    #[arg(long, default_value_t = 8, value_parser = clap::value_parser!(u32).range(1..))]
+    /// (1: at once; the subgroup size: only when all are; the default, 8, was the fastest of 1,
+    /// 8, 16 and 32 on the NVIDIA H200's 1M room: docs/results/h200-persistent).
+    #[arg(long, default_value_t = strahl::render::DEFAULT_TRACE_REFILL, value_parser = clap::value_parser!(u32).range(1..))]
     trace_refill: u32,
     #[arg(long)]
     device: Option<usize>,

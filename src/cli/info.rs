@@ -73,7 +73,7 @@ pub fn run(args: InfoArgs) -> Result<(), strahl::Error> {
 /// inner nodes, leaves, triangles.
 fn camera_work(data: &SceneData, camera: &strahl::scene::Camera, width: u32, height: u32) -> [u64; 3] {
     strahl::bench::trace::camera_rays(data, camera, width, height).iter().fold([0; 3], |[n, l, t], r| {
-        let ray = Ray { origin: r.origin.into(), direction: r.direction.into(), tmin: r.tmin, tmax: r.tmax };
+        let ray = Ray::from(r);
         let w = strahl::reference::trace_scene_work(data, &ray, Accel::Bih, false, &Robustness::default()).1;
         [n + w.inner_nodes as u64, l + w.leaves as u64, t + w.triangles as u64]
     })

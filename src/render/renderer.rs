@@ -52,9 +52,13 @@ pub enum TraceSchedule {
 
 impl Default for TraceSchedule {
     fn default() -> Self {
-        TraceSchedule::Auto { refill: 8 }
+        TraceSchedule::Auto { refill: DEFAULT_TRACE_REFILL }
     }
 }
+
+/// The default refill (`TraceSchedule::Auto`'s, and `--trace-refill`'s): 8 was the fastest of 1,
+/// 8, 16 and 32 on the NVIDIA H200's 1M room (docs/results/h200-persistent).
+pub const DEFAULT_TRACE_REFILL: u32 = 8;
 
 impl TraceSchedule {
     /// The name the bench reports: `grid`, `persistent/N` or `auto/N`.
@@ -1145,7 +1149,7 @@ impl<'c> Renderer<'c> {
         let step = rays.len().div_ceil(AUTO_SAMPLE_RAYS).max(1);
         let (mut work, mut count) = (0u64, 0u64);
         for r in rays.iter().step_by(step) {
-            let ray = crate::geometry::Ray { origin: r.origin.into(), direction: r.direction.into(), tmin: r.tmin, tmax: r.tmax };
+            let ray = crate::geometry::Ray::from(r);
             work += crate::reference::trace_scene_with(&self.data, &ray, accel, any_hit, &self.robustness).1 as u64;
             count += 1;
         }
