@@ -23,12 +23,10 @@
 #   SWEEPS=depth CAP_sweep=560 BUDGET=560 ci/device-run.sh sweep
 #   ci/device-run.sh room          (the driver, then the 1M room by leaf size, cut, cut price, layouts and SAH leaves; about 20 s a variant)
 # The next call (`ci/device-prepare.sh`, carry [".gl", "target/device", ".fonts"], no wrappers or
-# control builds in target/device): where the persistent lanes overtake the grid, which sets
-# `--trace-schedule auto`'s bound (64 work per ray, chosen between the seed scenes' 6.7-18.3 and
-# the 1M room's 106-199 without a point in between: docs/results/h100-persistent-seed), then the
-# persistent lanes on the five seed scenes not yet measured with them (spheres5, monkey and base
-# took 65 s on the H100 for both schedules):
-#   CAP_crossover=240 BUDGET=430 CAP_sched=190 SCHED_ROOM=0 BIH_ARGS_sched="--scenes scenes/cube.toml scenes/spheres1.toml scenes/spheres2.toml scenes/spheres3.toml scenes/spheres4.toml" ci/device-run.sh crossover sched
+# control builds in target/device): the crossover again, whose run of 2026-12-25 placed
+# `--trace-schedule auto`'s two bounds (docs/results/h200-crossover), to see auto pick the faster
+# schedule with them on a fresh run (about 220 s on the H200):
+#   CAP_crossover=240 BUDGET=300 ci/device-run.sh crossover
 # Trace-kernel builds against this one: `variants` (docs/results/h100-stack-entries; about 21 s
 # a build and schedule); tree options as wrappers there too (docs/results/h100-room-options).
 # The 18:21 results were made with leaf size 4, the default until that day (now 2):
@@ -204,8 +202,9 @@ for what in "$@"; do
         for f in "$out"/variants/*/trace.md; do echo "${f%/trace.md}" | sed 's|.*/||'; grep -h "room+1000000 | 1000086" "$f" | cut -d'|' -f4,6,13,14; done 2>/dev/null | head -80
         ;;
     crossover)
-        # Where the persistent lanes overtake the grid (`--trace-schedule auto`'s bound,
-        # AUTO_PERSISTENT_WORK in src/render/renderer.rs): the base room with clouds of
+        # Where the persistent lanes overtake the grid (`--trace-schedule auto`'s bounds,
+        # AUTO_PERSISTENT_WORK and AUTO_PERSISTENT_BALANCE in src/render/renderer.rs, were
+        # placed on this part's run of 2026-12-25: docs/results/h200-crossover): the base room with clouds of
         # CROSSOVER_SIZES triangles (default 1000 to 300000: rays of about 40 to 110 work each on
         # lavapipe's quick batches), strahl alone, under the grid, the persistent lanes (refill 8)
         # and auto, each over every size in one run (trace.md has the work per ray beside each

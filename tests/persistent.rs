@@ -10,7 +10,7 @@ mod common;
 use strahl::bench::{generated, trace};
 use strahl::bih::{BihParams, NodeLayout};
 use strahl::layout::{limits, GpuRay};
-use strahl::render::{Accel, NodeMemory, Renderer, SceneData, TraceSchedule, AUTO_PERSISTENT_WORK};
+use strahl::render::{Accel, NodeMemory, Renderer, SceneData, TraceSchedule, AUTO_PERSISTENT_BALANCE, AUTO_PERSISTENT_WORK};
 use strahl::scene::Scene;
 
 /// Camera rays plus rays the kernel must reject or clip (non-finite origin and direction, a
@@ -192,35 +192,47 @@ fn bench_trace_reports_the_schedule_each_row_ran() {
     }
 }
 
-/// `TraceSchedule::Auto` (the default) runs the persistent lanes for a batch of long rays (the
-/// 1M room's kind, here a room with 20k triangles whose camera rays average well above
-/// `AUTO_PERSISTENT_WORK`) and the grid for short ones (the cube's, well below), with the same
-/// hits and work as the grid; `last_trace_schedule` says which ran. Where the persistent kernel
-/// can't run (divergence counters), it runs the grid whatever the rays.
+/// `TraceSchedule::Auto` (the default) runs the persistent lanes for a batch of long rays in
+/// unbalanced subgroups (diffuse bounces in a room with 20k triangles: work per ray well above
+/// `AUTO_PERSISTENT_WORK`, lane balance well below `AUTO_PERSISTENT_BALANCE`), and the grid for
+/// long rays in balanced subgroups (that room's camera rays) and for short ones, even in
+/// unbalanced subgroups (spheres4's diffuse bounces),
+/// with the same hits and work as the grid either way; `last_trace_schedule` says which ran.
+/// Where the persistent kernel can't run (divergence counters), it runs the grid whatever the
+/// rays.
 #[test]
-fn auto_runs_the_persistent_lanes_for_long_rays_and_the_grid_for_short_ones() {
+fn auto_runs_the_persistent_lanes_for_long_unbalanced_rays_and_the_grid_elsewhere() {
     let ctx = common::context();
+    let width = ctx.info.subgroup_size as usize;
     let scene_dir = std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/scenes"));
     let room = generated::room_with_cloud(scene_dir, 20_000, 1).unwrap();
-    let cube = Scene::load(common::scene_file("cube").as_ref()).unwrap();
-    for (name, scene, long) in [("room+20000", &room, true), ("cube", &cube, false)] {
+    let spheres = Scene::load(common::scene_file("spheres4").as_ref()).unwrap();
+    for (name, scene, diffuse, persistent) in [("room+20000 diffuse", &room, true, true), ("room+20000 camera", &room, false, false), ("spheres4 diffuse", &spheres, true, false)] {
         let data = SceneData::build(scene, &BihParams::default()).unwrap();
-        let rays = camera_batch(&data, scene);
-        let mut renderer = Renderer::new(&ctx, data).unwrap();
+        // 80×50: adjacent camera rays close enough that their subgroups are balanced.
+        let mut rays = trace::camera_rays(&data, &scene.camera(None).unwrap(), 80, 50);
+        let mut renderer = Renderer::new(&ctx, data.clone()).unwrap();
         assert_eq!(renderer.trace_schedule(), TraceSchedule::Auto { refill: 8 }, "the default");
         renderer.set_trace_schedule(TraceSchedule::Grid);
+        if diffuse {
+            let camera_hits = renderer.trace(&rays, Accel::Bih, NodeMemory::Storage, false).unwrap();
+            rays = trace::secondary_rays(&data, &rays, &camera_hits, f32::INFINITY);
+        }
         let grid = renderer.trace(&rays, Accel::Bih, NodeMemory::Storage, false).unwrap();
-        // The premise, from the grid's own exact counts: far from the bound on either side.
-        let mean = grid.iter().map(|h| h.work as f64).sum::<f64>() / grid.len() as f64;
-        if long {
-            assert!(mean > 1.2 * AUTO_PERSISTENT_WORK, "{name}: {mean} work per ray");
-        } else {
-            assert!(mean < 0.5 * AUTO_PERSISTENT_WORK, "{name}: {mean} work per ray");
+        // The premise, from the grid's own exact counts over the whole batch: far from the
+        // bounds on the side that decides.
+        let work = grid.iter().map(|h| h.work as f64).sum::<f64>() / grid.len() as f64;
+        let balance = trace::lane_balance(&grid, width).unwrap();
+        let premise = format!("{name}: {work:.1} work per ray, lane balance {balance:.3} in subgroups of {width}");
+        match (name, persistent) {
+            (_, true) => assert!(work > 1.2 * AUTO_PERSISTENT_WORK && balance < 0.9 * AUTO_PERSISTENT_BALANCE, "{premise}"),
+            ("spheres4 diffuse", _) => assert!(work < 0.5 * AUTO_PERSISTENT_WORK && balance < AUTO_PERSISTENT_BALANCE, "{premise}"),
+            _ => assert!(work > 1.2 * AUTO_PERSISTENT_WORK && balance > 1.15 * AUTO_PERSISTENT_BALANCE, "{premise}"),
         }
         renderer.set_trace_schedule(TraceSchedule::Auto { refill: 8 });
         let auto = renderer.trace(&rays, Accel::Bih, NodeMemory::Storage, false).unwrap();
-        let expected = if long { TraceSchedule::Persistent { refill: 8 } } else { TraceSchedule::Grid };
-        assert_eq!(renderer.last_trace_schedule(), expected, "{name}: {mean} work per ray");
+        let expected = if persistent { TraceSchedule::Persistent { refill: 8 } } else { TraceSchedule::Grid };
+        assert_eq!(renderer.last_trace_schedule(), expected, "{premise}");
         assert!(grid == auto, "{name}: auto's hits and work are the grid's");
         renderer.set_divergence_counters(true).unwrap();
         renderer.trace(&rays, Accel::Bih, NodeMemory::Storage, false).unwrap();

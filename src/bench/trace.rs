@@ -25,7 +25,7 @@ use crate::geometry::Ray;
 use crate::layout::{limits, GpuHit, GpuRay};
 use crate::reference::{exact_closest_hit, exact_triangle};
 use crate::reference::sampling::{pcg_hash, sample_cosine};
-use crate::render::{Accel, NodeMemory, Renderer, SceneData, TraceSchedule, AUTO_PERSISTENT_WORK};
+use crate::render::{Accel, NodeMemory, Renderer, SceneData, TraceSchedule, AUTO_PERSISTENT_BALANCE, AUTO_PERSISTENT_WORK};
 use crate::rtpipeline::{CrossCheck, RtPipeline, Verdict};
 
 /// Whose traversal `strahl bench --trace` measures.
@@ -351,14 +351,10 @@ fn kernel_statistics(ctx: &Context, data: SceneData, accel: Accel, schedule: Tra
     Ok(profile.shader_statistics_markdown())
 }
 
-/// `TraceRow::lane_balance` of `hits` in subgroups of `width` consecutive rays.
+/// `TraceRow::lane_balance` of `hits` in subgroups of `width` consecutive rays
+/// ([`crate::render::renderer::lane_balance`] of their work).
 pub fn lane_balance(hits: &[GpuHit], width: usize) -> Option<f64> {
-    let (mut mean, mut max) = (0.0, 0.0);
-    for lanes in hits.chunks(width.max(1)) {
-        mean += lanes.iter().map(|h| h.work as f64).sum::<f64>() / lanes.len() as f64;
-        max += lanes.iter().map(|h| h.work).max().unwrap_or(0) as f64;
-    }
-    (max > 0.0).then(|| mean / max)
+    crate::render::renderer::lane_balance(&hits.iter().map(|h| h.work).collect::<Vec<_>>(), width)
 }
 
 /// The node visits per ray of `rays` (see [`TraceRow::nodes_per_ray`]); the renderer's counters
@@ -404,7 +400,7 @@ impl TraceReport {
     pub fn write(&self, dir: &std::path::Path, provenance: &Provenance, settings: TraceSettings, command: &str) -> Result<Vec<std::path::PathBuf>> {
         let backend = settings.backend.name();
         let md = format!(
-            "# strahl bench --trace\n\n{}\n\n{}×{} rays per batch, median of {} timed dispatches, each recorded after untimed ones that hold a GPU at its sustained clock (50 ms of them, a second before the first; none on a CPU device); backend {backend}, whose repeats alternate with the other's in two rounds when both run; strahl's BIH: {}; strahl's trace schedule: {} (`grid`: one ray per invocation; `persistent/N`: persistent lanes refilled from a ray queue once N of a subgroup's lanes are idle; `auto/N`: per batch, `persistent/N` where a sample of its rays averages at least {AUTO_PERSISTENT_WORK} work each, else `grid`; each row's JSON `schedule` says which ran). work/ray: strahl's BIH nodes visited plus triangles tested per ray, as its kernel counts them (exact); nodes/ray: the node visits among them (the rest are triangle tests), counted in one more, untimed dispatch; lane balance: over each subgroup of consecutive rays, the mean work per ray ÷ the largest (exact; were a subgroup as slow as its longest ray, its inverse would be the most that refilling idle lanes, `--trace-schedule persistent`, could gain).\n\nReproduce: `{command}`\n\n{}",
+            "# strahl bench --trace\n\n{}\n\n{}×{} rays per batch, median of {} timed dispatches, each recorded after untimed ones that hold a GPU at its sustained clock (50 ms of them, a second before the first; none on a CPU device); backend {backend}, whose repeats alternate with the other's in two rounds when both run; strahl's BIH: {}; strahl's trace schedule: {} (`grid`: one ray per invocation; `persistent/N`: persistent lanes refilled from a ray queue once N of a subgroup's lanes are idle; `auto/N`: per batch, `persistent/N` where a sample of its subgroups averages at least {AUTO_PERSISTENT_WORK} work per ray with a lane balance below {AUTO_PERSISTENT_BALANCE}, else `grid`; each row's JSON `schedule` says which ran). work/ray: strahl's BIH nodes visited plus triangles tested per ray, as its kernel counts them (exact); nodes/ray: the node visits among them (the rest are triangle tests), counted in one more, untimed dispatch; lane balance: over each subgroup of consecutive rays, the mean work per ray ÷ the largest (exact; were a subgroup as slow as its longest ray, its inverse would be the most that refilling idle lanes, `--trace-schedule persistent`, could gain).\n\nReproduce: `{command}`\n\n{}",
             provenance.line(), settings.width, settings.height, settings.repeats, settings.bih, settings.schedule.name(), report_markdown(self)
         );
         #[derive(Serialize)]

@@ -99,8 +99,8 @@ pub struct BenchArgs {
     /// How --trace's kernel hands rays to invocations: `grid` (one ray each), `persistent`
     /// (lanes take the next ray from a queue when theirs is done: Aila & Laine 2009; the same
     /// hits and work; full BIH only, others run the grid) or `auto` (persistent lanes for a
-    /// batch whose sampled rays average at least 64 work each, the grid otherwise; each row of
-    /// trace.json names the one that ran).
+    /// batch whose sampled subgroups average at least 40 work per ray with a lane balance below
+    /// 0.5, the grid otherwise; each row of trace.json names the one that ran).
     #[arg(long, value_enum, default_value_t = TraceScheduleArg::Auto, requires = "trace")]
     trace_schedule: TraceScheduleArg,
     /// With --trace-schedule persistent or auto: a subgroup refills once this many of its lanes are idle

@@ -43,10 +43,12 @@ pub enum TraceSchedule {
     /// The same hits and work per ray. Runs the full BIH over storage-buffer binary nodes
     /// without divergence counters; any other trace falls back to `Grid`.
     Persistent { refill: u32 },
-    /// Per batch, `Persistent` where its rays are long and `Grid` where they are short: the
-    /// mean exact work of a sample of the batch's rays, traced on the CPU
-    /// (`reference::trace_scene_with`, which counts what the kernels count), against
-    /// [`AUTO_PERSISTENT_WORK`]. The default, with refill 8.
+    /// Per batch, `Persistent` where its rays are long and their subgroups unbalanced, `Grid`
+    /// elsewhere: a sample of the batch's subgroups (whole runs of consecutive rays, as the grid
+    /// dispatches them), traced on the CPU (`reference::trace_scene_with`, which counts what the
+    /// kernels count), runs the persistent lanes where its mean work per ray reaches
+    /// [`AUTO_PERSISTENT_WORK`] and its lane balance stays below [`AUTO_PERSISTENT_BALANCE`].
+    /// The default, with refill 8.
     Auto { refill: u32 },
 }
 
@@ -71,16 +73,40 @@ impl TraceSchedule {
     }
 }
 
-/// The mean work per ray (node visits plus triangle tests) from which [`TraceSchedule::Auto`]
-/// runs the persistent lanes. On the NVIDIA H100 they were 0.54-0.93x the grid's speed on every
-/// batch of spheres5, monkey and base, whose rays do 6.7-18.3 work each
-/// (docs/results/h100-persistent-seed), and 1.03-1.36x on the 1M room's, which do 106-199
-/// (docs/results/h100-stack-entries). The bound lies between the two; where between them the
-/// schedules cross over has not been measured.
-pub const AUTO_PERSISTENT_WORK: f64 = 64.0;
+/// [`TraceSchedule::Auto`]'s bounds, placed on the NVIDIA H200's crossover measurements of
+/// 2026-12-25 (docs/results/h200-crossover: the base room with 0-300k extra triangles, camera,
+/// diffuse and AO batches, both schedules; and every seed scene's batches). How much faster the
+/// persistent lanes run than the grid is, per kind of batch, close to a constant over the lane
+/// balance (the grid's share of useful lanes, [`lane_balance`]): 0.50 for camera rays, 0.41
+/// for AO, 0.34 for diffuse bounces, whatever the room's size, but lower for rays that do
+/// little work (0.27-0.35 on the seed scenes' diffuse and AO batches, 6.7-18.3 work per ray).
+/// So the persistent lanes run where the sampled work per ray is at least
+/// `AUTO_PERSISTENT_WORK` (the rooms' AO batches below it lost) and the lane balance below
+/// `AUTO_PERSISTENT_BALANCE` (camera batches above it lost). On the exact work and balance of
+/// the 51 batches measured with both schedules (these, and the NVIDIA H100's seed scenes and
+/// 1M room: docs/results/h100-persistent-seed, h100-stack-entries) that picks the faster
+/// schedule on 50, and on the other (the room with 1k extra triangles, diffuse) one 0.7%
+/// slower. The earlier single bound, 64 work per ray, picked the slower one on 7 of them, by
+/// up to 29% (camera rays, long but balanced).
+pub const AUTO_PERSISTENT_WORK: f64 = 40.0;
+/// See [`AUTO_PERSISTENT_WORK`].
+pub const AUTO_PERSISTENT_BALANCE: f64 = 0.5;
 
-/// How many of a batch's rays (evenly spaced) [`TraceSchedule::Auto`] traces on the CPU.
-const AUTO_SAMPLE_RAYS: usize = 256;
+/// How many subgroups of a batch (evenly spaced) [`TraceSchedule::Auto`] traces on the CPU.
+const AUTO_SAMPLE_SUBGROUPS: usize = 32;
+
+/// Over each run of `width` consecutive rays (a subgroup of the grid's dispatch, the last one
+/// possibly short), the mean work per ray, summed, over the largest, summed: the share of the
+/// grid's lane time spent on work, were a subgroup as slow as its longest ray. `None` without
+/// work.
+pub fn lane_balance(work: &[u32], width: usize) -> Option<f64> {
+    let (mut mean, mut max) = (0.0, 0.0);
+    for lanes in work.chunks(width.max(1)) {
+        mean += lanes.iter().map(|&w| w as f64).sum::<f64>() / lanes.len() as f64;
+        max += lanes.iter().copied().max().unwrap_or(0) as f64;
+    }
+    (max > 0.0).then(|| mean / max)
+}
 
 /// What one render does.
 #[derive(Clone, Debug)]
@@ -1137,23 +1163,29 @@ impl<'c> Renderer<'c> {
             return TraceSchedule::Grid;
         }
         match self.trace_schedule {
-            TraceSchedule::Auto { refill } if self.sampled_work_per_ray(rays, accel, any_hit) >= AUTO_PERSISTENT_WORK => TraceSchedule::Persistent { refill },
+            TraceSchedule::Auto { refill } => {
+                let (work, balance) = self.sampled_lanes(rays, accel, any_hit);
+                if work >= AUTO_PERSISTENT_WORK && balance < AUTO_PERSISTENT_BALANCE { TraceSchedule::Persistent { refill } } else { TraceSchedule::Grid }
+            }
             TraceSchedule::Persistent { refill } => TraceSchedule::Persistent { refill },
             _ => TraceSchedule::Grid,
         }
     }
 
     /// The mean exact work per ray (nodes visited plus triangles tested, as the kernels count
-    /// it) of up to `AUTO_SAMPLE_RAYS` evenly spaced rays of the batch, traced on the CPU.
-    fn sampled_work_per_ray(&self, rays: &[GpuRay], accel: Accel, any_hit: bool) -> f64 {
-        let step = rays.len().div_ceil(AUTO_SAMPLE_RAYS).max(1);
-        let (mut work, mut count) = (0u64, 0u64);
-        for r in rays.iter().step_by(step) {
-            let ray = crate::geometry::Ray::from(r);
-            work += crate::reference::trace_scene_with(&self.data, &ray, accel, any_hit, &self.robustness).1 as u64;
-            count += 1;
-        }
-        if count == 0 { 0.0 } else { work as f64 / count as f64 }
+    /// it) and the lane balance of up to `AUTO_SAMPLE_SUBGROUPS` evenly spaced subgroups of the
+    /// batch (runs of the device's subgroup size, aligned as the grid dispatches them), traced
+    /// on the CPU. (0, 1) for no rays.
+    fn sampled_lanes(&self, rays: &[GpuRay], accel: Accel, any_hit: bool) -> (f64, f64) {
+        let width = self.ctx.info.subgroup_size.max(1) as usize;
+        let subgroups = rays.len().div_ceil(width);
+        let work: Vec<u32> = (0..subgroups)
+            .step_by(subgroups.div_ceil(AUTO_SAMPLE_SUBGROUPS).max(1))
+            .flat_map(|g| &rays[g * width..((g + 1) * width).min(rays.len())])
+            .map(|r| crate::reference::trace_scene_with(&self.data, &crate::geometry::Ray::from(r), accel, any_hit, &self.robustness).1)
+            .collect();
+        let mean = if work.is_empty() { 0.0 } else { work.iter().map(|&w| w as f64).sum::<f64>() / work.len() as f64 };
+        (mean, lane_balance(&work, width).unwrap_or(1.0))
     }
 
     /// The kernel a batch trace of `count` rays runs under `schedule` (`Grid` or `Persistent`),
