@@ -59,6 +59,58 @@ impl Backend {
     }
 }
 
+/// The order of a batch's camera rays in its buffer, which decides the pixels each subgroup
+/// traces together (the secondary batches, made from the camera hits, keep it).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum RayOrder {
+    /// Scanlines: a subgroup of 32 traces a 32×1 strip of pixels.
+    #[default]
+    Rows,
+    /// The renderer's own order: tiles of its default workgroup tile (8×8 pixels, row by row),
+    /// each tile's pixels row by row, so that a subgroup of 32 traces an 8×4 block.
+    Tiles,
+}
+
+impl RayOrder {
+    /// The name `--ray-order` takes.
+    pub fn name(self) -> &'static str {
+        match self {
+            RayOrder::Rows => "rows",
+            RayOrder::Tiles => "tiles",
+        }
+    }
+
+    /// Where each pixel of a `width`×`height` image (numbered row by row) comes in this order:
+    /// a permutation of 0..width×height.
+    pub fn ranks(self, width: u32, height: u32) -> Vec<u32> {
+        let (tw, th) = match self {
+            RayOrder::Rows => (width.max(1), 1),
+            RayOrder::Tiles => crate::render::Variant::default().tile,
+        };
+        let mut ranks = vec![0; width as usize * height as usize];
+        let mut next = 0;
+        for ty in (0..height).step_by(th as usize) {
+            for tx in (0..width).step_by(tw as usize) {
+                for y in ty..(ty + th).min(height) {
+                    for x in tx..(tx + tw).min(width) {
+                        ranks[(y * width + x) as usize] = next;
+                        next += 1;
+                    }
+                }
+            }
+        }
+        ranks
+    }
+}
+
+/// `items` sorted by `rank` of their index (a permutation when the ranks are distinct).
+fn in_rank_order<T: Copy>(items: &[T], rank: impl Fn(usize) -> u32) -> Vec<T> {
+    let mut order: Vec<usize> = (0..items.len()).collect();
+    order.sort_unstable_by_key(|&i| rank(i));
+    order.into_iter().map(|i| items[i]).collect()
+}
+
 #[derive(Clone, Debug, Serialize)]
 pub struct TraceRow {
     pub scene: String,
@@ -171,7 +223,7 @@ fn gpu_ray(origin: Vec3, direction: Vec3, tmax: f32) -> GpuRay {
     GpuRay { origin: origin.into(), tmin: 0.0, direction: direction.into(), tmax }
 }
 
-/// Camera rays through pixel centres.
+/// Camera rays through pixel centres, row by row.
 pub fn camera_rays(data: &SceneData, camera: &crate::scene::Camera, width: u32, height: u32) -> Vec<GpuRay> {
     let p = data.frame_params(camera, width, height, 0, 0);
     let (f, r, u) = (Vec3::from(p.camera_forward), Vec3::from(p.camera_right), Vec3::from(p.camera_up));
@@ -219,6 +271,29 @@ pub fn secondary_rays(data: &SceneData, camera: &[GpuRay], hits: &[GpuHit], tmax
         .collect()
 }
 
+/// The batches `run` measures, from the `width`×`height` camera rays row by row and their hits:
+/// (name, rays, any hit) for `camera`, `diffuse` and `ao` (AO rays end at `ao_tmax`), in
+/// `order`. Every order's batches are the rows order's rays, reordered by their pixel (a
+/// secondary ray's is that of the camera hit it starts from; its random direction is drawn by
+/// its index in the rows order), so that only which rays share a subgroup changes.
+pub fn batches(data: &SceneData, camera: Vec<GpuRay>, hits: &[GpuHit], width: u32, height: u32, order: RayOrder, ao_tmax: f32) -> Vec<(&'static str, Vec<GpuRay>, bool)> {
+    let mut batches = vec![
+        ("diffuse", secondary_rays(data, &camera, hits, f32::INFINITY), false),
+        ("ao", secondary_rays(data, &camera, hits, ao_tmax), true),
+    ];
+    if order != RayOrder::Rows {
+        let ranks = order.ranks(width, height);
+        let lit: Vec<usize> = (0..hits.len()).filter(|&i| hits[i].instance != limits::NONE).collect();
+        for (_, rays, _) in &mut batches {
+            *rays = in_rank_order(rays, |i| ranks[lit[i]]);
+        }
+        batches.insert(0, ("camera", in_rank_order(&camera, |i| ranks[i]), false));
+    } else {
+        batches.insert(0, ("camera", camera, false));
+    }
+    batches
+}
+
 /// One backend's hits on a batch and the GPU seconds of its timed dispatches.
 type Traced = (Vec<GpuHit>, Vec<f64>);
 
@@ -226,11 +301,8 @@ type Traced = (Vec<GpuHit>, Vec<f64>);
 /// with `backend`, strahl's BIH built with `bih`.
 /// `--backend rtpipeline` on a device without the driver's ray tracing is
 /// [`Error::NoDevice`](crate::Error::NoDevice), before anything is measured; `both` there measures strahl alone and says why in `peer_skipped`.
-#[allow(clippy::too_many_arguments)]
-pub fn run(
-    ctx: &Context, scenes: &[SceneSource], width: u32, height: u32, repeats: u32, accel: Accel, backend: Backend, bih: &BihParams, schedule: TraceSchedule,
-    mut progress: impl FnMut(&str),
-) -> Result<TraceReport> {
+pub fn run(ctx: &Context, scenes: &[SceneSource], settings: &TraceSettings, accel: Accel, mut progress: impl FnMut(&str)) -> Result<TraceReport> {
+    let TraceSettings { width, height, repeats, backend, ref bih, schedule, ray_order } = *settings;
     let mut report = TraceReport::default();
     let missing = if backend.driver() { crate::rtpipeline::unsupported(ctx) } else { None };
     if let (Backend::Rtpipeline, Some(why)) = (backend, &missing) {
@@ -270,10 +342,7 @@ pub fn run(
             (None, Some(p)) => p.trace(&cam, false)?,
             (None, None) => unreachable!("a backend runs"),
         };
-        let mut batches: Vec<(&str, Vec<GpuRay>, bool)> = Vec::new();
-        batches.push(("diffuse", secondary_rays(&data, &cam, &cam_hits, f32::INFINITY), false));
-        batches.push(("ao", secondary_rays(&data, &cam, &cam_hits, ao_tmax), true));
-        batches.insert(0, ("camera", cam, false));
+        let batches = batches(&data, cam, &cam_hits, width, height, ray_order, ao_tmax);
         for (batch, rays, any) in batches {
             // Two rounds alternate the backends, half the repeats each, so that both see the
             // same state of the machine: on the H100 throughput stepped by up to 5× between runs
@@ -392,6 +461,7 @@ pub struct TraceSettings {
     pub backend: Backend,
     pub bih: BihParams,
     pub schedule: TraceSchedule,
+    pub ray_order: RayOrder,
 }
 
 impl TraceReport {
@@ -399,9 +469,13 @@ impl TraceReport {
     /// (the same, machine-readable) in `dir`; the paths written.
     pub fn write(&self, dir: &std::path::Path, provenance: &Provenance, settings: TraceSettings, command: &str) -> Result<Vec<std::path::PathBuf>> {
         let backend = settings.backend.name();
+        let ray_order = match settings.ray_order {
+            RayOrder::Rows => "rows (`--ray-order rows`)".to_string(),
+            RayOrder::Tiles => format!("{}×{} pixel tiles (`--ray-order tiles`)", crate::render::Variant::default().tile.0, crate::render::Variant::default().tile.1),
+        };
         let md = format!(
-            "# strahl bench --trace\n\n{}\n\n{}×{} rays per batch, median of {} timed dispatches, each recorded after untimed ones that hold a GPU at its sustained clock (50 ms of them, a second before the first; none on a CPU device); backend {backend}, whose repeats alternate with the other's in two rounds when both run; strahl's BIH: {}; strahl's trace schedule: {} (`grid`: one ray per invocation; `persistent/N`: persistent lanes refilled from a ray queue once N of a subgroup's lanes are idle; `auto/N`: per batch, `persistent/N` where a sample of its subgroups averages at least {AUTO_PERSISTENT_WORK} work per ray with a lane balance below {AUTO_PERSISTENT_BALANCE}, else `grid`; each row's JSON `schedule` says which ran). work/ray: strahl's BIH nodes visited plus triangles tested per ray, as its kernel counts them (exact); nodes/ray: the node visits among them (the rest are triangle tests), counted in one more, untimed dispatch; lane balance: over each subgroup of consecutive rays, the mean work per ray ÷ the largest (exact; were a subgroup as slow as its longest ray, its inverse would be the most that refilling idle lanes, `--trace-schedule persistent`, could gain).\n\nReproduce: `{command}`\n\n{}",
-            provenance.line(), settings.width, settings.height, settings.repeats, settings.bih, settings.schedule.name(), report_markdown(self)
+            "# strahl bench --trace\n\n{}\n\n{}×{} rays per batch (camera rays in {}), median of {} timed dispatches, each recorded after untimed ones that hold a GPU at its sustained clock (50 ms of them, a second before the first; none on a CPU device); backend {backend}, whose repeats alternate with the other's in two rounds when both run; strahl's BIH: {}; strahl's trace schedule: {} (`grid`: one ray per invocation; `persistent/N`: persistent lanes refilled from a ray queue once N of a subgroup's lanes are idle; `auto/N`: per batch, `persistent/N` where a sample of its subgroups averages at least {AUTO_PERSISTENT_WORK} work per ray with a lane balance below {AUTO_PERSISTENT_BALANCE}, else `grid`; each row's JSON `schedule` says which ran). work/ray: strahl's BIH nodes visited plus triangles tested per ray, as its kernel counts them (exact); nodes/ray: the node visits among them (the rest are triangle tests), counted in one more, untimed dispatch; lane balance: over each subgroup of consecutive rays, the mean work per ray ÷ the largest (exact; were a subgroup as slow as its longest ray, its inverse would be the most that refilling idle lanes, `--trace-schedule persistent`, could gain).\n\nReproduce: `{command}`\n\n{}",
+            provenance.line(), settings.width, settings.height, ray_order, settings.repeats, settings.bih, settings.schedule.name(), report_markdown(self)
         );
         #[derive(Serialize)]
         struct File<'a> {
@@ -414,10 +488,11 @@ impl TraceReport {
             repeats: u32,
             bih: BihParams,
             schedule: String,
+            ray_order: RayOrder,
             #[serde(flatten)]
             report: &'a TraceReport,
         }
-        let json = File { provenance, command, backend, width: settings.width, height: settings.height, repeats: settings.repeats, bih: settings.bih, schedule: settings.schedule.name(), report: self };
+        let json = File { provenance, command, backend, width: settings.width, height: settings.height, repeats: settings.repeats, bih: settings.bih, schedule: settings.schedule.name(), ray_order: settings.ray_order, report: self };
         super::write_text_files(dir, vec![("trace.md", md), ("trace.json", serde_json::to_string_pretty(&json).unwrap())])
     }
 }

@@ -108,6 +108,11 @@ pub struct BenchArgs {
     /// 8, 16 and 32 on the NVIDIA H200's 1M room: docs/results/h200-persistent).
     #[arg(long, default_value_t = strahl::render::DEFAULT_TRACE_REFILL, value_parser = clap::value_parser!(u32).range(1..))]
     trace_refill: u32,
+    /// The order of --trace's camera rays (and so of the secondary batches made from their
+    /// hits): `rows` (scanlines) or `tiles` (8×8 pixel tiles, the renderer's camera order). Both
+    /// backends trace the same buffer.
+    #[arg(long, value_enum, default_value_t = bench::trace::RayOrder::Rows, requires = "trace")]
+    ray_order: bench::trace::RayOrder,
     #[arg(long)]
     device: Option<usize>,
     /// Sweeps instead of the seed table: BIH max depth 1..N, leaf size and split heuristic per
@@ -199,11 +204,11 @@ pub fn run(a: BenchArgs) -> Result<(), strahl::Error> {
             TraceScheduleArg::Auto => strahl::render::TraceSchedule::Auto { refill: a.trace_refill },
         };
         bar.set_length(sources.len() as u64);
-        let report = bench::trace::run(&ctx, &sources, o.measure.width, o.measure.height, o.measure.repeats, a.accel, a.backend, &o.bih, schedule, |name| {
+        let settings = bench::trace::TraceSettings { width: o.measure.width, height: o.measure.height, repeats: o.measure.repeats, backend: a.backend, bih: o.bih, schedule, ray_order: a.ray_order };
+        let report = bench::trace::run(&ctx, &sources, &settings, a.accel, |name| {
             bar.set_message(name.to_string());
             bar.inc(1);
         })?;
-        let settings = bench::trace::TraceSettings { width: o.measure.width, height: o.measure.height, repeats: o.measure.repeats, backend: a.backend, bih: o.bih, schedule };
         let written = report.write(&a.out, &bench::Provenance::of(&ctx), settings, &command)?;
         finish(&bar, written, &bench::trace::report_markdown(&report));
         return Ok(());
