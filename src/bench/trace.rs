@@ -469,10 +469,11 @@ impl TraceReport {
     /// (the same, machine-readable) in `dir`; the paths written.
     pub fn write(&self, dir: &std::path::Path, provenance: &Provenance, settings: TraceSettings, command: &str) -> Result<Vec<std::path::PathBuf>> {
         let backend = settings.backend.name();
+        let (tile_w, tile_h) = crate::render::Variant::default().tile;
         let ray_order = match settings.ray_order {
-            RayOrder::Rows => "rows (`--ray-order rows`)".to_string(),
-            RayOrder::Tiles => format!("{}×{} pixel tiles (`--ray-order tiles`)", crate::render::Variant::default().tile.0, crate::render::Variant::default().tile.1),
-        };
+            RayOrder::Rows => "rows".to_string(),
+            RayOrder::Tiles => format!("{tile_w}×{tile_h} pixel tiles"),
+        } + &format!(" (`--ray-order {}`)", settings.ray_order.name());
         let md = format!(
             "# strahl bench --trace\n\n{}\n\n{}×{} rays per batch (camera rays in {}), median of {} timed dispatches, each recorded after untimed ones that hold a GPU at its sustained clock (50 ms of them, a second before the first; none on a CPU device); backend {backend}, whose repeats alternate with the other's in two rounds when both run; strahl's BIH: {}; strahl's trace schedule: {} (`grid`: one ray per invocation; `persistent/N`: persistent lanes refilled from a ray queue once N of a subgroup's lanes are idle; `auto/N`: per batch, `persistent/N` where a sample of its subgroups averages at least {AUTO_PERSISTENT_WORK} work per ray with a lane balance below {AUTO_PERSISTENT_BALANCE}, else `grid`; each row's JSON `schedule` says which ran). work/ray: strahl's BIH nodes visited plus triangles tested per ray, as its kernel counts them (exact); nodes/ray: the node visits among them (the rest are triangle tests), counted in one more, untimed dispatch; lane balance: over each subgroup of consecutive rays, the mean work per ray ÷ the largest (exact; were a subgroup as slow as its longest ray, its inverse would be the most that refilling idle lanes, `--trace-schedule persistent`, could gain).\n\nReproduce: `{command}`\n\n{}",
             provenance.line(), settings.width, settings.height, ray_order, settings.repeats, settings.bih, settings.schedule.name(), report_markdown(self)

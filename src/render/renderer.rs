@@ -75,7 +75,7 @@ impl TraceSchedule {
 
 /// [`TraceSchedule::Auto`]'s bounds, placed on the NVIDIA H200's crossover measurements of
 /// 2026-12-25 (docs/results/h200-crossover: the base room with 0-300k extra triangles, camera,
-/// diffuse and AO batches, both schedules; and every seed scene's batches). How much faster the
+/// diffuse and AO batches, both schedules; and five seed scenes' batches). How much faster the
 /// persistent lanes run than the grid is, per kind of batch, close to a constant over the lane
 /// balance (the grid's share of useful lanes, [`lane_balance`]): 0.50 for camera rays, 0.41
 /// for AO, 0.34 for diffuse bounces, whatever the room's size, but lower for rays that do
@@ -87,7 +87,10 @@ impl TraceSchedule {
 /// 1M room: docs/results/h100-persistent-seed, h100-stack-entries) that picks the faster
 /// schedule on 50, and on the other (the room with 1k extra triangles, diffuse) one 0.7%
 /// slower. The earlier single bound, 64 work per ray, picked the slower one on 7 of them, by
-/// up to 29% (camera rays, long but balanced).
+/// up to 29% (camera rays, long but balanced). On a fresh run on the NVIDIA H100
+/// (docs/results/h100-crossover) auto ran the faster schedule on 20 of the 21 room batches,
+/// within 0.7% of it on all. The 1M room's camera batch lies near the balance bound (exact
+/// 0.488; the sample's 0.453), where the two schedules differ by about 5%.
 pub const AUTO_PERSISTENT_WORK: f64 = 40.0;
 /// See [`AUTO_PERSISTENT_WORK`].
 pub const AUTO_PERSISTENT_BALANCE: f64 = 0.5;
