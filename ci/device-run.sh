@@ -27,7 +27,7 @@
 # same size and registers) is the code or the machine: build git d1ad6eb here (a worktree with
 # CARGO_TARGET_DIR=target, about a minute; strip it to target/device/strahl-d1ad6eb), carry both,
 # and set them against each other on one machine. One build's eight-scene trace took over 100 s
-# on the H100 (the call of 02:20 cut the second build's), so:
+# on the H100 (the call of 02:10 cut the second build's), so:
 #   BUDGET=300 CAP_bins=295 BINS_SCENES=" " BINS_TRACE=all ci/device-run.sh bins
 # Trace-kernel builds against this one: `variants` (docs/results/h100-stack-entries; about 21 s
 # a build and schedule); tree options as wrappers there too (docs/results/h100-room-options).
