@@ -95,7 +95,10 @@ pub const AUTO_PERSISTENT_WORK: f64 = 40.0;
 /// See [`AUTO_PERSISTENT_WORK`].
 pub const AUTO_PERSISTENT_BALANCE: f64 = 0.5;
 
-/// How many subgroups of a batch (evenly spaced) [`TraceSchedule::Auto`] traces on the CPU.
+/// How many subgroups of a batch (evenly spaced) [`TraceSchedule::Auto`] traces on the CPU, once
+/// per batch trace: for the 1M room's camera batch (32 × 32 rays of about 200 work each) 5.5 ms
+/// on one core of the 2-core development machine; the exact balance of its 2M rays is 0.488, and
+/// samples of 32, 64, 128 and 256 subgroups gave 0.453, 0.493, 0.499 and 0.490.
 const AUTO_SAMPLE_SUBGROUPS: usize = 32;
 
 /// Over each run of `width` consecutive rays (a subgroup of the grid's dispatch, the last one
