@@ -159,6 +159,15 @@ fn bench_trace_reports_the_schedule_each_row_ran() {
     assert!(md.contains("strahl's trace schedule: auto/8"), "{md}");
     assert!(auto["rows"].as_array().unwrap().iter().all(|r| r["schedule"] == "grid"), "{auto}");
     assert_eq!(work(&auto), work(&grid), "the same work per ray");
+    for r in auto["rows"].as_array().unwrap() {
+        // What auto's sample saw, beside the batch's exact figures.
+        let s = &r["auto_sample"];
+        assert!(s["rays"].as_u64().unwrap() > 0, "{r}");
+        assert!(s["work_per_ray"].as_f64().unwrap() < strahl::render::AUTO_PERSISTENT_WORK, "the cube's rays are short: {r}");
+        let b = s["lane_balance"].as_f64().unwrap();
+        assert!(b > 0.0 && b <= 1.0, "{r}");
+    }
+    assert!(grid["rows"].as_array().unwrap().iter().all(|r| r["auto_sample"].is_null()), "the grid samples nothing");
     let (persistent, md) = run(&["--trace-schedule", "persistent", "--trace-refill", "4"]);
     assert_eq!(persistent["schedule"], "persistent/4");
     assert!(md.contains("strahl's trace schedule: persistent/4"), "{md}");
@@ -229,14 +238,22 @@ fn auto_runs_the_persistent_lanes_for_long_unbalanced_rays_and_the_grid_elsewher
             ("spheres4 diffuse", _) => assert!(work < 0.5 * AUTO_PERSISTENT_WORK && balance < AUTO_PERSISTENT_BALANCE, "{premise}"),
             _ => assert!(work > 1.2 * AUTO_PERSISTENT_WORK && balance > 1.15 * AUTO_PERSISTENT_BALANCE, "{premise}"),
         }
+        assert_eq!(renderer.last_auto_sample(), None, "{name}: the grid samples nothing");
         renderer.set_trace_schedule(TraceSchedule::Auto { refill: 8 });
         let auto = renderer.trace(&rays, Accel::Bih, NodeMemory::Storage, false).unwrap();
         let expected = if persistent { TraceSchedule::Persistent { refill: 8 } } else { TraceSchedule::Grid };
         assert_eq!(renderer.last_trace_schedule(), expected, "{premise}");
         assert!(grid == auto, "{name}: auto's hits and work are the grid's");
+        // What auto saw: whole subgroups of the batch, their exact work as the kernel counts it.
+        let sample = renderer.last_auto_sample().expect("auto samples");
+        assert!(sample.rays % width == 0 || sample.rays == rays.len(), "{name}: whole subgroups, {sample:?}");
+        assert!(sample.rays >= 8 * width && sample.rays <= 32 * width, "{name}: 32 subgroups at most, {sample:?}");
+        assert!((sample.work_per_ray - work).abs() < 0.25 * work, "{premise}: {sample:?}");
+        assert!((sample.lane_balance - balance).abs() < 0.1, "{premise}: {sample:?}");
         renderer.set_divergence_counters(true).unwrap();
         renderer.trace(&rays, Accel::Bih, NodeMemory::Storage, false).unwrap();
         assert_eq!(renderer.last_trace_schedule(), TraceSchedule::Grid, "{name}: with divergence counters");
+        assert_eq!(renderer.last_auto_sample(), None, "{name}: nothing sampled where the persistent kernel can't run");
         renderer.set_divergence_counters(false).unwrap();
     }
     common::assert_validation_clean(&ctx);

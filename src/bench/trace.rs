@@ -147,6 +147,9 @@ pub struct TraceRow {
     /// `persistent/N`, the schedule that ran, after `auto`'s choice or any fallback); None for
     /// the driver.
     pub schedule: Option<String>,
+    /// Under `auto`, what its CPU sample of the batch measured (rays, work per ray, lane
+    /// balance), on which it chose `schedule`; None otherwise and for the driver.
+    pub auto_sample: Option<crate::render::AutoSample>,
     pub median_ms: f64,
     pub mrays_per_second: f64,
     pub repeat_ms: Vec<f64>,
@@ -213,6 +216,7 @@ fn row(scene: &str, triangles: u64, backend: &str, accel: &str, batch: &str, any
         lane_balance: None,
         subgroup_size: None,
         schedule: None,
+        auto_sample: None,
         median_ms: median * 1e3,
         mrays_per_second: rays as f64 / median / 1e6,
         repeat_ms: times.iter().map(|t| t * 1e3).collect(),
@@ -366,6 +370,7 @@ pub fn run(ctx: &Context, scenes: &[SceneSource], settings: &TraceSettings, acce
                     let ran = r.last_trace_schedule();
                     scene_ran.get_or_insert(ran);
                     strahl_row.schedule = Some(ran.name());
+                    strahl_row.auto_sample = r.last_auto_sample();
                     strahl_row.subgroup_size = Some(r.subgroup_size());
                     strahl_row.lane_balance = lane_balance(hits, r.subgroup_size() as usize);
                     strahl_row.nodes_per_ray = nodes_per_ray(r, &rays, accel, any)?;
@@ -475,7 +480,7 @@ impl TraceReport {
             RayOrder::Tiles => format!("{tile_w}×{tile_h} pixel tiles"),
         } + &format!(" (`--ray-order {}`)", settings.ray_order.name());
         let md = format!(
-            "# strahl bench --trace\n\n{}\n\n{}×{} rays per batch (camera rays in {}), median of {} timed dispatches, each recorded after untimed ones that hold a GPU at its sustained clock (50 ms of them, a second before the first; none on a CPU device); backend {backend}, whose repeats alternate with the other's in two rounds when both run; strahl's BIH: {}; strahl's trace schedule: {} (`grid`: one ray per invocation; `persistent/N`: persistent lanes refilled from a ray queue once N of a subgroup's lanes are idle; `auto/N`: per batch, `persistent/N` where a sample of its subgroups averages at least {AUTO_PERSISTENT_WORK} work per ray with a lane balance below {AUTO_PERSISTENT_BALANCE}, else `grid`; each row's JSON `schedule` says which ran). work/ray: strahl's BIH nodes visited plus triangles tested per ray, as its kernel counts them (exact); nodes/ray: the node visits among them (the rest are triangle tests), counted in one more, untimed dispatch; lane balance: over each subgroup of consecutive rays, the mean work per ray ÷ the largest (exact; were a subgroup as slow as its longest ray, its inverse would be the most that refilling idle lanes, `--trace-schedule persistent`, could gain).\n\nReproduce: `{command}`\n\n{}",
+            "# strahl bench --trace\n\n{}\n\n{}×{} rays per batch (camera rays in {}), median of {} timed dispatches, each recorded after untimed ones that hold a GPU at its sustained clock (50 ms of them, a second before the first; none on a CPU device); backend {backend}, whose repeats alternate with the other's in two rounds when both run; strahl's BIH: {}; strahl's trace schedule: {} (`grid`: one ray per invocation; `persistent/N`: persistent lanes refilled from a ray queue once N of a subgroup's lanes are idle; `auto/N`: per batch, `persistent/N` where a sample of its subgroups averages at least {AUTO_PERSISTENT_WORK} work per ray with a lane balance below {AUTO_PERSISTENT_BALANCE}, else `grid`; each row's JSON `schedule` says which ran, and `auto_sample` what auto's sample measured). work/ray: strahl's BIH nodes visited plus triangles tested per ray, as its kernel counts them (exact); nodes/ray: the node visits among them (the rest are triangle tests), counted in one more, untimed dispatch; lane balance: over each subgroup of consecutive rays, the mean work per ray ÷ the largest (exact; were a subgroup as slow as its longest ray, its inverse would be the most that refilling idle lanes, `--trace-schedule persistent`, could gain).\n\nReproduce: `{command}`\n\n{}",
             provenance.line(), settings.width, settings.height, ray_order, settings.repeats, settings.bih, settings.schedule.name(), report_markdown(self)
         );
         #[derive(Serialize)]

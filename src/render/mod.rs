@@ -11,6 +11,6 @@ pub mod wavefront;
 pub use assign::Assign;
 pub use divergence::Divergence;
 pub use image::Image;
-pub use renderer::{NodeMemory, RayTotals, RenderSettings, RenderStats, Renderer, TraceSchedule, Variant, AUTO_PERSISTENT_BALANCE, AUTO_PERSISTENT_WORK, DEFAULT_TRACE_REFILL};
+pub use renderer::{AutoSample, NodeMemory, RayTotals, RenderSettings, RenderStats, Renderer, TraceSchedule, Variant, AUTO_PERSISTENT_BALANCE, AUTO_PERSISTENT_WORK, DEFAULT_TRACE_REFILL};
 pub use scene_data::{Accel, BuildReport, SceneData};
 pub use wavefront::ExecutionModel;

@@ -114,6 +114,18 @@ pub fn lane_balance(work: &[u32], width: usize) -> Option<f64> {
     (max > 0.0).then(|| mean / max)
 }
 
+/// What [`TraceSchedule::Auto`]'s CPU sample of a batch measured, on which it chose
+/// ([`Renderer::last_auto_sample`]).
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+pub struct AutoSample {
+    /// How many rays it traced (whole subgroups).
+    pub rays: usize,
+    /// Their mean exact work (node visits plus triangle tests), against [`AUTO_PERSISTENT_WORK`].
+    pub work_per_ray: f64,
+    /// Their [`lane_balance`] in the device's subgroups, against [`AUTO_PERSISTENT_BALANCE`].
+    pub lane_balance: f64,
+}
+
 /// What one render does.
 #[derive(Clone, Debug)]
 pub struct RenderSettings {
@@ -316,6 +328,7 @@ pub struct Renderer<'c> {
     /// one ran (`Grid` or `Persistent`).
     trace_schedule: TraceSchedule,
     last_trace_schedule: TraceSchedule,
+    last_auto_sample: Option<AutoSample>,
     /// Pipelines come from the f64-free modules: the device lacks shaderFloat64, or
     /// `force_float64_free` asked for them.
     float64_free: bool,
@@ -392,6 +405,7 @@ impl<'c> Renderer<'c> {
             roulette: None,
             trace_schedule: TraceSchedule::default(),
             last_trace_schedule: TraceSchedule::Grid,
+            last_auto_sample: None,
             float64_free: !ctx.info.shader_float64,
             // The device's default size, required where the device has subgroup size control
             // (a default outside the device's own range would be a driver bug: then none).
@@ -1079,7 +1093,7 @@ impl<'c> Renderer<'c> {
                 return Err(Error::TooBig(format!("{} ends shader loops after {limit} iterations; a linear scan of {worst} triangles exceeds it", self.ctx.info.name)));
             }
         }
-        self.last_trace_schedule = self.resolve_trace_schedule(rays, accel, nodes, any_hit);
+        (self.last_trace_schedule, self.last_auto_sample) = self.resolve_trace_schedule(rays, accel, nodes, any_hit);
         let (kernel, push, groups) = self.trace_kernel(self.last_trace_schedule, rays.len() as u32, any_hit);
         let pipeline = self.pipeline(PipelineKey { kernel, variant: Variant { accel, nodes, tile: (1, 1), ..Variant::default() } })?;
         // Only the scene constants matter to the trace kernel; the camera part is unused.
@@ -1123,6 +1137,7 @@ impl<'c> Renderer<'c> {
         }
         if rays.is_empty() {
             self.last_trace_schedule = TraceSchedule::Grid;
+            self.last_auto_sample = None;
         } else {
             self.trace_submit(rays, accel, nodes, any_hit)?;
         }
@@ -1163,26 +1178,34 @@ impl<'c> Renderer<'c> {
         self.last_trace_schedule
     }
 
-    /// The schedule a batch runs under the one set: `Grid` or `Persistent`.
-    fn resolve_trace_schedule(&self, rays: &[GpuRay], accel: Accel, nodes: NodeMemory, any_hit: bool) -> TraceSchedule {
+    /// What `Auto`'s sample measured of the last batch trace, where `Auto` was set and the
+    /// persistent kernel could run (else `None`: then nothing was sampled).
+    pub fn last_auto_sample(&self) -> Option<AutoSample> {
+        self.last_auto_sample
+    }
+
+    /// The schedule a batch runs under the one set (`Grid` or `Persistent`), and what `Auto`'s
+    /// sample measured where it took one.
+    fn resolve_trace_schedule(&self, rays: &[GpuRay], accel: Accel, nodes: NodeMemory, any_hit: bool) -> (TraceSchedule, Option<AutoSample>) {
         if !self.trace_runs_persistent(accel, nodes) {
-            return TraceSchedule::Grid;
+            return (TraceSchedule::Grid, None);
         }
         match self.trace_schedule {
             TraceSchedule::Auto { refill } => {
-                let (work, balance) = self.sampled_lanes(rays, accel, any_hit);
-                if work >= AUTO_PERSISTENT_WORK && balance < AUTO_PERSISTENT_BALANCE { TraceSchedule::Persistent { refill } } else { TraceSchedule::Grid }
+                let sample = self.sampled_lanes(rays, accel, any_hit);
+                let persistent = sample.work_per_ray >= AUTO_PERSISTENT_WORK && sample.lane_balance < AUTO_PERSISTENT_BALANCE;
+                (if persistent { TraceSchedule::Persistent { refill } } else { TraceSchedule::Grid }, Some(sample))
             }
-            TraceSchedule::Persistent { refill } => TraceSchedule::Persistent { refill },
-            _ => TraceSchedule::Grid,
+            TraceSchedule::Persistent { refill } => (TraceSchedule::Persistent { refill }, None),
+            TraceSchedule::Grid => (TraceSchedule::Grid, None),
         }
     }
 
     /// The mean exact work per ray (nodes visited plus triangles tested, as the kernels count
     /// it) and the lane balance of up to `AUTO_SAMPLE_SUBGROUPS` evenly spaced subgroups of the
     /// batch (runs of the device's subgroup size, aligned as the grid dispatches them), traced
-    /// on the CPU. (0, 1) for no rays.
-    fn sampled_lanes(&self, rays: &[GpuRay], accel: Accel, any_hit: bool) -> (f64, f64) {
+    /// on the CPU (work 0 and balance 1 for no rays).
+    fn sampled_lanes(&self, rays: &[GpuRay], accel: Accel, any_hit: bool) -> AutoSample {
         let width = self.ctx.info.subgroup_size.max(1) as usize;
         let subgroups = rays.len().div_ceil(width);
         let work: Vec<u32> = (0..subgroups)
@@ -1191,7 +1214,7 @@ impl<'c> Renderer<'c> {
             .map(|r| crate::reference::trace_scene_with(&self.data, &crate::geometry::Ray::from(r), accel, any_hit, &self.robustness).1)
             .collect();
         let mean = if work.is_empty() { 0.0 } else { work.iter().map(|&w| w as f64).sum::<f64>() / work.len() as f64 };
-        (mean, lane_balance(&work, width).unwrap_or(1.0))
+        AutoSample { rays: work.len(), work_per_ray: mean, lane_balance: lane_balance(&work, width).unwrap_or(1.0) }
     }
 
     /// The kernel a batch trace of `count` rays runs under `schedule` (`Grid` or `Persistent`),
