@@ -270,3 +270,29 @@ fn lane_balance_is_the_mean_over_the_longest_lane_per_subgroup() {
     assert_eq!(trace::lane_balance(&hits, 1), Some(1.0), "one lane per subgroup is always balanced");
     assert_eq!(trace::lane_balance(&[hit(0), hit(0)], 2), None, "no work, no balance");
 }
+
+/// Full size, ignored (`cargo test --release --test persistent -- --ignored`, about 15 s): auto's
+/// sample of the 1M room's camera batch (1920×1080, subgroups of 32, as on the NVIDIA GPUs)
+/// against the exact figures of all its rays, traced on the CPU, which are the GPU's: work per
+/// ray 199.2658 and lane balance 0.48766 in `strahl bench --trace` on the H100
+/// (docs/results/h100-ray-order, room-rows). The sample sits on the persistent side of the balance
+/// bound, as the exact balance does.
+#[test]
+#[ignore]
+fn auto_samples_the_1m_rooms_camera_batch_close_to_its_exact_work_and_balance() {
+    let scene_dir = std::path::Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/scenes"));
+    let room = generated::room_with_cloud(scene_dir, 1_000_000, 1).unwrap();
+    let data = SceneData::build(&room, &BihParams::default()).unwrap();
+    let rays = trace::camera_rays(&data, &room.camera(None).unwrap(), 1920, 1080);
+    let robustness = strahl::robust::Robustness::default();
+    let work: Vec<u32> = rays.iter().map(|r| strahl::reference::trace_scene_with(&data, &strahl::geometry::Ray::from(r), Accel::Bih, false, &robustness).1).collect();
+    let exact_work = work.iter().map(|&w| w as f64).sum::<f64>() / work.len() as f64;
+    let exact_balance = strahl::render::renderer::lane_balance(&work, 32).unwrap();
+    assert!((exact_work - 199.2658).abs() < 1e-3 && (exact_balance - 0.48766).abs() < 1e-5, "the GPU's counts: {exact_work} {exact_balance}");
+    let sample = strahl::render::AutoSample::of(&data, &rays, Accel::Bih, false, &robustness, 32);
+    eprintln!("exact: work {exact_work:.2}, balance {exact_balance:.4}; sample: {sample:?}");
+    assert_eq!(sample.rays, 32 * 32);
+    assert!((sample.work_per_ray - exact_work).abs() < 0.05 * exact_work, "{sample:?}");
+    assert!((sample.lane_balance - exact_balance).abs() < 0.05, "{sample:?}");
+    assert!(sample.work_per_ray >= AUTO_PERSISTENT_WORK && sample.lane_balance < AUTO_PERSISTENT_BALANCE, "persistent, as the exact figures say: {sample:?}");
+}

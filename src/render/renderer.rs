@@ -98,7 +98,9 @@ pub const AUTO_PERSISTENT_BALANCE: f64 = 0.5;
 /// How many subgroups of a batch (evenly spaced) [`TraceSchedule::Auto`] traces on the CPU, once
 /// per batch trace: for the 1M room's camera batch (32 × 32 rays of about 200 work each) 5.5 ms
 /// on one core of the 2-core development machine; the exact balance of its 2M rays is 0.488, and
-/// samples of 32, 64, 128 and 256 subgroups gave 0.453, 0.493, 0.499 and 0.490.
+/// samples of 32, 64, 128 and 256 subgroups gave 0.453, 0.493, 0.499 and 0.490 (`cargo test
+/// --release --test persistent -- --ignored` checks the default sample against the exact
+/// figures).
 const AUTO_SAMPLE_SUBGROUPS: usize = 32;
 
 /// Over each run of `width` consecutive rays (a subgroup of the grid's dispatch, the last one
@@ -124,6 +126,24 @@ pub struct AutoSample {
     pub work_per_ray: f64,
     /// Their [`lane_balance`] in the device's subgroups, against [`AUTO_PERSISTENT_BALANCE`].
     pub lane_balance: f64,
+}
+
+impl AutoSample {
+    /// `Auto`'s sample of a batch: up to `AUTO_SAMPLE_SUBGROUPS` evenly spaced subgroups (runs of
+    /// `subgroup_size` rays, aligned as the grid dispatches them), traced on the CPU
+    /// (`reference::trace_scene_with`, which counts the kernels' work exactly); work 0 and
+    /// balance 1 for no rays.
+    pub fn of(data: &SceneData, rays: &[GpuRay], accel: Accel, any_hit: bool, robustness: &crate::robust::Robustness, subgroup_size: u32) -> AutoSample {
+        let width = subgroup_size.max(1) as usize;
+        let subgroups = rays.len().div_ceil(width);
+        let work: Vec<u32> = (0..subgroups)
+            .step_by(subgroups.div_ceil(AUTO_SAMPLE_SUBGROUPS).max(1))
+            .flat_map(|g| &rays[g * width..((g + 1) * width).min(rays.len())])
+            .map(|r| crate::reference::trace_scene_with(data, &crate::geometry::Ray::from(r), accel, any_hit, robustness).1)
+            .collect();
+        let mean = if work.is_empty() { 0.0 } else { work.iter().map(|&w| w as f64).sum::<f64>() / work.len() as f64 };
+        AutoSample { rays: work.len(), work_per_ray: mean, lane_balance: lane_balance(&work, width).unwrap_or(1.0) }
+    }
 }
 
 /// What one render does.
@@ -1192,29 +1212,13 @@ impl<'c> Renderer<'c> {
         }
         match self.trace_schedule {
             TraceSchedule::Auto { refill } => {
-                let sample = self.sampled_lanes(rays, accel, any_hit);
+                let sample = AutoSample::of(&self.data, rays, accel, any_hit, &self.robustness, self.ctx.info.subgroup_size);
                 let persistent = sample.work_per_ray >= AUTO_PERSISTENT_WORK && sample.lane_balance < AUTO_PERSISTENT_BALANCE;
                 (if persistent { TraceSchedule::Persistent { refill } } else { TraceSchedule::Grid }, Some(sample))
             }
             TraceSchedule::Persistent { refill } => (TraceSchedule::Persistent { refill }, None),
             TraceSchedule::Grid => (TraceSchedule::Grid, None),
         }
-    }
-
-    /// The mean exact work per ray (nodes visited plus triangles tested, as the kernels count
-    /// it) and the lane balance of up to `AUTO_SAMPLE_SUBGROUPS` evenly spaced subgroups of the
-    /// batch (runs of the device's subgroup size, aligned as the grid dispatches them), traced
-    /// on the CPU (work 0 and balance 1 for no rays).
-    fn sampled_lanes(&self, rays: &[GpuRay], accel: Accel, any_hit: bool) -> AutoSample {
-        let width = self.ctx.info.subgroup_size.max(1) as usize;
-        let subgroups = rays.len().div_ceil(width);
-        let work: Vec<u32> = (0..subgroups)
-            .step_by(subgroups.div_ceil(AUTO_SAMPLE_SUBGROUPS).max(1))
-            .flat_map(|g| &rays[g * width..((g + 1) * width).min(rays.len())])
-            .map(|r| crate::reference::trace_scene_with(&self.data, &crate::geometry::Ray::from(r), accel, any_hit, &self.robustness).1)
-            .collect();
-        let mean = if work.is_empty() { 0.0 } else { work.iter().map(|&w| w as f64).sum::<f64>() / work.len() as f64 };
-        AutoSample { rays: work.len(), work_per_ray: mean, lane_balance: lane_balance(&work, width).unwrap_or(1.0) }
     }
 
     /// The kernel a batch trace of `count` rays runs under `schedule` (`Grid` or `Persistent`),
