@@ -139,15 +139,9 @@ fn bench_trace_reports_the_schedule_each_row_ran() {
     let _gpu = common::gpu_lock();
     let cube = common::scene_file("cube");
     let run = |extra: &[&str]| {
-        let dir = common::temp_dir("schedule");
-        let mut args = vec!["bench", "--trace", "--quick", "--width", "32", "--height", "24", "--repeats", "1", "--scenes", cube.as_str(), "--out", dir.to_str().unwrap()];
+        let mut args = vec!["--quick", "--width", "32", "--height", "24", "--repeats", "1", "--scenes", cube.as_str()];
         args.extend(extra);
-        let out = common::strahl(&args);
-        assert!(out.status.success(), "{extra:?}: {}", String::from_utf8_lossy(&out.stderr));
-        let json: serde_json::Value = serde_json::from_slice(&std::fs::read(dir.join("trace.json")).unwrap()).unwrap();
-        let md = std::fs::read_to_string(dir.join("trace.md")).unwrap();
-        let _ = std::fs::remove_dir_all(&dir);
-        (json, md)
+        common::bench_trace("schedule", &args)
     };
     let work = |json: &serde_json::Value| json["rows"].as_array().unwrap().iter().map(|r| r["work_per_ray"].as_f64().unwrap()).collect::<Vec<_>>();
     let (grid, _) = run(&["--trace-schedule", "grid"]);

@@ -37,16 +37,7 @@ fn ray_orders_are_permutations_and_tiles_put_8x4_blocks_in_a_subgroup_of_32() {
 fn bench_trace_in_tiles_traces_the_rows_rays_reordered() {
     let _gpu = common::gpu_lock();
     let scene = common::scene_file("spheres2");
-    let run = |order: &str| {
-        let dir = common::temp_dir("ray-order");
-        let args = ["bench", "--trace", "--quick", "--width", "24", "--height", "16", "--repeats", "1", "--trace-schedule", "grid", "--ray-order", order, "--scenes", scene.as_str(), "--out", dir.to_str().unwrap()];
-        let out = common::strahl(&args);
-        assert!(out.status.success(), "{order}: {}", String::from_utf8_lossy(&out.stderr));
-        let json: serde_json::Value = serde_json::from_slice(&std::fs::read(dir.join("trace.json")).unwrap()).unwrap();
-        let md = std::fs::read_to_string(dir.join("trace.md")).unwrap();
-        let _ = std::fs::remove_dir_all(&dir);
-        (json, md)
-    };
+    let run = |order: &str| common::bench_trace("ray-order", &["--quick", "--width", "24", "--height", "16", "--repeats", "1", "--trace-schedule", "grid", "--ray-order", order, "--scenes", scene.as_str()]);
     let (rows, md) = run("rows");
     assert_eq!(rows["ray_order"], "rows");
     assert!(md.contains("camera rays in rows"), "{md}");

@@ -138,6 +138,21 @@ pub fn strahl(args: &[&str]) -> std::process::Output {
     std::process::Command::new(env!("CARGO_BIN_EXE_strahl")).args(args).env("STRAHL_CACHE_DIR", "").output().expect("run strahl")
 }
 
+/// Runs `strahl bench --trace` with `args` into a temporary folder (`tag`), which must succeed,
+/// and returns its trace.json and trace.md (the folder is removed).
+pub fn bench_trace(tag: &str, args: &[&str]) -> (serde_json::Value, String) {
+    let dir = temp_dir(tag);
+    let mut all = vec!["bench", "--trace"];
+    all.extend_from_slice(args);
+    all.extend(["--out", dir.to_str().unwrap()]);
+    let out = strahl(&all);
+    assert!(out.status.success(), "strahl {all:?}: {}", String::from_utf8_lossy(&out.stderr));
+    let json = serde_json::from_slice(&std::fs::read(dir.join("trace.json")).unwrap()).unwrap();
+    let md = std::fs::read_to_string(dir.join("trace.md")).unwrap();
+    let _ = std::fs::remove_dir_all(&dir);
+    (json, md)
+}
+
 /// The path of seed scene `name` (scenes/NAME.toml).
 pub fn scene_file(name: &str) -> String {
     format!("{}/scenes/{name}.toml", env!("CARGO_MANIFEST_DIR"))
