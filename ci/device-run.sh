@@ -232,7 +232,8 @@ for what in "$@"; do
         # 1M room (the ratios' denominator), then strahl with each traversal of TRAVERSALS
         # (default "while-while speculative") under the grid on the same rays, then under auto
         # (the persistent lanes, where auto runs them, keep the while-while), then setup (1) of
-        # the seed table on spheres5 and monkey with each.
+        # the seed table on spheres5 and monkey with each. TRAVERSAL_DRIVER=0 skips the driver,
+        # TRAVERSAL_AUTO=0 the runs under auto.
         traversals=${TRAVERSALS:-while-while speculative}
         all_scenes=(--generated 1000000)
         run_bench() {  # NAME ARGS...: one trace bench into traversal/NAME
@@ -240,9 +241,9 @@ for what in "$@"; do
             (( $(prem) > 1 )) || { echo "traversal: skipped $name"; return; }
             timeout $(prem) $bin bench --trace "${bih_args[@]}" "$@" --out "$out/traversal/$name" --repeats 10 > /dev/null 2>"$out/traversal-$name.err" || tail -2 "$out/traversal-$name.err"
         }
-        run_bench driver --backend rtpipeline "${all_scenes[@]}"
+        [[ ${TRAVERSAL_DRIVER:-1} == 0 ]] || run_bench driver --backend rtpipeline "${all_scenes[@]}"
         for t in $traversals; do run_bench $t-grid --backend bih --trace-schedule grid --bih-traversal $t "${all_scenes[@]}"; done
-        for t in $traversals; do run_bench $t-auto --backend bih --bih-traversal $t "${all_scenes[@]}"; done
+        [[ ${TRAVERSAL_AUTO:-1} == 0 ]] || for t in $traversals; do run_bench $t-auto --backend bih --bih-traversal $t "${all_scenes[@]}"; done
         for t in $traversals; do
             (( $(prem) > 1 )) || { echo "traversal: skipped render $t"; continue; }
             timeout $(prem) $bin bench --setups 1 "${bench_common[@]}" --bih-traversal $t --scenes scenes/spheres5.toml scenes/monkey.toml --out "$out/traversal/render-$t" > /dev/null 2>"$out/traversal-render-$t.err" || tail -2 "$out/traversal-render-$t.err"

@@ -62,21 +62,9 @@ void BIH_TRAVERSE(uint root, vec3 bmin, vec3 bmax, TraceRay ray, float tmin, uin
     // triangle (or instance) tests together instead of one at a time while the others wait on a
     // node. Each lane visits the same nodes in the same order as before (and as
     // src/bih/traverse.rs does): only when the lanes wait for each other changes.
-    //
-    // With SPECULATIVE (their "speculative" variant, same section), a lane's first leaf is
-    // postponed: the lane pops on and keeps walking inner nodes until every lane still walking
-    // holds a leaf (a subgroup vote per step), so lanes that found theirs early do node work
-    // instead of waiting. Leaves are still tested in the same order, but nodes are popped before
-    // a postponed leaf has shortened hit.t, so a ray may visit nodes the plain loop culls: the
-    // same hits, at least the same work per ray (tests/speculative.rs checks both).
     bool pop_next = false;
-    bool postponed = false;
-    uint postponed_first = 0u;
-    uint postponed_count = 0u;
     for (;;) {
         BihNode node;
-        bool at_leaf = false;
-        bool exhausted = false;
         for (;;) {
             if (pop_next) {
                 // Pop the nearest pending subtree that can still hold a closer hit.
@@ -93,11 +81,7 @@ void BIH_TRAVERSE(uint root, vec3 bmin, vec3 bmax, TraceRay ray, float tmin, uin
                     }
                 }
                 if (!found) {
-                    if (!postponed) {
-                        return;
-                    }
-                    exhausted = true;
-                    break;
+                    return;
                 }
             }
             node = load_node(node_index);
@@ -105,63 +89,38 @@ void BIH_TRAVERSE(uint root, vec3 bmin, vec3 bmax, TraceRay ray, float tmin, uin
             div_node();
             uint axis = node.header & 3u;
             if (axis == 3u) {
-                if (!SPECULATIVE || postponed) {
-                    at_leaf = true;
-                    break;
-                }
-                postponed = true;
-                postponed_first = floatBitsToUint(node.left_max);
-                postponed_count = node.header >> 2;
-                pop_next = true;
-            } else {
-                uint left = node.header >> 2;  // absolute: nodes of all BIHs share one buffer
-                bool right_near;
-                float near_hi, far_lo;
-                bih_split(node.left_max, node.right_min, origin[axis], inv_dir[axis], tnear, tfar, right_near, near_hi, far_lo);
-                uint near_child = right_near ? left + 1u : left;
-                uint far_child = right_near ? left : left + 1u;
-                bool near_ok = tnear <= near_hi;
-                bool far_ok = far_lo <= tfar;
-                if (near_ok && far_ok) {
-                    stack_node[sp] = far_child;
-                    stack_near[sp] = far_lo;
-                    stack_far[sp] = tfar;
-                    sp++;
-                    node_index = near_child;
-                    tfar = min(near_hi, hit.t);
-                } else if (near_ok) {
-                    node_index = near_child;
-                    tfar = min(near_hi, hit.t);
-                } else if (far_ok) {
-                    node_index = far_child;
-                    tnear = far_lo;
-                    tfar = min(tfar, hit.t);
-                } else {
-                    pop_next = true;
-                }
-            }
-            // Any answer is correct here (a lane leaving early tests its leaf sooner); the vote
-            // only decides when the leaves are tested together.
-            if (SPECULATIVE && !subgroupAny(!postponed)) {
                 break;
             }
-        }
-        if (postponed) {
-            postponed = false;
-            BIH_LEAF(postponed_first, postponed_count, ray, tmin, context, hit);
-            if (hit.done) {
-                return;
+            uint left = node.header >> 2;  // absolute: nodes of all BIHs share one buffer
+            bool right_near;
+            float near_hi, far_lo;
+            bih_split(node.left_max, node.right_min, origin[axis], inv_dir[axis], tnear, tfar, right_near, near_hi, far_lo);
+            uint near_child = right_near ? left + 1u : left;
+            uint far_child = right_near ? left : left + 1u;
+            bool near_ok = tnear <= near_hi;
+            bool far_ok = far_lo <= tfar;
+            if (near_ok && far_ok) {
+                stack_node[sp] = far_child;
+                stack_near[sp] = far_lo;
+                stack_far[sp] = tfar;
+                sp++;
+                node_index = near_child;
+                tfar = min(near_hi, hit.t);
+            } else if (near_ok) {
+                node_index = near_child;
+                tfar = min(near_hi, hit.t);
+            } else if (far_ok) {
+                node_index = far_child;
+                tnear = far_lo;
+                tfar = min(tfar, hit.t);
+            } else {
+                pop_next = true;
             }
         }
-        if (at_leaf) {
-            BIH_LEAF(floatBitsToUint(node.left_max), node.header >> 2, ray, tmin, context, hit);
-            if (hit.done) {
-                return;
-            }
-            pop_next = true;
-        }
-        if (exhausted) {
+        BIH_LEAF(floatBitsToUint(node.left_max), node.header >> 2, ray, tmin, context, hit);
+        if (hit.done) {
             return;
         }
+        pop_next = true;
     }
 }
