@@ -233,9 +233,10 @@ for what in "$@"; do
         # (default "while-while speculative") under the grid on the same rays, then under auto
         # (the persistent lanes, where auto runs them, keep the while-while), then setup (1) of
         # the seed table on spheres5 and monkey with each. TRAVERSAL_DRIVER=0 skips the driver,
-        # TRAVERSAL_AUTO=0 the runs under auto.
+        # TRAVERSAL_AUTO=0 the runs under auto; TRAVERSAL_ARGS replaces the scenes (default
+        # "--generated 1000000": the seed scenes, then the 1M room).
         traversals=${TRAVERSALS:-while-while speculative}
-        all_scenes=(--generated 1000000)
+        read -r -a all_scenes <<< "${TRAVERSAL_ARGS:---generated 1000000}"
         run_bench() {  # NAME ARGS...: one trace bench into traversal/NAME
             local name=$1; shift
             (( $(prem) > 1 )) || { echo "traversal: skipped $name"; return; }
@@ -248,7 +249,7 @@ for what in "$@"; do
             (( $(prem) > 1 )) || { echo "traversal: skipped render $t"; continue; }
             timeout $(prem) $bin bench --setups 1 "${bench_common[@]}" --bih-traversal $t --scenes scenes/spheres5.toml scenes/monkey.toml --out "$out/traversal/render-$t" > /dev/null 2>"$out/traversal-render-$t.err" || tail -2 "$out/traversal-render-$t.err"
         done
-        for f in "$out"/traversal/*/trace.md; do echo "${f%/trace.md}" | sed 's|.*/||'; grep -h "^| [a-z]" "$f" | cut -d'|' -f2,6,10,14 | head -30; done 2>/dev/null | head -150
+        for f in "$out"/traversal/*/trace.md; do echo "${f%/trace.md}" | sed 's|.*/||'; grep -h "^| [a-z]" "$f" | cut -d'|' -f2,6,10,14 | head -30; grep -h "Register Count" "$f" | head -2; done 2>/dev/null | head -150
         ;;
     seed)
         timeout $(prem) env STRAHL=$bin LINEAR_FRAMES=16 ci/seed-times.sh > "$out/seed-times.md" 2>&1; cat "$out/seed-times.md" ;;
