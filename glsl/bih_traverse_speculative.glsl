@@ -104,21 +104,21 @@ void BIH_TRAVERSE_SPECULATIVE(uint root, vec3 bmin, vec3 bmax, TraceRay ray, flo
                 break;
             }
         }
-        // The leaves, one call site (Aila & Laine's leaf loop): the postponed leaf, then a
-        // second one the lane holds. Two sites would inline BIH_LEAF twice, and the object
-        // level's holds a whole face-level walk: the form with two traced 2.1-2.7x slower than
-        // the while-while on the NVIDIA H200, with 168 registers against 64.
-        while (postponed) {
+        // One leaf test per lane and round, at one call site: two sites inlined BIH_LEAF twice
+        // (the object level's holds a whole face-level walk), and that kernel took 168 registers
+        // against the while-while's 64 on the NVIDIA H200 and traced 2.1-2.7x slower; a loop
+        // over the two leaves here crashed that driver's compiler. So a second leaf the lane
+        // holds is postponed in turn: the next round tests it first, before any other leaf.
+        if (postponed) {
             BIH_LEAF(postponed_first, postponed_count, ray, tmin, context, hit);
             if (hit.done) {
                 return;
             }
-            postponed = at_leaf;
-            postponed_first = floatBitsToUint(node.left_max);
-            postponed_count = node.header >> 2;
-            pop_next = pop_next || at_leaf;
-            at_leaf = false;
         }
+        postponed = at_leaf;
+        postponed_first = floatBitsToUint(node.left_max);
+        postponed_count = node.header >> 2;
+        pop_next = pop_next || at_leaf;
         if (exhausted) {
             return;
         }
