@@ -9,7 +9,7 @@
 # SWEEP_ARGS their size, frames and scenes (default 960x540, 10 frames, the seed scenes),
 # EFFECTS_FRAMES and EFFECTS_REPEATS the effects bench's frames per render and repeats (defaults
 # 50 and 5).
-#   ci/device-run.sh verify trace peer peer1m room sched variants crossover traversal orders seed bins bench objleaf strategies effects sweep profile accuracy selftest
+#   ci/device-run.sh verify trace peer peer1m room sched variants crossover orders seed bins bench objleaf strategies effects sweep profile accuracy selftest
 # Parts run in the order named. Everything issues 4 and 7 name is measured (docs/results/README.md);
 # what the calls of 2026-12-24 left (docs/results/h200-packed-nodes has the whole seed table with
 # today's defaults, on the H200): the depth sweep with the sustained-clock warm-up, and, for
@@ -78,7 +78,7 @@ left() { (( SECONDS - start < budget )); }
 # Seconds a part may still run: its own cap (CAP_<part>, defaults below) or what is left of the
 # budget, whichever is less. A part that overruns is cut, so the archive is always written; the
 # multi-scene parts write one folder per scene, so a cut keeps the scenes done.
-declare -A caps=([crossover]=240 [traversal]=480 [orders]=480 [variants]=540 [sched]=300 [bins]=120 [objleaf]=150 [verify]=30 [trace]=35 [peer]=150 [peer1m]=60 [room]=240 [bench]=200 [strategies]=180 [effects]=60 [profile]=25 [sweep]=150 [accuracy]=150 [seed]=40 [selftest]=300)
+declare -A caps=([crossover]=240 [orders]=480 [variants]=540 [sched]=300 [bins]=120 [objleaf]=150 [verify]=30 [trace]=35 [peer]=150 [peer1m]=60 [room]=240 [bench]=200 [strategies]=180 [effects]=60 [profile]=25 [sweep]=150 [accuracy]=150 [seed]=40 [selftest]=300)
 # Extra BIH options for every bench, trace and sweep command (e.g. "--leaf-size 4"): BIH_ARGS,
 # or BIH_ARGS_<part> for one part (so one call can measure rows at two leaf sizes).
 part_bih_args() { local v; v=$(printenv "BIH_ARGS_$1" || echo "${BIH_ARGS:-}"); read -r -a bih_args <<< "$v"; }
@@ -227,30 +227,6 @@ for what in "$@"; do
                 timeout $(prem) $bin bench --trace --backend both "${bih_args[@]}" --ray-order $o "${scenes[@]}" --out "$out/orders/$what-$o" --repeats 10 > /dev/null 2>"$out/orders-$what-$o.err" || tail -2 "$out/orders-$what-$o.err"
             done
         done ;;
-    traversal)
-        # `--bih-traversal` (glsl/bih_traverse.glsl): the driver once on the seed scenes and the
-        # 1M room (the ratios' denominator), then strahl with each traversal of TRAVERSALS
-        # (default "while-while speculative") under the grid on the same rays, then under auto
-        # (the persistent lanes, where auto runs them, keep the while-while), then setup (1) of
-        # the seed table on spheres5 and monkey with each. TRAVERSAL_DRIVER=0 skips the driver,
-        # TRAVERSAL_AUTO=0 the runs under auto; TRAVERSAL_ARGS replaces the scenes (default
-        # "--generated 1000000": the seed scenes, then the 1M room).
-        traversals=${TRAVERSALS:-while-while speculative}
-        read -r -a all_scenes <<< "${TRAVERSAL_ARGS:---generated 1000000}"
-        run_bench() {  # NAME ARGS...: one trace bench into traversal/NAME
-            local name=$1; shift
-            (( $(prem) > 1 )) || { echo "traversal: skipped $name"; return; }
-            timeout $(prem) $bin bench --trace "${bih_args[@]}" "$@" --out "$out/traversal/$name" --repeats 10 > /dev/null 2>"$out/traversal-$name.err" || tail -2 "$out/traversal-$name.err"
-        }
-        [[ ${TRAVERSAL_DRIVER:-1} == 0 ]] || run_bench driver --backend rtpipeline "${all_scenes[@]}"
-        for t in $traversals; do run_bench $t-grid --backend bih --trace-schedule grid --bih-traversal $t "${all_scenes[@]}"; done
-        [[ ${TRAVERSAL_AUTO:-1} == 0 ]] || for t in $traversals; do run_bench $t-auto --backend bih --bih-traversal $t "${all_scenes[@]}"; done
-        for t in $traversals; do
-            (( $(prem) > 1 )) || { echo "traversal: skipped render $t"; continue; }
-            timeout $(prem) $bin bench --setups 1 "${bench_common[@]}" --bih-traversal $t --scenes scenes/spheres5.toml scenes/monkey.toml --out "$out/traversal/render-$t" > /dev/null 2>"$out/traversal-render-$t.err" || tail -2 "$out/traversal-render-$t.err"
-        done
-        for f in "$out"/traversal/*/trace.md; do echo "${f%/trace.md}" | sed 's|.*/||'; grep -h "^| [a-z]" "$f" | cut -d'|' -f2,6,10,14 | head -30; grep -h "Register Count" "$f" | head -2; done 2>/dev/null | head -150
-        ;;
     seed)
         timeout $(prem) env STRAHL=$bin LINEAR_FRAMES=16 ci/seed-times.sh > "$out/seed-times.md" 2>&1; cat "$out/seed-times.md" ;;
     bins)

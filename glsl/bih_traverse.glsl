@@ -61,7 +61,11 @@ void BIH_TRAVERSE(uint root, vec3 bmin, vec3 bmax, TraceRay ray, float tmin, uin
     // lane holds a leaf, and only then are leaves tested, so the lanes of a subgroup run their
     // triangle (or instance) tests together instead of one at a time while the others wait on a
     // node. Each lane visits the same nodes in the same order as before (and as
-    // src/bih/traverse.rs does): only when the lanes wait for each other changes.
+    // src/bih/traverse.rs does): only when the lanes wait for each other changes. Their
+    // speculative variant (a lane's first leaf postponed until every lane holds one, by a
+    // subgroup vote per step) traced 1.7-7.6x slower in every form tried on the NVIDIA H200:
+    // the vote and the postponed leaf's state took the kernel from 64 registers to 123-168
+    // (docs/results/h200-speculative).
     bool pop_next = false;
     for (;;) {
         BihNode node;

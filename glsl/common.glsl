@@ -17,8 +17,6 @@ layout(constant_id = SPEC_NODES_IN_UNIFORM) const bool NODES_IN_UNIFORM = false;
 layout(constant_id = SPEC_PACKED_CORNERS) const bool PACKED_CORNERS = false;
 layout(constant_id = SPEC_PACKED_NODES) const bool PACKED_NODES = false;
 layout(constant_id = SPEC_WIDE_NODES) const bool WIDE_NODES = false;
-// Speculative while-while in glsl/bih_traverse.glsl (`Traversal::Speculative`).
-layout(constant_id = SPEC_SPECULATIVE) const bool SPECULATIVE = false;
 // The wide records are read from the storage buffer only; the uniform buffer's nodes are binary.
 #define WIDE_TRAVERSAL (WIDE_NODES && !NODES_IN_UNIFORM)
 

@@ -60,14 +60,11 @@ void visit_faces(uint first, uint count, TraceRay ray, float tmin, uint instance
 
 #define BIH_TRAVERSE traverse_faces
 #define BIH_TRAVERSE_WIDE traverse_faces_wide
-#define BIH_TRAVERSE_SPECULATIVE traverse_faces_speculative
 #define BIH_LEAF visit_faces
 #include "bih_traverse.glsl"
 #include "bih_traverse_wide.glsl"
-#include "bih_traverse_speculative.glsl"
 #undef BIH_TRAVERSE
 #undef BIH_TRAVERSE_WIDE
-#undef BIH_TRAVERSE_SPECULATIVE
 #undef BIH_LEAF
 
 vec3 transform_point(vec4 r0, vec4 r1, vec4 r2, vec3 p) {
@@ -113,8 +110,6 @@ void trace_instance(uint instance, vec3 origin, vec3 direction, float tmin, inou
     TraceRay ray = trace_ray(o, d);
     if (FACE_BIH && WIDE_TRAVERSAL) {
         traverse_faces_wide(mesh.wide_root, mesh.bounds_min, mesh.bounds_max, ray, tmin, instance, hit);
-    } else if (FACE_BIH && SPECULATIVE) {
-        traverse_faces_speculative(mesh.root_node, mesh.bounds_min, mesh.bounds_max, ray, tmin, instance, hit);
     } else if (FACE_BIH) {
         traverse_faces(mesh.root_node, mesh.bounds_min, mesh.bounds_max, ray, tmin, instance, hit);
     } else {
@@ -174,14 +169,11 @@ void visit_objects(uint first, uint count, TraceRay ray, float tmin, uint unused
 
 #define BIH_TRAVERSE traverse_objects
 #define BIH_TRAVERSE_WIDE traverse_objects_wide
-#define BIH_TRAVERSE_SPECULATIVE traverse_objects_speculative
 #define BIH_LEAF visit_objects
 #include "bih_traverse.glsl"
 #include "bih_traverse_wide.glsl"
-#include "bih_traverse_speculative.glsl"
 #undef BIH_TRAVERSE
 #undef BIH_TRAVERSE_WIDE
-#undef BIH_TRAVERSE_SPECULATIVE
 #undef BIH_LEAF
 
 // The closest (or, with hit.any, the first found) hit along origin + t * direction, t in (tmin, hit.t).
@@ -194,8 +186,6 @@ void trace_scene(vec3 origin, vec3 direction, float tmin, inout Hit hit) {
         TraceRay ray = trace_ray(origin, direction);
         if (OBJECT_BIH && WIDE_TRAVERSAL) {
             traverse_objects_wide(params.object_wide_root, params.scene_min, params.scene_max, ray, tmin, 0u, hit);
-        } else if (OBJECT_BIH && SPECULATIVE) {
-            traverse_objects_speculative(params.object_root, params.scene_min, params.scene_max, ray, tmin, 0u, hit);
         } else if (OBJECT_BIH) {
             traverse_objects(params.object_root, params.scene_min, params.scene_max, ray, tmin, 0u, hit);
         } else {

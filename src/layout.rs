@@ -379,9 +379,6 @@ gpu_constants! {
         PACKED_NODES = 10,
         /// 1: the storage buffer's BIH nodes are `WideBihNode`s, two levels per record.
         WIDE_NODES = 11,
-        /// 1: the grid traversal postpones a lane's first leaf until every lane of its subgroup
-        /// holds one (Aila & Laine 2009's speculative while-while; glsl/bih_traverse.glsl).
-        SPECULATIVE = 13,
         // Robustness knobs (ids 32..47; see src/robust/mod.rs).
         /// 1: watertight ray/triangle test (Woop et al. 2013); 0: Möller–Trumbore.
         WATERTIGHT = 32,

@@ -492,7 +492,7 @@ fn check_scene(tris: &[Tri], what: &str, seed: u64) -> RayCheck {
 
 #[test]
 fn params_and_constants() {
-    assert_eq!(BihParams::default(), BihParams { max_depth: 32, leaf_size: 2, object_leaf_size: 16, split: Split::Sah, instances: strahl::bih::Instances::Keep, empty_cut: 0.3, empty_cut_price: 0.0, sah_leaf_size: 0, triangle_layout: strahl::bih::RecordLayout::Padded, node_layout: strahl::bih::NodeLayout::Packed, traversal: strahl::bih::Traversal::WhileWhile });
+    assert_eq!(BihParams::default(), BihParams { max_depth: 32, leaf_size: 2, object_leaf_size: 16, split: Split::Sah, instances: strahl::bih::Instances::Keep, empty_cut: 0.3, empty_cut_price: 0.0, sah_leaf_size: 0, triangle_layout: strahl::bih::RecordLayout::Padded, node_layout: strahl::bih::NodeLayout::Packed });
     assert_eq!(LEAF, 3);
     assert_eq!(std::mem::size_of::<BihNode>(), 16);
 }

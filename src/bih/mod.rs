@@ -89,8 +89,6 @@ pub struct BihParams {
     /// Wide records halve the node fetches and are slower on the H200: the room's batches by
     /// 20–29%, renders of spheres5 and monkey by 24–56% (docs/results/h200-wide-nodes).
     pub node_layout: NodeLayout,
-    /// How the GPU's lanes walk the trees (`--bih-traversal`): the same hits either way.
-    pub traversal: Traversal,
 }
 
 /// "max depth 32, leaf size 2, object leaf size 16, sah split, instances keep, empty cut 0.3": every
@@ -114,9 +112,6 @@ impl std::fmt::Display for BihParams {
             write!(f, ", packed triangles")?;
         }
         write!(f, ", {} nodes", self.node_layout.name())?;
-        if self.traversal != Traversal::WhileWhile {
-            write!(f, ", {} traversal", self.traversal.name())?;
-        }
         Ok(())
     }
 }
@@ -135,32 +130,7 @@ impl Default for BihParams {
     /// faster (2CylinderEngine the same). Empty-space cuts at 0.3: see `empty_cut`; packed
     /// nodes: see `node_layout`.
     fn default() -> Self {
-        BihParams { max_depth: 32, leaf_size: 2, object_leaf_size: 16, split: Split::Sah, instances: Instances::Keep, empty_cut: 0.3, empty_cut_price: 0.0, sah_leaf_size: 0, triangle_layout: RecordLayout::Padded, node_layout: NodeLayout::Packed, traversal: Traversal::WhileWhile }
-    }
-}
-
-/// How a lane walks a BIH (glsl/bih_traverse.glsl; `--bih-traversal`, `Renderer::set_traversal`): in every
-/// kernel but the persistent lanes' (glsl/trace_persistent.comp), which keeps its own loop.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, serde::Serialize, clap::ValueEnum)]
-#[serde(rename_all = "kebab-case")]
-pub enum Traversal {
-    /// Aila & Laine 2009's while-while: inner nodes until the lane holds a leaf, then its
-    /// leaf. Visits the nodes src/bih/traverse.rs visits, in its order.
-    #[default]
-    WhileWhile,
-    /// Their speculative while-while: a lane's first leaf waits until every lane of its
-    /// subgroup holds one, and the lane walks on meanwhile. The same hits; per ray at least the
-    /// while-while's work (nodes are popped before the postponed leaf shortens the ray).
-    /// Needs subgroup votes; where the device lacks them, the while-while runs.
-    Speculative,
-}
-
-impl Traversal {
-    pub fn name(self) -> &'static str {
-        match self {
-            Traversal::WhileWhile => "while-while",
-            Traversal::Speculative => "speculative",
-        }
+        BihParams { max_depth: 32, leaf_size: 2, object_leaf_size: 16, split: Split::Sah, instances: Instances::Keep, empty_cut: 0.3, empty_cut_price: 0.0, sah_leaf_size: 0, triangle_layout: RecordLayout::Padded, node_layout: NodeLayout::Packed }
     }
 }
 

@@ -14,7 +14,7 @@ mod accuracy;
 mod view;
 
 use clap::{Parser, Subcommand};
-use strahl::bih::{BihParams, Instances, NodeLayout, RecordLayout, Split, Traversal};
+use strahl::bih::{BihParams, Instances, NodeLayout, RecordLayout, Split};
 
 #[derive(Parser)]
 #[command(name = "strahl", version, about = "A Vulkan compute path tracer over a bounding interval hierarchy")]
@@ -64,16 +64,11 @@ pub struct BihArgs {
     /// the dependent fetches, yet 20–56% slower on the H200): the same hits and images.
     #[arg(long = "node-layout", value_enum, default_value_t = BihParams::default().node_layout)]
     pub node_layout: NodeLayout,
-    /// How the GPU's lanes walk the BIH: `while-while` (the default) or `speculative` (a lane's
-    /// first leaf waits until every lane of its subgroup holds one: Aila & Laine 2009): the same
-    /// hits and images. The persistent trace lanes keep the while-while.
-    #[arg(long = "bih-traversal", value_enum, default_value_t = BihParams::default().traversal)]
-    pub traversal: Traversal,
 }
 
 impl BihArgs {
     pub fn params(&self) -> BihParams {
-        BihParams { max_depth: self.depth, leaf_size: self.leaf_size, object_leaf_size: self.object_leaf_size, split: self.split, instances: self.instances, empty_cut: self.empty_cut, empty_cut_price: self.empty_cut_price, sah_leaf_size: self.sah_leaf_size, triangle_layout: self.triangle_layout, node_layout: self.node_layout, traversal: self.traversal }
+        BihParams { max_depth: self.depth, leaf_size: self.leaf_size, object_leaf_size: self.object_leaf_size, split: self.split, instances: self.instances, empty_cut: self.empty_cut, empty_cut_price: self.empty_cut_price, sah_leaf_size: self.sah_leaf_size, triangle_layout: self.triangle_layout, node_layout: self.node_layout }
     }
 }
 

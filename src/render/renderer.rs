@@ -7,7 +7,7 @@ use gpu_allocator::MemoryLocation;
 
 use super::image::Image;
 use super::scene_data::{Accel, SceneData};
-use crate::bih::{NodeLayout, Traversal};
+use crate::bih::NodeLayout;
 use crate::error::{Error, Result, VkContext};
 use crate::gpu::pipeline::{self, check_subgroup_size, compute_pipeline_sized, descriptor_type, spirv, subgroup_request, Layouts, SubgroupRequest, BINDING_COUNT};
 use crate::gpu::context::time_at_sustained_clock;
@@ -233,8 +233,6 @@ pub struct Variant {
     /// Russian roulette after this many bounce rays (None: off), render kernel only (the
     /// renderer sets it from `set_russian_roulette`; `glsl/path.glsl`).
     pub roulette: Option<u32>,
-    /// How lanes walk the BIH (the renderer sets it from `Renderer::set_traversal`).
-    pub traversal: Traversal,
     /// Build from the f64-free SPIR-V module (`*_NO_FLOAT64`, build.rs); the renderer sets it
     /// where the device lacks shaderFloat64 or `force_float64_free` asked for it.
     pub float64_free: bool,
@@ -262,7 +260,7 @@ impl Variant {
 
 impl Default for Variant {
     fn default() -> Self {
-        Variant { accel: Accel::Bih, nodes: NodeMemory::Storage, tile: (8, 8), effects: Effects::all(), robustness: Default::default(), assign: Assign::Tiles, divergence: false, roulette: None, traversal: Traversal::WhileWhile, float64_free: false, loop_probe: false, shader_clock: false }
+        Variant { accel: Accel::Bih, nodes: NodeMemory::Storage, tile: (8, 8), effects: Effects::all(), robustness: Default::default(), assign: Assign::Tiles, divergence: false, roulette: None, float64_free: false, loop_probe: false, shader_clock: false }
     }
 }
 
@@ -290,7 +288,6 @@ impl Variant {
             (spec::DIVERGENCE, self.divergence as u32),
             (spec::RR_START, self.roulette.unwrap_or(limits::NONE)),
             (spec::LOOP_PROBE, self.loop_probe as u32),
-            (spec::SPECULATIVE, (self.traversal == Traversal::Speculative) as u32),
         ]
         .into_iter()
         .chain(self.effects.specialization())
@@ -347,8 +344,6 @@ pub struct Renderer<'c> {
     trace_divergence: Option<Divergence>,
     /// Russian roulette of later renders (`set_russian_roulette`).
     roulette: Option<u32>,
-    /// How later pipelines walk the BIH (`set_traversal`).
-    traversal: Traversal,
     /// How later batch traces schedule their rays (`set_trace_schedule`), and what the last
     /// one ran (`Grid` or `Persistent`).
     trace_schedule: TraceSchedule,
@@ -406,7 +401,6 @@ impl<'c> Renderer<'c> {
         }
 
         let scene_effects = Effects::of(&data);
-        let data_traversal = data.traversal();
         let mut r = Renderer {
             ctx,
             data,
@@ -429,13 +423,6 @@ impl<'c> Renderer<'c> {
             divergence: false,
             trace_divergence: None,
             roulette: None,
-            // Where the device can't vote, the while-while walks the speculative traversal's trees.
-            traversal: if data_traversal == Traversal::Speculative && !ctx.info.subgroup_operations.contains(vk::SubgroupFeatureFlags::VOTE) {
-                log::warn!("{} has no subgroup votes in compute shaders: the while-while traversal runs instead of the speculative", ctx.info.name);
-                Traversal::WhileWhile
-            } else {
-                data_traversal
-            },
             trace_schedule: TraceSchedule::default(),
             last_trace_schedule: TraceSchedule::Grid,
             last_auto_sample: None,
@@ -643,21 +630,6 @@ impl<'c> Renderer<'c> {
         Ok((bytemuck::cast_slice(&keys).to_vec(), bytemuck::cast_slice(&values).to_vec()))
     }
 
-    /// How every later render and trace walks the BIH (at first the scene's `BihParams::traversal`). The
-    /// speculative traversal needs subgroup votes in compute shaders: without them, an error.
-    pub fn set_traversal(&mut self, t: Traversal) -> Result<()> {
-        if t == Traversal::Speculative && !self.ctx.info.subgroup_operations.contains(vk::SubgroupFeatureFlags::VOTE) {
-            return Err(Error::NoDevice(format!("{} has no subgroup votes in compute shaders, which the speculative traversal needs", self.ctx.info.name)));
-        }
-        self.traversal = t;
-        Ok(())
-    }
-
-    /// How later pipelines walk the BIH (`set_traversal`).
-    pub fn traversal(&self) -> Traversal {
-        self.traversal
-    }
-
     /// Compiles the robustness knobs `r` into every later render and trace (robust by default).
     /// The f64 fallback is dropped where the device lacks shaderFloat64.
     pub fn set_robustness(&mut self, r: crate::robust::Robustness) {
@@ -737,7 +709,6 @@ impl<'c> Renderer<'c> {
         key.variant.effects = if key.kernel.shades() { self.effects } else { Effects::all() };
         key.variant.robustness = self.robustness();
         key.variant.roulette = if key.kernel.shades() { self.roulette } else { None };
-        key.variant.traversal = self.traversal;
         key.variant.float64_free = self.float64_free;
         key.variant.assign = if key.kernel.shades() { self.assign } else { Assign::Tiles };
         key.variant.divergence = self.divergence && key.kernel != Kernel::LayoutProbe;

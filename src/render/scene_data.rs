@@ -447,11 +447,6 @@ impl SceneData {
         self.report.params.node_layout
     }
 
-    /// How the GPU's lanes are to walk the trees (`BihParams::traversal`; the renderer starts with it).
-    pub fn traversal(&self) -> crate::bih::Traversal {
-        self.report.params.traversal
-    }
-
     /// The GPU's node storage buffer: `nodes` as they are (padded), packed to three words per
     /// node, or the wide records. The CPU keeps the padded nodes (the uniform buffer holds them,
     /// and the reference reads them or, with `NodeLayout::Wide`, the wide records).
