@@ -22,12 +22,9 @@
 #   CAP_bench=400 BUDGET=560 ci/device-run.sh bench      (all 8 seed scenes took 275 s on the H200)
 #   SWEEPS=depth CAP_sweep=560 BUDGET=560 ci/device-run.sh sweep
 #   ci/device-run.sh room          (the driver, then the 1M room by leaf size, cut, cut price, layouts and SAH leaves; about 20 s a variant)
-# The next call: whether strahl's 0.1-1.4% lower seed-scene throughput on the H200 of 2026-12-25
-# against 2026-12-24's (docs/results/h200-peer-seed: the driver within 0.6%, the trace kernel the
-# same size and registers) is the code or the machine: build git d1ad6eb here (a worktree with
-# CARGO_TARGET_DIR=target, about a minute; strip it to target/device/strahl-d1ad6eb), carry both,
-# and set them against each other on one machine. One build's eight-scene trace took over 100 s
-# on the H100 (the call of 02:10 cut the second build's), so:
+# A control build against this one, as docs/results/h200-control did with d1ad6eb (a git worktree
+# with CARGO_TARGET_DIR=target, about a minute; strip it to target/device/strahl-NAME and carry
+# both; one build's eight-scene trace takes 60-100 s):
 #   BUDGET=300 CAP_bins=295 BINS_SCENES=" " BINS_TRACE=all ci/device-run.sh bins
 # Trace-kernel builds against this one: `variants` (docs/results/h100-stack-entries; about 21 s
 # a build and schedule); tree options as wrappers there too (docs/results/h100-room-options).
