@@ -9,7 +9,7 @@
 # SWEEP_ARGS their size, frames and scenes (default 960x540, 10 frames, the seed scenes),
 # EFFECTS_FRAMES and EFFECTS_REPEATS the effects bench's frames per render and repeats (defaults
 # 50 and 5).
-#   ci/device-run.sh verify trace peer peer1m room sched variants crossover orders seed bins bench objleaf strategies effects sweep profile accuracy selftest
+#   ci/device-run.sh verify trace peer peer1m room sched variants crossover robustness orders seed bins bench objleaf strategies effects sweep profile accuracy selftest
 # Parts run in the order named. Everything issues 4 and 7 name is measured (docs/results/README.md);
 # what the calls of 2026-12-24 left (docs/results/h200-packed-nodes has the whole seed table with
 # today's defaults, on the H200): the depth sweep with the sustained-clock warm-up, and, for
@@ -75,7 +75,7 @@ left() { (( SECONDS - start < budget )); }
 # Seconds a part may still run: its own cap (CAP_<part>, defaults below) or what is left of the
 # budget, whichever is less. A part that overruns is cut, so the archive is always written; the
 # multi-scene parts write one folder per scene, so a cut keeps the scenes done.
-declare -A caps=([crossover]=240 [orders]=480 [variants]=540 [sched]=300 [bins]=120 [objleaf]=150 [verify]=30 [trace]=35 [peer]=150 [peer1m]=60 [room]=240 [bench]=200 [strategies]=180 [effects]=60 [profile]=25 [sweep]=150 [accuracy]=150 [seed]=40 [selftest]=300)
+declare -A caps=([crossover]=240 [robustness]=200 [orders]=480 [variants]=540 [sched]=300 [bins]=120 [objleaf]=150 [verify]=30 [trace]=35 [peer]=150 [peer1m]=60 [room]=240 [bench]=200 [strategies]=180 [effects]=60 [profile]=25 [sweep]=150 [accuracy]=150 [seed]=40 [selftest]=300)
 # Extra BIH options for every bench, trace and sweep command (e.g. "--leaf-size 4"): BIH_ARGS,
 # or BIH_ARGS_<part> for one part (so one call can measure rows at two leaf sizes).
 part_bih_args() { local v; v=$(printenv "BIH_ARGS_$1" || echo "${BIH_ARGS:-}"); read -r -a bih_args <<< "$v"; }
@@ -223,6 +223,17 @@ for what in "$@"; do
                 scenes=(); [[ $what == room ]] && scenes=(--scenes scenes/base.toml --generated 1000000)
                 timeout $(prem) $bin bench --trace --backend both "${bih_args[@]}" --ray-order $o "${scenes[@]}" --out "$out/orders/$what-$o" --repeats 10 > /dev/null 2>"$out/orders-$what-$o.err" || tail -2 "$out/orders-$what-$o.err"
             done
+        done ;;
+    robustness)
+        # What strahl's robustness knobs cost against the driver (`--robustness robust|fast`),
+        # both backends on the same rays: each of ROBUSTNESS (default "fast robust") on
+        # ROBUSTNESS_ARGS (default the 1M room: "--scenes scenes/base.toml --generated 1000000").
+        read -r -a robustness_args <<< "${ROBUSTNESS_ARGS:---scenes scenes/base.toml --generated 1000000}"
+        for r in ${ROBUSTNESS:-fast robust}; do
+            (( $(prem) > 1 )) || { echo "robustness: skipped $r"; continue; }
+            timeout $(prem) $bin bench --trace --backend both "${bih_args[@]}" --robustness $r "${robustness_args[@]}" --out "$out/robustness/$r" --repeats 10 > /dev/null 2>"$out/robustness-$r.err" || tail -2 "$out/robustness-$r.err"
+            grep -h "^| room\|^| [a-z0-9+]* | [a-z]* | [a-z]* | [0-9]" "$out/robustness/$r/trace.md" 2>/dev/null | head -12
+            grep -h "Register Count" "$out/robustness/$r/trace.md" 2>/dev/null | head -1
         done ;;
     seed)
         timeout $(prem) env STRAHL=$bin LINEAR_FRAMES=16 ci/seed-times.sh > "$out/seed-times.md" 2>&1; cat "$out/seed-times.md" ;;

@@ -404,3 +404,32 @@ fn wide_records_keep_the_hits_of_shallow_trees_with_chained_leaves() {
     assert!(hits > 200, "{hits} of 2048 rays hit");
     common::assert_validation_clean(&ctx);
 }
+
+/// `strahl bench --trace --robustness fast` traces with every robustness knob off: the files name
+/// it, the batches hold the robust run's rays with nearly its hits, and the kernel really changed
+/// (no slab margins: the work per ray differs on some batch). Without the flag the run is robust.
+#[test]
+fn the_trace_bench_names_and_applies_its_robustness() {
+    let scene = common::scene_file("spheres5");
+    let base = ["--quick", "--trace-schedule", "grid", "--scenes", scene.as_str()];
+    let (robust, robust_md) = common::bench_trace("robustness-robust", &base);
+    let (fast, fast_md) = common::bench_trace("robustness-fast", &[&base[..], &["--robustness", "fast"]].concat());
+    assert_eq!(robust["robustness"], "robust");
+    assert_eq!(fast["robustness"], "fast");
+    assert!(robust_md.contains("strahl's robustness: robust") && fast_md.contains("strahl's robustness: fast"), "trace.md names the robustness");
+    let rows = |j: &serde_json::Value| j["rows"].as_array().unwrap().clone();
+    let (r, f) = (rows(&robust), rows(&fast));
+    assert_eq!(r.len(), 3);
+    assert_eq!(f.len(), r.len());
+    let mut differ = 0;
+    for (a, b) in r.iter().zip(&f) {
+        assert_eq!(a["batch"], b["batch"]);
+        assert_eq!(a["rays"], b["rays"]);
+        let (ha, hb) = (a["hits"].as_f64().unwrap(), b["hits"].as_f64().unwrap());
+        assert!((ha - hb).abs() <= 0.01 * a["rays"].as_f64().unwrap(), "{}: {ha} robust hits against {hb} fast", a["batch"]);
+        if a["work_per_ray"] != b["work_per_ray"] {
+            differ += 1;
+        }
+    }
+    assert!(differ > 0, "the fast knobs changed no batch's work: they did not reach the kernel");
+}

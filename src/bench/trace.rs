@@ -26,6 +26,7 @@ use crate::layout::{limits, GpuHit, GpuRay};
 use crate::reference::{exact_closest_hit, exact_triangle};
 use crate::reference::sampling::{pcg_hash, sample_cosine};
 use crate::render::{Accel, NodeMemory, Renderer, SceneData, TraceSchedule, AUTO_PERSISTENT_BALANCE, AUTO_PERSISTENT_WORK};
+use crate::robust::Robustness;
 use crate::rtpipeline::{CrossCheck, RtPipeline, Verdict};
 
 /// Whose traversal `strahl bench --trace` measures.
@@ -306,7 +307,7 @@ type Traced = (Vec<GpuHit>, Vec<f64>);
 /// `--backend rtpipeline` on a device without the driver's ray tracing is
 /// [`Error::NoDevice`](crate::Error::NoDevice), before anything is measured; `both` there measures strahl alone and says why in `peer_skipped`.
 pub fn run(ctx: &Context, scenes: &[SceneSource], settings: &TraceSettings, accel: Accel, mut progress: impl FnMut(&str)) -> Result<TraceReport> {
-    let TraceSettings { width, height, repeats, backend, ref bih, schedule, ray_order } = *settings;
+    let TraceSettings { width, height, repeats, backend, ref bih, schedule, ray_order, robustness } = *settings;
     let mut report = TraceReport::default();
     let missing = if backend.driver() { crate::rtpipeline::unsupported(ctx) } else { None };
     if let (Backend::Rtpipeline, Some(why)) = (backend, &missing) {
@@ -325,6 +326,7 @@ pub fn run(ctx: &Context, scenes: &[SceneSource], settings: &TraceSettings, acce
         let mut renderer = if backend.strahl() { Some(Renderer::new(ctx, data.clone())?) } else { None };
         if let Some(r) = &mut renderer {
             r.set_trace_schedule(schedule);
+            r.set_robustness(robustness);
         }
         let mut peer = if driver { Some(RtPipeline::new(ctx, &data)?) } else { None };
         // The schedule strahl's first batch (camera) ran: its kernel's statistics are reported.
@@ -405,7 +407,7 @@ pub fn run(ctx: &Context, scenes: &[SceneSource], settings: &TraceSettings, acce
         drop(peer);
         drop(renderer);
         if backend.strahl() && report.shader_statistics.is_none() && ctx.executable_properties.is_some() {
-            report.shader_statistics = Some(kernel_statistics(ctx, data, accel, scene_ran.unwrap_or(schedule), &cam_sample)?);
+            report.shader_statistics = Some(kernel_statistics(ctx, data, accel, scene_ran.unwrap_or(schedule), robustness, &cam_sample)?);
         }
     }
     Ok(report)
@@ -414,10 +416,11 @@ pub fn run(ctx: &Context, scenes: &[SceneSource], settings: &TraceSettings, acce
 /// The shader statistics of the trace kernel `accel` and `schedule` run on `data`: a fresh
 /// renderer compiles its pipeline while a profiler is attached (which captures them), for a
 /// few rays, untimed.
-fn kernel_statistics(ctx: &Context, data: SceneData, accel: Accel, schedule: TraceSchedule, rays: &[GpuRay]) -> Result<String> {
+fn kernel_statistics(ctx: &Context, data: SceneData, accel: Accel, schedule: TraceSchedule, robustness: Robustness, rays: &[GpuRay]) -> Result<String> {
     let profiler = crate::profile::Profiler::attach(ctx)?;
     let mut renderer = Renderer::new(ctx, data)?;
     renderer.set_trace_schedule(schedule);
+    renderer.set_robustness(robustness);
     let traced = renderer.trace(rays, accel, NodeMemory::Storage, false);
     drop(renderer);
     let profile = profiler.finish();
@@ -467,6 +470,10 @@ pub struct TraceSettings {
     pub bih: BihParams,
     pub schedule: TraceSchedule,
     pub ray_order: RayOrder,
+    /// strahl's robustness knobs (`--robustness`): `Robustness::default()` (robust) or
+    /// `Robustness::fast()`, so the bench shows what the robust tests cost against the driver.
+    /// Secondary batches start from strahl's camera hits under these knobs.
+    pub robustness: Robustness,
 }
 
 impl TraceReport {
@@ -480,8 +487,8 @@ impl TraceReport {
             RayOrder::Tiles => format!("{tile_w}×{tile_h} pixel tiles"),
         } + &format!(" (`--ray-order {}`)", settings.ray_order.name());
         let md = format!(
-            "# strahl bench --trace\n\n{}\n\n{}×{} rays per batch (camera rays in {}), median of {} timed dispatches, each recorded after untimed ones that hold a GPU at its sustained clock (50 ms of them, a second before the first; none on a CPU device); backend {backend}, whose repeats alternate with the other's in two rounds when both run; strahl's BIH: {}; strahl's trace schedule: {} (`grid`: one ray per invocation; `persistent/N`: persistent lanes refilled from a ray queue once N of a subgroup's lanes are idle; `auto/N`: per batch, `persistent/N` where a sample of its subgroups averages at least {AUTO_PERSISTENT_WORK} work per ray with a lane balance below {AUTO_PERSISTENT_BALANCE}, else `grid`; each row's JSON `schedule` says which ran, and `auto_sample` what auto's sample measured). work/ray: strahl's BIH nodes visited plus triangles tested per ray, as its kernel counts them (exact); nodes/ray: the node visits among them (the rest are triangle tests), counted in one more, untimed dispatch; lane balance: over each subgroup of consecutive rays, the mean work per ray ÷ the largest (exact; were a subgroup as slow as its longest ray, its inverse would be the most that refilling idle lanes, `--trace-schedule persistent`, could gain).\n\nReproduce: `{command}`\n\n{}",
-            provenance.line(), settings.width, settings.height, ray_order, settings.repeats, settings.bih, settings.schedule.name(), report_markdown(self)
+            "# strahl bench --trace\n\n{}\n\n{}×{} rays per batch (camera rays in {}), median of {} timed dispatches, each recorded after untimed ones that hold a GPU at its sustained clock (50 ms of them, a second before the first; none on a CPU device); backend {backend}, whose repeats alternate with the other's in two rounds when both run; strahl's BIH: {}; strahl's robustness: {} (`--robustness`; `robust`: watertight triangle test with its f64 decision, Ize's slab margins, error-bound ray offsets, non-finite rays rejected; `fast`: none of them, Möller–Trumbore); strahl's trace schedule: {} (`grid`: one ray per invocation; `persistent/N`: persistent lanes refilled from a ray queue once N of a subgroup's lanes are idle; `auto/N`: per batch, `persistent/N` where a sample of its subgroups averages at least {AUTO_PERSISTENT_WORK} work per ray with a lane balance below {AUTO_PERSISTENT_BALANCE}, else `grid`; each row's JSON `schedule` says which ran, and `auto_sample` what auto's sample measured). work/ray: strahl's BIH nodes visited plus triangles tested per ray, as its kernel counts them (exact); nodes/ray: the node visits among them (the rest are triangle tests), counted in one more, untimed dispatch; lane balance: over each subgroup of consecutive rays, the mean work per ray ÷ the largest (exact; were a subgroup as slow as its longest ray, its inverse would be the most that refilling idle lanes, `--trace-schedule persistent`, could gain).\n\nReproduce: `{command}`\n\n{}",
+            provenance.line(), settings.width, settings.height, ray_order, settings.repeats, settings.bih, settings.robustness.name(), settings.schedule.name(), report_markdown(self)
         );
         #[derive(Serialize)]
         struct File<'a> {
@@ -493,12 +500,13 @@ impl TraceReport {
             height: u32,
             repeats: u32,
             bih: BihParams,
+            robustness: String,
             schedule: String,
             ray_order: RayOrder,
             #[serde(flatten)]
             report: &'a TraceReport,
         }
-        let json = File { provenance, command, backend, width: settings.width, height: settings.height, repeats: settings.repeats, bih: settings.bih, schedule: settings.schedule.name(), ray_order: settings.ray_order, report: self };
+        let json = File { provenance, command, backend, width: settings.width, height: settings.height, repeats: settings.repeats, bih: settings.bih, robustness: settings.robustness.name(), schedule: settings.schedule.name(), ray_order: settings.ray_order, report: self };
         super::write_text_files(dir, vec![("trace.md", md), ("trace.json", serde_json::to_string_pretty(&json).unwrap())])
     }
 }

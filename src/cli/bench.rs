@@ -19,6 +19,15 @@ enum TraceScheduleArg {
     Auto,
 }
 
+/// `--robustness`'s values (`strahl::robust::Robustness`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+enum RobustnessArg {
+    /// Every robustness knob on (the default): watertight test with its f64 decision, slab margins, error-bound offsets.
+    Robust,
+    /// Every knob off: Möller–Trumbore, no margins, a fixed offset, no non-finite check.
+    Fast,
+}
+
 #[derive(clap::Args)]
 pub struct BenchArgs {
     /// Folder for bench.json, bench.csv, bench.md and bench.png (or trace.*, or sweep*).
@@ -113,6 +122,10 @@ pub struct BenchArgs {
     /// backends trace the same buffer.
     #[arg(long, value_enum, default_value_t = bench::trace::RayOrder::Rows, requires = "trace")]
     ray_order: bench::trace::RayOrder,
+    /// strahl's robustness knobs for --trace: `robust` (every one on, the default) or `fast`
+    /// (every one off), to show what the robust tests cost against the driver on the same rays.
+    #[arg(long, value_enum, default_value_t = RobustnessArg::Robust, requires = "trace")]
+    robustness: RobustnessArg,
     #[arg(long)]
     device: Option<usize>,
     /// Sweeps instead of the seed table: BIH max depth 1..N, leaf size and split heuristic per
@@ -204,7 +217,10 @@ pub fn run(a: BenchArgs) -> Result<(), strahl::Error> {
             TraceScheduleArg::Auto => strahl::render::TraceSchedule::Auto { refill: a.trace_refill },
         };
         bar.set_length(sources.len() as u64);
-        let settings = bench::trace::TraceSettings { width: o.measure.width, height: o.measure.height, repeats: o.measure.repeats, backend: a.backend, bih: o.bih, schedule, ray_order: a.ray_order };
+        let settings = bench::trace::TraceSettings { width: o.measure.width, height: o.measure.height, repeats: o.measure.repeats, backend: a.backend, bih: o.bih, schedule, ray_order: a.ray_order, robustness: match a.robustness {
+            RobustnessArg::Robust => strahl::robust::Robustness::default(),
+            RobustnessArg::Fast => strahl::robust::Robustness::fast(),
+        } };
         let report = bench::trace::run(&ctx, &sources, &settings, a.accel, |name| {
             bar.set_message(name.to_string());
             bar.inc(1);
