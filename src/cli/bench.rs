@@ -24,6 +24,9 @@ enum TraceScheduleArg {
 enum RobustnessArg {
     /// Every robustness knob on (the default): watertight test with its f64 decision, slab margins, error-bound offsets.
     Robust,
+    /// Every knob on but the f64 decision: the watertight test's zero edge functions and
+    /// ambiguous t decided conservatively in f32, as on a device without shaderFloat64.
+    F32,
     /// Every knob off: Möller–Trumbore, no margins, a fixed offset, no non-finite check.
     Fast,
 }
@@ -122,8 +125,9 @@ pub struct BenchArgs {
     /// backends trace the same buffer.
     #[arg(long, value_enum, default_value_t = bench::trace::RayOrder::Rows, requires = "trace")]
     ray_order: bench::trace::RayOrder,
-    /// strahl's robustness knobs for --trace: `robust` (every one on, the default) or `fast`
-    /// (every one off), to show what the robust tests cost against the driver on the same rays.
+    /// strahl's robustness knobs for --trace: `robust` (every one on, the default), `f32` (all
+    /// but the f64 decision) or `fast` (every one off), to show what the robust tests cost
+    /// against the driver on the same rays.
     #[arg(long, value_enum, default_value_t = RobustnessArg::Robust, requires = "trace")]
     robustness: RobustnessArg,
     #[arg(long)]
@@ -219,6 +223,7 @@ pub fn run(a: BenchArgs) -> Result<(), strahl::Error> {
         bar.set_length(sources.len() as u64);
         let settings = bench::trace::TraceSettings { width: o.measure.width, height: o.measure.height, repeats: o.measure.repeats, backend: a.backend, bih: o.bih, schedule, ray_order: a.ray_order, robustness: match a.robustness {
             RobustnessArg::Robust => strahl::robust::Robustness::default(),
+            RobustnessArg::F32 => strahl::robust::Robustness { f64_fallback: false, ..Default::default() },
             RobustnessArg::Fast => strahl::robust::Robustness::fast(),
         } };
         let report = bench::trace::run(&ctx, &sources, &settings, a.accel, |name| {
