@@ -405,7 +405,8 @@ fn wide_records_keep_the_hits_of_shallow_trees_with_chained_leaves() {
     common::assert_validation_clean(&ctx);
 }
 
-/// `strahl bench --trace --robustness fast` traces with every robustness knob off: the files name
+/// `strahl bench --trace --robustness fast` traces with every robustness knob off (and `f32`
+/// with all but the f64 decision): the files name
 /// it, the batches hold the robust run's rays with nearly its hits, and the kernel really changed
 /// (no slab margins: the work per ray differs on some batch). Without the flag the run is robust.
 #[test]
@@ -432,4 +433,8 @@ fn the_trace_bench_names_and_applies_its_robustness() {
         }
     }
     assert!(differ > 0, "the fast knobs changed no batch's work: they did not reach the kernel");
+    // `f32`: every knob but the f64 decision, named by its knobs.
+    let (f32_run, _) = common::bench_trace("robustness-f32", &[&base[..], &["--robustness", "f32"]].concat());
+    assert_eq!(f32_run["robustness"], "watertight+f32/margin/offset-error-bound");
+    assert_eq!(rows(&f32_run).len(), r.len());
 }
