@@ -229,14 +229,14 @@ for what in "$@"; do
             done
         done ;;
     robustness)
-        # What strahl's robustness knobs cost against the driver (`--robustness robust|fast`),
+        # What strahl's robustness knobs cost against the driver (`--robustness robust|f32|fast`),
         # both backends on the same rays: each of ROBUSTNESS (default "fast robust") on
         # ROBUSTNESS_ARGS (default the 1M room: "--scenes scenes/base.toml --generated 1000000").
         read -r -a robustness_args <<< "${ROBUSTNESS_ARGS:---scenes scenes/base.toml --generated 1000000}"
         for r in ${ROBUSTNESS:-fast robust}; do
             (( $(prem) > 1 )) || { echo "robustness: skipped $r"; continue; }
             timeout $(prem) $bin bench --trace --backend both "${bih_args[@]}" --robustness $r "${robustness_args[@]}" --out "$out/robustness/$r" --repeats 10 > /dev/null 2>"$out/robustness-$r.err" || tail -2 "$out/robustness-$r.err"
-            grep -h "^| room\|^| [a-z0-9+]* | [a-z]* | [a-z]* | [0-9]" "$out/robustness/$r/trace.md" 2>/dev/null | head -12
+            grep -h "^| [a-z]" "$out/robustness/$r/trace.md" 2>/dev/null | cut -c1-160 | head -16
             grep -h "Register Count" "$out/robustness/$r/trace.md" 2>/dev/null | head -1
         done ;;
     seed)

@@ -405,12 +405,13 @@ fn wide_records_keep_the_hits_of_shallow_trees_with_chained_leaves() {
     common::assert_validation_clean(&ctx);
 }
 
-/// `strahl bench --trace --robustness fast` traces with every robustness knob off (and `f32`
-/// with all but the f64 decision): the files name
-/// it, the batches hold the robust run's rays with nearly its hits, and the kernel really changed
-/// (no slab margins: the work per ray differs on some batch). Without the flag the run is robust.
+/// `strahl bench --trace --robustness fast` traces with every robustness knob off (and `f32` with
+/// all but the f64 decision): the files name it, the batches hold the robust run's rays with
+/// nearly its hits, and the kernel really changed (no slab margins: the work per ray differs on
+/// some batch). Without the flag the run is robust.
 #[test]
 fn the_trace_bench_names_and_applies_its_robustness() {
+    let _gpu = common::gpu_lock();
     let scene = common::scene_file("spheres5");
     let base = ["--quick", "--trace-schedule", "grid", "--scenes", scene.as_str()];
     let (robust, robust_md) = common::bench_trace("robustness-robust", &base);
