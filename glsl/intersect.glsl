@@ -137,21 +137,35 @@ ivec3 watertight_axes(vec3 direction) {
 // A ray as the triangle tests read it: what depends only on the ray is computed once per ray
 // (per instance, in that instance's object space), not once per triangle test — the
 // watertight test's axis permutation and shear (Woop, Benthin & Wald 2013, section 3) and the
-// slab test's reciprocal direction.
+// slab test's reciprocal direction. It lives through the whole traversal, so it is kept small:
+// of the permutation only kz (kx and ky follow from it), of the shear only sx and sy (its
+// sz = 1 / d[kz] is inv_dir[kz], the same division).
 struct TraceRay {
     vec3 origin;
     vec3 direction;
     vec3 inv_dir;
-    ivec3 k;      // watertight_axes(direction)
-    vec3 shear;   // (-d[kx] / d[kz], -d[ky] / d[kz], 1 / d[kz])
+    uint kz;      // watertight_axes(direction).z
+    vec2 shear;   // (-d[kx] / d[kz], -d[ky] / d[kz])
 };
+
+// kx and ky of watertight_axes, from kz.
+int watertight_kx(uint kz) { return kz == 2u ? 0 : int(kz) + 1; }
+int watertight_ky(uint kz) { return kz == 0u ? 2 : int(kz) - 1; }
 
 TraceRay trace_ray(vec3 origin, vec3 direction) {
     ivec3 k = watertight_axes(direction);
+    precise vec3 inv_dir = 1.0 / direction;
     precise float sx = -direction[k.x] / direction[k.z];
     precise float sy = -direction[k.y] / direction[k.z];
-    precise float sz = 1.0 / direction[k.z];
-    return TraceRay(origin, direction, 1.0 / direction, k, vec3(sx, sy, sz));
+    return TraceRay(origin, direction, inv_dir, uint(k.z), vec2(sx, sy));
+}
+
+// The object level's ray: its slab tests read origin and inv_dir only, and the instances'
+// rays are built from origin and direction; it tests no triangle, so it needs no shear.
+// inv_dir is the same division as trace_ray's.
+TraceRay world_ray(vec3 origin, vec3 direction) {
+    precise vec3 inv_dir = 1.0 / direction;
+    return TraceRay(origin, direction, inv_dir, 0u, vec2(0.0));
 }
 
 // Watertight test (Woop, Benthin & Wald 2013, in pbrt-v4's form): see src/geometry.rs for the
@@ -163,11 +177,11 @@ int intersect_triangle_watertight(TraceRay ray, float tmin, float tmax, vec3 p0,
                                   out float t, out float u, out float v, out float bound) {
     t = 0.0; u = 0.0; v = 0.0; bound = 0.0;
     vec3 origin = ray.origin;
-    int kx = ray.k.x, ky = ray.k.y, kz = ray.k.z;
+    int kz = int(ray.kz), kx = watertight_kx(ray.kz), ky = watertight_ky(ray.kz);
     precise vec3 a = p0 - origin;
     precise vec3 b = p1 - origin;
     precise vec3 c = p2 - origin;
-    float sx = ray.shear.x, sy = ray.shear.y, sz = ray.shear.z;
+    float sx = ray.shear.x, sy = ray.shear.y, sz = ray.inv_dir[kz];
     precise float ax = a[kx] + sx * a[kz];
     precise float ay = a[ky] + sy * a[kz];
     precise float bx = b[kx] + sx * b[kz];

@@ -182,8 +182,7 @@ void trace_scene(vec3 origin, vec3 direction, float tmin, inout Hit hit) {
     // Non-finite rays report a miss without traversal (Embree's NaN/Inf tests; src/robust).
     bool rejected = REJECT_NON_FINITE && !(finite3(origin) && finite3(direction));
     if (params.instance_count != 0u && !rejected) {
-        // The object level reads only origin, direction and inv_dir: the shear is dead code here.
-        TraceRay ray = trace_ray(origin, direction);
+        TraceRay ray = world_ray(origin, direction);
         if (OBJECT_BIH && WIDE_TRAVERSAL) {
             traverse_objects_wide(params.object_wide_root, params.scene_min, params.scene_max, ray, tmin, 0u, hit);
         } else if (OBJECT_BIH) {

@@ -67,7 +67,7 @@ void main() {
     // The object leaf being walked, and the instance being traversed (trace_instance's state).
     uint cursor = 0u, cursor_end = 0u;
     uint instance = 0u;
-    float dt = 0.0, world_tmax = 0.0, object_tmax = 0.0;
+    float dt = 0.0, world_tmax = 0.0;  // the object space's tmax is world_tmax - dt
 
     uint phase = PHASE_IDLE;
     uint taken = 0u;
@@ -101,8 +101,7 @@ void main() {
                 // trace_scene's preamble: non-finite rays and empty scenes miss.
                 bool rejected = REJECT_NON_FINITE && !(finite3(world_origin) && finite3(world_direction));
                 if (params.instance_count != 0u && !rejected) {
-                    // The object level reads only origin and inv_dir (as trace_scene's ray).
-                    ray = TraceRay(world_origin, world_direction, 1.0 / world_direction, ivec3(0), vec3(0.0));
+                    ray = world_ray(world_origin, world_direction);
                     if (clip_box(params.scene_min, params.scene_max, ray.origin, ray.inv_dir, tmin, hit.t, tnear, tfar)) {
                         node_index = params.object_root;
                         sp = 0u;
@@ -183,10 +182,10 @@ void main() {
         }
         if (phase == PHASE_EXIT) {
             // trace_instance's epilogue: an unchanged hit.t means no hit in this instance.
-            hit.t = hit.t == object_tmax ? world_tmax : hit.t + dt;
+            hit.t = hit.t == world_tmax - dt ? world_tmax : hit.t + dt;
             in_face = false;
             sp = face_base;
-            ray = TraceRay(world_origin, world_direction, 1.0 / world_direction, ivec3(0), vec3(0.0));
+            ray = world_ray(world_origin, world_direction);
             phase = hit.done ? PHASE_DONE : PHASE_INSTANCES;
         }
         if (phase == PHASE_INSTANCES) {
@@ -201,7 +200,7 @@ void main() {
                 vec3 o, d;
                 object_ray(i, world_origin, world_direction, o, d, dt);
                 world_tmax = hit.t;
-                object_tmax = world_tmax - dt;
+                float object_tmax = world_tmax - dt;
                 GpuMesh mesh = meshes[instances[i].mesh];
                 TraceRay object_space = trace_ray(o, d);
                 if (clip_box(mesh.bounds_min, mesh.bounds_max, object_space.origin, object_space.inv_dir, tmin, object_tmax, tnear, tfar)) {

@@ -191,10 +191,13 @@ pub struct TraceReport {
     pub builds: Vec<BuildRow>,
     /// Why the driver's peer did not run (`both` on a device without its ray tracing).
     pub peer_skipped: Option<String>,
-    /// The driver's statistics (registers, local memory, ...) of strahl's trace kernel as the
-    /// first scene's batches ran it (Markdown, from `crate::profile`), where the device offers
-    /// VK_KHR_pipeline_executable_properties; captured after that scene's timings.
+    /// The driver's statistics (registers, local memory, ...) of each of strahl's trace kernels
+    /// that ran a batch, as the first scene it ran on compiled it (Markdown, from
+    /// `crate::profile`), where the device offers VK_KHR_pipeline_executable_properties;
+    /// captured after that scene's timings.
     pub shader_statistics: Option<String>,
+    /// The kernels [`Self::shader_statistics`] covers, by [`TraceSchedule::kernel_name`].
+    pub statistics_kernels: Vec<String>,
 }
 
 /// The median of `times` and the row it makes.
@@ -329,8 +332,8 @@ pub fn run(ctx: &Context, scenes: &[SceneSource], settings: &TraceSettings, acce
             r.set_robustness(robustness);
         }
         let mut peer = if driver { Some(RtPipeline::new(ctx, &data)?) } else { None };
-        // The schedule strahl's first batch (camera) ran: its kernel's statistics are reported.
-        let mut scene_ran: Option<TraceSchedule> = None;
+        // The schedules strahl's batches ran here: each kernel's statistics are reported once.
+        let mut scene_ran: Vec<TraceSchedule> = Vec::new();
         if let Some(p) = &peer {
             report.builds.push(BuildRow {
                 scene: name.clone(),
@@ -370,7 +373,9 @@ pub fn run(ctx: &Context, scenes: &[SceneSource], settings: &TraceSettings, acce
                 let mut strahl_row = row(&name, triangles, "strahl", accel.name(), batch, any, rays.len(), hits, times);
                 if let Some(r) = &mut renderer {
                     let ran = r.last_trace_schedule();
-                    scene_ran.get_or_insert(ran);
+                    if !scene_ran.contains(&ran) {
+                        scene_ran.push(ran);
+                    }
                     strahl_row.schedule = Some(ran.name());
                     strahl_row.auto_sample = r.last_auto_sample();
                     strahl_row.subgroup_size = Some(r.subgroup_size());
@@ -406,8 +411,16 @@ pub fn run(ctx: &Context, scenes: &[SceneSource], settings: &TraceSettings, acce
         // The peer's structures go before the renderer's buffers (both before the next scene's).
         drop(peer);
         drop(renderer);
-        if backend.strahl() && report.shader_statistics.is_none() && ctx.executable_properties.is_some() {
-            report.shader_statistics = Some(kernel_statistics(ctx, data, accel, scene_ran.unwrap_or(schedule), robustness, &cam_sample)?);
+        if backend.strahl() && ctx.executable_properties.is_some() {
+            // Once per kernel: the grid (trace.comp) and the persistent lanes (trace_persistent.comp).
+            for ran in scene_ran {
+                let kernel = ran.kernel_name();
+                if !report.statistics_kernels.contains(&kernel) {
+                    let stats = kernel_statistics(ctx, data.clone(), accel, ran, robustness, &cam_sample)?;
+                    report.shader_statistics.get_or_insert_with(String::new).push_str(&format!("Kernel `{kernel}` ({} ran it first, on `{name}`):\n\n{stats}", ran.name()));
+                    report.statistics_kernels.push(kernel);
+                }
+            }
         }
     }
     Ok(report)
@@ -560,7 +573,7 @@ pub fn report_markdown(report: &TraceReport) -> String {
         }
     }
     if let Some(stats) = &report.shader_statistics {
-        s += &format!("\n## strahl's trace kernel\n\nThe driver's shader statistics of the kernel that traced the first scene's batches (compiled once more, untimed, with statistics capture).\n\n{stats}");
+        s += &format!("\n## strahl's trace kernel\n\nThe driver's shader statistics of each kernel that traced a batch, from the first scene it traced (compiled once more, untimed, with statistics capture).\n\n{stats}");
     }
     s
 }

@@ -71,6 +71,14 @@ impl TraceSchedule {
             TraceSchedule::Auto { refill } => format!("auto/{refill}"),
         }
     }
+
+    /// The shader a schedule that ran (not `Auto`, which picks one of the others) traces with.
+    pub fn kernel_name(self) -> String {
+        match self {
+            TraceSchedule::Persistent { .. } => "trace_persistent.comp".into(),
+            _ => "trace.comp".into(),
+        }
+    }
 }
 
 /// [`TraceSchedule::Auto`]'s bounds, placed on the NVIDIA H200's crossover measurements of
