@@ -184,12 +184,13 @@ for what in "$@"; do
         # Before/after of trace-kernel builds on the 1M room: the driver once (the ratios'
         # denominator), then this binary (`now`) and every build carried as
         # target/device/strahl-NAME, each with the grid and with the persistent lanes (refill
-        # VARIANT_REFILL, default 8), strahl alone, VARIANT_ROUNDS times (default 1), then `now`
+        # VARIANT_REFILL, default 8; VARIANT_SCHEDULES="persistent" runs only those), strahl alone,
+        # VARIANT_ROUNDS times (default 1), then `now`
         # again (`now-end`), so drift through the call shows against the first rows.
         room_scene=(--scenes scenes/base.toml --generated 1000000)
         timeout $(prem) $bin bench --trace --backend rtpipeline "${room_scene[@]}" --out "$out/variants/driver" --repeats 10 > /dev/null 2>"$out/variants-driver.err" || tail -2 "$out/variants-driver.err"
         variant() {  # NAME BINARY
-            for s in grid persistent; do
+            for s in ${VARIANT_SCHEDULES:-grid persistent}; do
                 (( $(prem) > 1 )) || { echo "variants: skipped $1-$s"; continue; }
                 timeout $(prem) $2 bench --trace --backend bih "${bih_args[@]}" --trace-schedule $s --trace-refill "${VARIANT_REFILL:-8}" "${room_scene[@]}" --out "$out/variants/$1-$s" --repeats 10 > /dev/null 2>"$out/variants-$1-$s.err" || tail -2 "$out/variants-$1-$s.err"
             done

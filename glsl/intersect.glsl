@@ -9,6 +9,7 @@
 #define STRAHL_INTERSECT_GLSL
 
 layout(constant_id = SPEC_WATERTIGHT) const bool WATERTIGHT = true;
+// WATERTIGHT_F64: a t within its own f32 error bound is decided in f64 (resolve_triangle_t_f64).
 // In the f64-free module (build.rs defines STRAHL_NO_FLOAT64) the constant stays declared, so
 // every module takes the same specialization map, but no code reads it: a SPIR-V module that
 // uses `double` anywhere declares the Float64 capability, which a device without shaderFloat64
@@ -168,6 +169,23 @@ TraceRay world_ray(vec3 origin, vec3 direction) {
     return TraceRay(origin, direction, inv_dir, 0u, vec2(0.0));
 }
 
+// a * d - b * c with its sign exact, in f32: Kahan's 2x2 determinant with fused multiply-adds
+// (w = b * c rounded, f = w - b * c exactly, e = a * d - w rounded once; Jeannerod, Louvet &
+// Muller 2013 bound its relative error by 2u, so it is 0 only where the exact value is and has
+// its sign elsewhere). That needs the products' rounding errors to be normal floats even where a
+// driver flushes subnormals (2^-126 and up: products of at least 2^-126 * 2^48): below 2^-64 it
+// answers 0, "on the edge", the conservative f32 answer.
+float exact_edge(float a, float d, float b, float c) {
+    precise float w = b * c;
+    if (max(abs(a * d), abs(w)) < 5.421011e-20) {
+        return 0.0;
+    }
+    precise float e = fma(a, d, -w);
+    precise float f = fma(-b, c, w);
+    precise float r = e + f;
+    return r;
+}
+
 // Watertight test (Woop, Benthin & Wald 2013, in pbrt-v4's form): see src/geometry.rs for the
 // reasoning. `precise` keeps every product and sum rounded separately (no FMA contraction), so the
 // two triangles sharing an edge compute bit-identical edge functions and the CPU agrees, which
@@ -191,20 +209,16 @@ int intersect_triangle_watertight(TraceRay ray, float tmin, float tmax, vec3 p0,
     precise float e0 = bx * cy - by * cx;
     precise float e1 = cx * ay - cy * ax;
     precise float e2 = ax * by - ay * bx;
-#ifndef STRAHL_NO_FLOAT64
-    if (WATERTIGHT_F64 && (e0 == 0.0 || e1 == 0.0 || e2 == 0.0)) {
-        // Products of two floats are exact in double; one rounding for the difference.
-        precise double d0 = double(bx) * double(cy) - double(by) * double(cx);
-        precise double d1 = double(cx) * double(ay) - double(cy) * double(ax);
-        precise double d2 = double(ax) * double(by) - double(ay) * double(bx);
-        e0 = float(d0);
-        e1 = float(d1);
-        e2 = float(d2);
+    // An edge function that rounds to exactly 0 has no sign in f32: recompute all three with
+    // their exact signs (exact_edge, f32 with FMA; pbrt-v4 recomputes them in f64). A nonzero
+    // rounded difference already has the exact sign (rounding is monotonic), so the two triangles
+    // sharing an edge agree on its side whichever of them recomputes it. With products below
+    // 2^-64 a zero stays 0, "on the edge": both neighbours report the hit, none is lost.
+    if (e0 == 0.0 || e1 == 0.0 || e2 == 0.0) {
+        e0 = exact_edge(bx, cy, by, cx);
+        e1 = exact_edge(cx, ay, cy, ax);
+        e2 = exact_edge(ax, by, ay, bx);
     }
-#endif
-    // Without the f64 recomputation (WATERTIGHT_F64 off, or the f64-free module) an edge function
-    // that rounded to exactly 0 stays 0: the sign test below counts it as on the edge, so both
-    // triangles sharing that edge report the hit. A hit can be reported twice, never lost.
     if ((e0 < 0.0 || e1 < 0.0 || e2 < 0.0) && (e0 > 0.0 || e1 > 0.0 || e2 > 0.0)) {
         return TRI_MISS;
     }

@@ -226,6 +226,14 @@ void main() {
             resolve_pending(tmin, world_origin, world_direction, hit);
             hits[ray_index] = GpuHit(hit.t, hit.triangle, hit.instance, hit.work);
             phase = PHASE_IDLE;
+            // The traversal state is dead from here until the next ray sets it. Saying so (each
+            // variable given a constant after the resolve, not before) lets the compiler reuse
+            // the registers it holds for the resolve's f64 code, which otherwise sits on top of
+            // every register the loop carries.
+            sp = 0u; face_base = 0u; in_face = false; node_index = 0u; tnear = 0.0; tfar = 0.0;
+            pop_next = false; node = BihNode(0u, 0.0, 0.0, 0u); cursor = 0u; cursor_end = 0u;
+            instance = 0u; dt = 0.0; world_tmax = 0.0; ray = world_ray(vec3(0.0), vec3(1.0));
+            world_origin = vec3(0.0); world_direction = vec3(0.0); tmin = 0.0; ray_index = 0u;
         }
     }
     count_loops_cut();

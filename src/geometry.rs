@@ -182,8 +182,9 @@ pub fn zero_area(p0: Vec3, p1: Vec3, p2: Vec3) -> bool {
 /// (translate by −o, permute so z is the dominant axis, shear x and y). The 2D edge functions of
 /// that frame are computed from the same two vertices, in the same order, by both triangles that
 /// share an edge, so a ray can't slip between them. An edge function that rounds to exactly 0 is
-/// recomputed in f64 when `f64_fallback` (the products of two floats are exact there); without it
-/// a zero counts as "on the edge", which is conservative: both neighbours report the hit.
+/// recomputed with its exact sign ([`exact_edge`], in f32 with FMA, where pbrt-v4 uses f64); only
+/// where its products are below 2^-64 does a zero stay, counted as "on the edge", which is
+/// conservative: both neighbours report the hit.
 /// The final `t > ΔT` test is pbrt-v4's conservative bound on t's rounding error, so that a hit
 /// behind or at the origin is never reported (this is what lets error-bound ray offsets work);
 /// with `f64_fallback` a t within that bound is decided in f64 instead of rejected.
@@ -221,11 +222,12 @@ pub fn intersect_triangle_watertight(ray: &Ray, p0: Vec3, p1: Vec3, p2: Vec3, tm
     let mut e0 = bx * cy - by * cx;
     let mut e1 = cx * ay - cy * ax;
     let mut e2 = ax * by - ay * bx;
-    if f64_fallback && (e0 == 0.0 || e1 == 0.0 || e2 == 0.0) {
-        let f = |v: f32| v as f64;
-        e0 = (f(bx) * f(cy) - f(by) * f(cx)) as f32;
-        e1 = (f(cx) * f(ay) - f(cy) * f(ax)) as f32;
-        e2 = (f(ax) * f(by) - f(ay) * f(bx)) as f32;
+    // A zero has no sign in f32: all three again with their exact signs (pbrt-v4 uses f64; see
+    // `exact_edge`). A nonzero rounded difference has the exact sign already.
+    if e0 == 0.0 || e1 == 0.0 || e2 == 0.0 {
+        e0 = exact_edge(bx, cy, by, cx);
+        e1 = exact_edge(cx, ay, cy, ax);
+        e2 = exact_edge(ax, by, ay, bx);
     }
     if (e0 < 0.0 || e1 < 0.0 || e2 < 0.0) && (e0 > 0.0 || e1 > 0.0 || e2 > 0.0) {
         return None;
@@ -301,6 +303,29 @@ fn watertight_t_f64(o: Vec3, dir: Vec3, p0: Vec3, p1: Vec3, p2: Vec3, [kx, ky, k
     let e1 = cx * ay - cy * ax;
     let e2 = ax * by - ay * bx;
     (e0 * az + e1 * bz + e2 * cz) / (e0 + e1 + e2)
+}
+
+/// Products below this (2^-64) may have rounding errors that are subnormal, which a GPU may
+/// flush to zero (2^-126 = 2^-64 · 2^-62, and a product's rounding error is at least 2^-47 of it).
+const EXACT_EDGE_MIN: f32 = 5.421011e-20;
+
+/// `a·d − b·c` with its sign exact, in f32: Kahan's 2×2 determinant with fused multiply-adds.
+/// `w = b·c` rounded; `f = w − b·c` is its rounding error, exact in one FMA; `e = a·d − w`
+/// rounded once. Jeannerod, Louvet & Muller (2013, "Further analysis of Kahan's algorithm for the
+/// accurate computation of 2×2 determinants", Math. Comp. 82) bound the relative error of `e + f`
+/// by 2u, so it is 0 exactly where `a·d − b·c` is and has its sign elsewhere — what the watertight
+/// test needs of an edge function that rounds to 0, without f64. Where a product is below
+/// [`EXACT_EDGE_MIN`] it answers 0 ("on the edge": the conservative answer, both neighbours hit).
+/// `glsl/intersect.glsl` mirrors it.
+#[inline]
+pub fn exact_edge(a: f32, d: f32, b: f32, c: f32) -> f32 {
+    let w = b * c;
+    if (a * d).abs().max(w.abs()) < EXACT_EDGE_MIN {
+        return 0.0;
+    }
+    let e = a.mul_add(d, -w);
+    let f = (-b).mul_add(c, w);
+    e + f
 }
 
 /// Möller–Trumbore (1997) ray/triangle test, two-sided, accepting `t` in `(tmin, tmax)`.

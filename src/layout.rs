@@ -382,7 +382,7 @@ gpu_constants! {
         // Robustness knobs (ids 32..47; see src/robust/mod.rs).
         /// 1: watertight ray/triangle test (Woop et al. 2013); 0: Möller–Trumbore.
         WATERTIGHT = 32,
-        /// 1: recompute zero edge functions in f64 (needs shaderFloat64); 0: conservative f32.
+        /// 1: decide a t within its f32 error bound in f64 (needs shaderFloat64); 0: such a t misses.
         WATERTIGHT_F64 = 33,
         /// 1: widen slab/BIH plane intervals by the Ize (2013) margin sized for GPU division.
         SLAB_MARGIN = 34,

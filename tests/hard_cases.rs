@@ -306,3 +306,44 @@ fn gpu_seam_rays_hit_the_surface_next_to_their_origin() {
     assert!(hits[0].instance != limits::NONE && hits[0].t > 0.1, "{:?}", hits[0]);
     common::assert_validation_clean(&ctx);
 }
+
+/// `geometry::exact_edge` (Kahan's 2×2 determinant with FMA, what the watertight test decides an
+/// edge function that rounds to 0 with) has the sign of the exact `a·d − b·c` — the f64 value, whose
+/// products of two floats are exact — on random inputs and on near-cancellations built to round
+/// to 0 in plain f32, and answers 0 exactly where the determinant is 0 (or a product is tiny).
+#[test]
+fn exact_edge_has_the_sign_of_the_exact_determinant() {
+    use strahl::geometry::exact_edge;
+    let exact = |a: f32, d: f32, b: f32, c: f32| (a as f64) * (d as f64) - (b as f64) * (c as f64);
+    let mut state = 0x2545_f491_4f6c_dd1du64;
+    let mut next = move || {
+        state ^= state << 13;
+        state ^= state >> 7;
+        state ^= state << 17;
+        state
+    };
+    let mut unit = || (next() >> 40) as f32 / (1u64 << 24) as f32 * 2.0 - 1.0;
+    let (mut zero_in_f32, mut decided) = (0, 0);
+    for i in 0..200_000 {
+        let scale = [1.0f32, 1e-6, 1e6, 3e-9][i % 4];
+        let (a, b, c) = (unit() * scale, unit() * scale, unit() * scale);
+        // Near-cancellation: d chosen so that a·d ≈ b·c, then nudged by a few ulp.
+        let d = if a != 0.0 { f32::from_bits(((b * c / a).to_bits() as i64 + (i as i64 % 7 - 3)) as u32) } else { unit() };
+        let e = exact(a, d, b, c);
+        let k = exact_edge(a, d, b, c);
+        if (a * d).abs().max((b * c).abs()) < 5.421011e-20 {
+            assert_eq!(k, 0.0, "tiny products answer 0: {a:e} {d:e} {b:e} {c:e}");
+            continue;
+        }
+        assert_eq!(k.partial_cmp(&0.0), e.partial_cmp(&0.0), "sign of {a:e}·{d:e} − {b:e}·{c:e}: exact {e:e}, exact_edge {k:e}");
+        assert!((k as f64 - e).abs() <= 2.0 * f32::EPSILON as f64 * e.abs(), "2u relative error: exact {e:e}, exact_edge {k:e}");
+        if a * d - b * c == 0.0 {
+            zero_in_f32 += 1;
+            decided += (k != 0.0) as u32;
+        }
+    }
+    // The plain f32 difference rounds to 0 on many of the near-cancellations; exact_edge decides
+    // most of them (the rest are exact zeros).
+    println!("{zero_in_f32} plain-f32 zeros, {decided} of them given a sign");
+    assert!(zero_in_f32 > 10_000 && decided > zero_in_f32 / 2, "{zero_in_f32} zeros, {decided} decided");
+}

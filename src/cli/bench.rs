@@ -24,8 +24,8 @@ enum TraceScheduleArg {
 enum RobustnessArg {
     /// Every robustness knob on (the default): watertight test with its f64 decision, slab margins, error-bound offsets.
     Robust,
-    /// Every knob on but the f64 decision: the watertight test's zero edge functions and
-    /// ambiguous t decided conservatively in f32, as on a device without shaderFloat64.
+    /// Every knob on but the f64 decision: a t within its f32 error bound is a miss (pbrt-v4's
+    /// answer), as on a device without shaderFloat64.
     F32,
     /// Every knob off: Möller–Trumbore, no margins, a fixed offset, no non-finite check.
     Fast,

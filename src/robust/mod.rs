@@ -76,10 +76,12 @@ impl RayOffset {
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub struct Robustness {
     pub triangle: TriangleTest,
-    /// Watertight only: recompute an edge function that is exactly 0 in f64 (pbrt-v4). On the
-    /// GPU this needs `shaderFloat64` (the renderer clears it where the device lacks it, leaving
-    /// the conservative float fallback: a zero edge counts as on the edge, so both neighbours
-    /// report the hit and none is lost).
+    /// Watertight only: decide in f64 a t within its own f32 error bound (0 < t ≤ Δt), which
+    /// f32 can't tell from a hit at or behind the origin and pbrt-v4 rejects (a ray leaving a wall
+    /// at the floor's seam then passes through the floor). On the GPU this needs `shaderFloat64`
+    /// (the renderer clears it where the device lacks it, leaving pbrt-v4's answer: a miss).
+    /// Edge functions that round to 0 get their exact sign either way, in f32
+    /// ([`crate::geometry::exact_edge`]).
     pub f64_fallback: bool,
     /// Widen every slab / BIH plane interval by [`SLAB_MARGIN`] (Ize 2013).
     pub slab_margin: bool,
