@@ -44,11 +44,11 @@ const uint PHASE_DONE = 4u;       // the hit is final: write it
 const uint PHASE_IDLE = 5u;       // no ray
 
 void main() {
-    // The ray in flight: its index and the current level's TraceRay (world space at the object
-    // level, the instance's object space at the face level). Its world-space origin and direction
-    // are read again from `rays` where they are needed (entering an instance, leaving one, the
-    // resolve), not held: the lane would carry them through every face-level step.
+    // The ray in flight: its world-space definition and the current level's TraceRay (world
+    // space at the object level, the instance's object space at the face level).
     uint ray_index = 0u;
+    vec3 world_origin = vec3(0.0);
+    vec3 world_direction = vec3(0.0);
     float tmin = 0.0;
     TraceRay ray;
     Hit hit = hit_init(0.0, false);
@@ -93,13 +93,15 @@ void main() {
                 }
                 taken++;
                 GpuRay r = rays[ray_index];
+                world_origin = r.origin;
+                world_direction = r.direction;
                 tmin = r.tmin;
                 hit = hit_init(r.tmax, push.any_hit != 0u);
                 phase = PHASE_DONE;
                 // trace_scene's preamble: non-finite rays and empty scenes miss.
-                bool rejected = REJECT_NON_FINITE && !(finite3(r.origin) && finite3(r.direction));
+                bool rejected = REJECT_NON_FINITE && !(finite3(world_origin) && finite3(world_direction));
                 if (params.instance_count != 0u && !rejected) {
-                    ray = world_ray(r.origin, r.direction);
+                    ray = world_ray(world_origin, world_direction);
                     if (clip_box(params.scene_min, params.scene_max, ray.origin, ray.inv_dir, tmin, hit.t, tnear, tfar)) {
                         node_index = params.object_root;
                         sp = 0u;
@@ -178,16 +180,12 @@ void main() {
                 phase = PHASE_INSTANCES;
             }
         }
-        // `node` is read only by the block above, in the iteration that loaded it: a constant
-        // here tells the compiler so, which otherwise carries it round the loop.
-        node = BihNode(0u, 0.0, 0.0, 0u);
         if (phase == PHASE_EXIT) {
             // trace_instance's epilogue: an unchanged hit.t means no hit in this instance.
             hit.t = hit.t == world_tmax - dt ? world_tmax : hit.t + dt;
             in_face = false;
             sp = face_base;
-            GpuRay r = rays[ray_index];
-            ray = world_ray(r.origin, r.direction);
+            ray = world_ray(world_origin, world_direction);
             phase = hit.done ? PHASE_DONE : PHASE_INSTANCES;
         }
         if (phase == PHASE_INSTANCES) {
@@ -200,8 +198,7 @@ void main() {
                 }
                 // trace_instance's prologue, then traverse_faces' root clip.
                 vec3 o, d;
-                GpuRay r = rays[ray_index];
-                object_ray(i, r.origin, r.direction, o, d, dt);
+                object_ray(i, world_origin, world_direction, o, d, dt);
                 world_tmax = hit.t;
                 float object_tmax = world_tmax - dt;
                 GpuMesh mesh = meshes[instances[i].mesh];
@@ -226,8 +223,7 @@ void main() {
             }
         }
         if (phase == PHASE_DONE) {
-            GpuRay r = rays[ray_index];
-            resolve_pending(tmin, r.origin, r.direction, hit);
+            resolve_pending(tmin, world_origin, world_direction, hit);
             hits[ray_index] = GpuHit(hit.t, hit.triangle, hit.instance, hit.work);
             phase = PHASE_IDLE;
             // The traversal state is dead from here until the next ray sets it. Saying so (each
@@ -235,9 +231,9 @@ void main() {
             // the registers it holds for the resolve's f64 code, which otherwise sits on top of
             // every register the loop carries.
             sp = 0u; face_base = 0u; in_face = false; node_index = 0u; tnear = 0.0; tfar = 0.0;
-            pop_next = false; cursor = 0u; cursor_end = 0u;
+            pop_next = false; node = BihNode(0u, 0.0, 0.0, 0u); cursor = 0u; cursor_end = 0u;
             instance = 0u; dt = 0.0; world_tmax = 0.0; ray = world_ray(vec3(0.0), vec3(1.0));
-            tmin = 0.0; ray_index = 0u;
+            world_origin = vec3(0.0); world_direction = vec3(0.0); tmin = 0.0; ray_index = 0u;
         }
     }
     count_loops_cut();
