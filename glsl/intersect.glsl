@@ -138,9 +138,11 @@ ivec3 watertight_axes(vec3 direction) {
 // A ray as the triangle tests read it: what depends only on the ray is computed once per ray
 // (per instance, in that instance's object space), not once per triangle test — the
 // watertight test's axis permutation and shear (Woop, Benthin & Wald 2013, section 3) and the
-// slab test's reciprocal direction. It lives through the whole traversal, so it is kept small:
-// of the permutation only kz (kx and ky follow from it), of the shear only sx and sy (its
-// sz = 1 / d[kz] is inv_dir[kz], the same division).
+// slab test's reciprocal direction. Of the permutation it keeps only kz (kx and ky follow from
+// it), of the shear only sx and sy (sz = 1 / d[kz] is inv_dir[kz], the same division). On its
+// own that saved the NVIDIA H100 no register and cost the grid kernel 2.5% (the derivations are
+// work in every triangle test); the builds measured since carry it (docs/results/
+// h100-register-pressure), and the full ivec3 k and vec3 shear again are the next build to try.
 struct TraceRay {
     vec3 origin;
     vec3 direction;
