@@ -176,7 +176,8 @@ TraceRay world_ray(vec3 origin, vec3 direction) {
 // Muller 2013 bound its relative error by 2u, so it is 0 only where the exact value is and has
 // its sign elsewhere). That needs the products' rounding errors to be normal floats even where a
 // driver flushes subnormals (2^-126 and up: products of at least 2^-126 * 2^48): below 2^-64 it
-// answers 0, "on the edge", the conservative f32 answer.
+// answers 0, "on the edge", the conservative f32 answer. (A driver whose fma() rounds twice, as
+// Vulkan allows, gets f = 0 and the plain difference: a zero then stays 0, as conservative.)
 float exact_edge(float a, float d, float b, float c) {
     precise float w = b * c;
     if (max(abs(a * d), abs(w)) < 5.421011e-20) {
