@@ -307,7 +307,8 @@ fn watertight_t_f64(o: Vec3, dir: Vec3, p0: Vec3, p1: Vec3, p2: Vec3, [kx, ky, k
 
 /// Products below this (2^-64) may have rounding errors that are subnormal, which a GPU may
 /// flush to zero (2^-126 = 2^-64 · 2^-62, and a product's rounding error is at least 2^-47 of it).
-const EXACT_EDGE_MIN: f32 = 5.421011e-20;
+/// `exact_edge` in glsl/intersect.glsl has the same literal.
+pub const EXACT_EDGE_MIN: f32 = 5.421011e-20;
 
 /// `a·d − b·c` with its sign exact, in f32: Kahan's 2×2 determinant with fused multiply-adds.
 /// `w = b·c` rounded; `f = w − b·c` is its rounding error, exact in one FMA; `e = a·d − w`

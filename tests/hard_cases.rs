@@ -313,7 +313,7 @@ fn gpu_seam_rays_hit_the_surface_next_to_their_origin() {
 /// to 0 in plain f32, and answers 0 exactly where the determinant is 0 (or a product is tiny).
 #[test]
 fn exact_edge_has_the_sign_of_the_exact_determinant() {
-    use strahl::geometry::exact_edge;
+    use strahl::geometry::{exact_edge, EXACT_EDGE_MIN};
     let exact = |a: f32, d: f32, b: f32, c: f32| (a as f64) * (d as f64) - (b as f64) * (c as f64);
     let mut state = 0x2545_f491_4f6c_dd1du64;
     let mut next = move || {
@@ -331,7 +331,7 @@ fn exact_edge_has_the_sign_of_the_exact_determinant() {
         let d = if a != 0.0 { f32::from_bits(((b * c / a).to_bits() as i64 + (i as i64 % 7 - 3)) as u32) } else { unit() };
         let e = exact(a, d, b, c);
         let k = exact_edge(a, d, b, c);
-        if (a * d).abs().max((b * c).abs()) < 5.421011e-20 {
+        if (a * d).abs().max((b * c).abs()) < EXACT_EDGE_MIN {
             assert_eq!(k, 0.0, "tiny products answer 0: {a:e} {d:e} {b:e} {c:e}");
             continue;
         }

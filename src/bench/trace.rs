@@ -196,8 +196,6 @@ pub struct TraceReport {
     /// `crate::profile`), where the device offers VK_KHR_pipeline_executable_properties;
     /// captured after that scene's timings.
     pub shader_statistics: Option<String>,
-    /// The kernels [`Self::shader_statistics`] covers, by [`TraceSchedule::kernel_name`].
-    pub statistics_kernels: Vec<String>,
 }
 
 /// The median of `times` and the row it makes.
@@ -318,6 +316,8 @@ pub fn run(ctx: &Context, scenes: &[SceneSource], settings: &TraceSettings, acce
     }
     let driver = backend.driver() && missing.is_none();
     report.peer_skipped = missing;
+    // The kernels whose statistics `report` holds, by `TraceSchedule::kernel_name`.
+    let mut kernels_reported: Vec<&str> = Vec::new();
     for source in scenes {
         let name = source.name();
         let scene = source.load()?;
@@ -332,7 +332,7 @@ pub fn run(ctx: &Context, scenes: &[SceneSource], settings: &TraceSettings, acce
             r.set_robustness(robustness);
         }
         let mut peer = if driver { Some(RtPipeline::new(ctx, &data)?) } else { None };
-        // The schedules strahl's batches ran here: each kernel's statistics are reported once.
+        // A schedule for each kernel strahl's batches ran here whose statistics are not reported yet.
         let mut scene_ran: Vec<TraceSchedule> = Vec::new();
         if let Some(p) = &peer {
             report.builds.push(BuildRow {
@@ -373,7 +373,8 @@ pub fn run(ctx: &Context, scenes: &[SceneSource], settings: &TraceSettings, acce
                 let mut strahl_row = row(&name, triangles, "strahl", accel.name(), batch, any, rays.len(), hits, times);
                 if let Some(r) = &mut renderer {
                     let ran = r.last_trace_schedule();
-                    if !scene_ran.contains(&ran) {
+                    let kernel = ran.kernel_name();
+                    if !kernels_reported.contains(&kernel) && !scene_ran.iter().any(|s| s.kernel_name() == kernel) {
                         scene_ran.push(ran);
                     }
                     strahl_row.schedule = Some(ran.name());
@@ -414,12 +415,9 @@ pub fn run(ctx: &Context, scenes: &[SceneSource], settings: &TraceSettings, acce
         if backend.strahl() && ctx.executable_properties.is_some() {
             // Once per kernel: the grid (trace.comp) and the persistent lanes (trace_persistent.comp).
             for ran in scene_ran {
-                let kernel = ran.kernel_name();
-                if !report.statistics_kernels.contains(&kernel) {
-                    let stats = kernel_statistics(ctx, data.clone(), accel, ran, robustness, &cam_sample)?;
-                    report.shader_statistics.get_or_insert_with(String::new).push_str(&format!("Kernel `{kernel}` ({} ran it first, on `{name}`):\n\n{stats}", ran.name()));
-                    report.statistics_kernels.push(kernel);
-                }
+                let stats = kernel_statistics(ctx, data.clone(), accel, ran, robustness, &cam_sample)?;
+                report.shader_statistics.get_or_insert_with(String::new).push_str(&format!("Kernel `{}` ({} ran it first, on `{name}`):\n\n{stats}", ran.kernel_name(), ran.name()));
+                kernels_reported.push(ran.kernel_name());
             }
         }
     }

@@ -73,10 +73,10 @@ impl TraceSchedule {
     }
 
     /// The shader a schedule that ran (not `Auto`, which picks one of the others) traces with.
-    pub fn kernel_name(self) -> String {
+    pub fn kernel_name(self) -> &'static str {
         match self {
-            TraceSchedule::Persistent { .. } => "trace_persistent.comp".into(),
-            _ => "trace.comp".into(),
+            TraceSchedule::Persistent { .. } => "trace_persistent.comp",
+            _ => "trace.comp",
         }
     }
 }
