@@ -28,9 +28,12 @@ void bih_split(float left_max, float right_min, float origin_a, float inv_dir_a,
     float t_near_plane = positive ? tl : tr;
     float t_far_plane = positive ? tr : tl;
     if (SLAB_MARGIN) {
-        // Ize 2013: grow the near child's exit, shrink the far child's entry.
-        t_near_plane = widen_up(t_near_plane);
-        t_far_plane = widen_down(t_far_plane);
+        // Ize 2013: grow the near child's exit, shrink the far child's entry. One product each,
+        // scaled as for a positive distance: lo >= 0 (every ray's tmin is, Renderer::trace checks
+        // it), so a plane at a negative distance is behind the interval, and near_ok and far_lo
+        // come out the same however it is scaled (src/bih/traverse.rs `split` says why).
+        t_near_plane *= 1.0 + SLAB_MARGIN_VALUE;
+        t_far_plane *= 1.0 - SLAB_MARGIN_VALUE;
     }
     // 0 * inf = NaN when the origin lies on a plane with d = 0: the NaN-safe forms then
     // leave the interval unclipped (conservative), whatever the driver's FMin does.

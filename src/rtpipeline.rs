@@ -687,6 +687,7 @@ impl<'a> RtPipeline<'a> {
         if rays.is_empty() {
             return Ok(Vec::new());
         }
+        crate::render::renderer::check_ray_tmin(rays)?;
         let ctx = self.ctx;
         let p = self.properties;
         let launch = launch_size(rays.len() as u64, p.max_launch_width, p.max_launch_height, p.max_ray_dispatch_invocation_count as u64)?;

@@ -439,3 +439,22 @@ fn the_trace_bench_names_and_applies_its_robustness() {
     assert_eq!(f32_run["robustness"], "watertight+f32/margin/offset-error-bound");
     assert_eq!(rows(&f32_run).len(), r.len());
 }
+
+#[test]
+fn a_ray_with_a_negative_or_nan_tmin_is_refused_before_anything_is_traced() {
+    let ctx = common::context();
+    let scene = Scene::load(std::path::Path::new(&common::scene_file("cube"))).unwrap();
+    let data = SceneData::build(&scene, &BihParams::default()).unwrap();
+    let camera = scene.camera(None).unwrap().position;
+    let mut rays = to_gpu(&random_rays(&data, camera, 64, 3));
+    let mut renderer = Renderer::new(&ctx, data).unwrap();
+    let hits = renderer.trace(&rays, Accel::Bih, NodeMemory::Storage, false).unwrap();
+    assert!(hits.iter().any(|h| h.t.is_finite()), "the valid batch hits the cube");
+    for bad in [-1e-6f32, f32::NAN] {
+        rays[17].tmin = bad;
+        let err = renderer.trace(&rays, Accel::Bih, NodeMemory::Storage, false).unwrap_err().to_string();
+        assert!(err.contains("ray 17") && err.contains("tmin"), "{err}");
+    }
+    drop(renderer);
+    common::assert_validation_clean(&ctx);
+}

@@ -11,8 +11,8 @@
 use glam::Vec3;
 
 use super::BihNode;
-use crate::geometry::{intersect_triangle, widen_down, widen_up, Aabb, Ray, TriangleHit};
-use crate::robust::Robustness;
+use crate::geometry::{intersect_triangle, Aabb, Ray, TriangleHit};
+use crate::robust::{Robustness, SLAB_MARGIN};
 
 /// What one traversal did, for statistics and tests.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -97,7 +97,8 @@ pub fn traverse(
 /// [`traverse`] with the slab margin chosen: with `margin`, the root box clip and every clip
 /// plane distance are widened conservatively (Ize 2013, see `crate::robust::SLAB_MARGIN`): the
 /// near child's exit grows, the far child's entry shrinks, so a rounding error in a plane
-/// distance can never cull a child the ray really enters.
+/// distance can never cull a child the ray really enters. `ray.tmin` must be at least 0 (as
+/// Vulkan asks of a traced ray; the GPU's trace entry points check it): `split` relies on it.
 pub fn traverse_with(
     nodes: &[BihNode],
     root: u32,
@@ -189,13 +190,19 @@ pub(super) fn split(axis: u32, left_max: f32, right_min: f32, origin: Vec3, inv:
     let positive = inv[a] >= 0.0;
     if margin {
         // The near plane bounds the near child's exit (grow it), the far plane the far child's
-        // entry (shrink it). NaN stays NaN and is ignored by min/max below.
+        // entry (shrink it). NaN stays NaN and is ignored by min/max below. Each is scaled as a
+        // positive distance is (widen_up and widen_down without their sign test, one product on
+        // the GPU): the interval starts at lo >= 0 (a ray's tmin is never negative, Renderer::trace
+        // checks it), and a plane at a negative distance, however scaled, stays negative, so the
+        // near child's interval [lo, min(hi, t)] is empty and the far child's entry max(lo, t) is
+        // lo either way: the same children with the same intervals as the exact widening.
+        let (up, down) = (1.0 + SLAB_MARGIN, 1.0 - SLAB_MARGIN);
         if positive {
-            t_left = widen_up(t_left);
-            t_right = widen_down(t_right);
+            t_left *= up;
+            t_right *= down;
         } else {
-            t_right = widen_up(t_right);
-            t_left = widen_down(t_left);
+            t_right *= up;
+            t_left *= down;
         }
     }
     if positive {

@@ -1115,6 +1115,7 @@ impl<'c> Renderer<'c> {
     /// Uploads a non-empty batch and the scene constants and traces it once into the hits
     /// buffer, with the loop-limit checks, and reads the divergence counters when compiled in.
     fn trace_submit(&mut self, rays: &[GpuRay], accel: Accel, nodes: NodeMemory, any_hit: bool) -> Result<()> {
+        check_ray_tmin(rays)?;
         if let (Some(limit), false) = (self.ctx.info.loop_iteration_limit, accel.face_bih()) {
             let worst = self.data.instanced_triangles() + self.data.instances.len() as u64;
             if worst > limit {
@@ -1340,5 +1341,16 @@ impl Drop for Renderer<'_> {
         if let Some(l) = self.layouts.take() {
             l.destroy(ctx);
         }
+    }
+}
+
+/// Every traced ray's tmin must be at least 0, as Vulkan asks of OpTraceRayKHR's Tmin: the BIH
+/// split's slab margin scales every plane distance as a positive one, which gives the exact
+/// widening's children only while the interval starts at or after 0 (src/bih/traverse.rs
+/// `split`). A NaN tmin fails too.
+pub(crate) fn check_ray_tmin(rays: &[GpuRay]) -> Result<()> {
+    match rays.iter().position(|r| !(r.tmin >= 0.0)) {
+        Some(i) => Err(Error::Invalid(format!("ray {i} has tmin {}: a ray's tmin must be at least 0", rays[i].tmin))),
+        None => Ok(()),
     }
 }
