@@ -106,20 +106,21 @@ void BIH_TRAVERSE(uint root, vec3 bmin, vec3 bmax, TraceRay ray, float tmin, uin
             uint far_child = right_near ? left : left + 1u;
             bool near_ok = tnear <= near_hi;
             bool far_ok = far_lo <= tfar;
+            // tfar <= hit.t holds from every clip and pop to the next leaf (hit.t changes only
+            // there), and near_hi <= tfar: a child's interval needs no clamp to hit.t here.
             if (near_ok && far_ok) {
                 stack_node[sp] = far_child;
                 stack_near[sp] = far_lo;
                 stack_far[sp] = tfar;
                 sp++;
                 node_index = near_child;
-                tfar = min(near_hi, hit.t);
+                tfar = near_hi;
             } else if (near_ok) {
                 node_index = near_child;
-                tfar = min(near_hi, hit.t);
+                tfar = near_hi;
             } else if (far_ok) {
                 node_index = far_child;
                 tnear = far_lo;
-                tfar = min(tfar, hit.t);
             } else {
                 pop_next = true;
             }

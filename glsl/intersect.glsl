@@ -32,10 +32,14 @@ float gamma_n(float n) {
 // gamma(8): 4 ulp per side, for GPU division's 2.5 ulp plus the subtraction and product (Ize 2013).
 #define SLAB_MARGIN_VALUE gamma_n(8.0)
 
-// NaN-safe min/max: SPIR-V FMin/FMax return an undefined operand when one is NaN, so these
-// are written so that a NaN second operand yields the first (as Rust's f32::min/max do).
-float nan_safe_min(float a, float b) { return b < a ? b : a; }
-float nan_safe_max(float a, float b) { return b > a ? b : a; }
+// NaN-safe min/max: SPIR-V FMin/FMax (GLSL's min and max) return an undefined operand when one
+// is NaN; GLSL.std.450's NMin and NMax return the other operand, as Rust's f32::min/max do
+// (src/bih/traverse.rs `split`). GLSL names no built-in for them, so they are declared as SPIR-V
+// instructions (GL_EXT_spirv_intrinsics): on the NVIDIA GPU each is one instruction, where the
+// compare-and-select form they replace (`b < a ? b : a`) took two in every inner node's split.
+#extension GL_EXT_spirv_intrinsics : require
+spirv_instruction(set = "GLSL.std.450", id = 79) float nan_safe_min(float a, float b);
+spirv_instruction(set = "GLSL.std.450", id = 80) float nan_safe_max(float a, float b);
 
 // Multiplicative widening keeps +-inf and NaN as they are.
 float widen_down(float t) { return t * (t > 0.0 ? 1.0 - SLAB_MARGIN_VALUE : 1.0 + SLAB_MARGIN_VALUE); }

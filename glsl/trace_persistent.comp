@@ -150,18 +150,18 @@ void main() {
             uint far_child = right_near ? left : left + 1u;
             bool near_ok = tnear <= near_hi;
             bool far_ok = far_lo <= tfar;
+            // No clamp to hit.t on the way down: tfar <= hit.t (bih_traverse.glsl says why).
             if (near_ok && far_ok) {
                 stack[sp] = uvec3(far_child, floatBitsToUint(far_lo), floatBitsToUint(tfar));
                 sp++;
                 node_index = near_child;
-                tfar = min(near_hi, hit.t);
+                tfar = near_hi;
             } else if (near_ok) {
                 node_index = near_child;
-                tfar = min(near_hi, hit.t);
+                tfar = near_hi;
             } else if (far_ok) {
                 node_index = far_child;
                 tnear = far_lo;
-                tfar = min(tfar, hit.t);
             } else {
                 pop_next = true;
             }

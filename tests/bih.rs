@@ -5,7 +5,7 @@
 //! (the same distance to within rounding, e.g. two triangles sharing the edge the ray hits).
 
 use glam::Vec3;
-use strahl::bih::{self, Bih, BihNode, BihParams, BihStats, Split, LEAF};
+use strahl::bih::{self, Bih, BihNode, BihParams, BihStats, CutPrice, Split, LEAF};
 use strahl::geometry::{intersect_triangle, Aabb, Ray, TriangleHit};
 
 type Tri = [Vec3; 3];
@@ -474,9 +474,9 @@ fn check_scene(tris: &[Tri], what: &str, seed: u64) -> RayCheck {
         for max_depth in DEPTHS {
             // 2 is the default leaf size (whose check the caller gets), 1 and 4 its neighbours.
             for leaf_size in [1, 2, 4] {
-                // With the SAH, with and without empty-space cuts, with cuts priced, and with
-                // leaves the SAH keeps.
-                for (empty_cut, empty_cut_price, sah_leaf_size) in if split == Split::Sah { vec![(1.0, 0.0, 0), (0.3, 0.0, 0), (0.3, 2.0, 0), (0.3, 0.0, 8)] } else { vec![(1.0, 0.0, 0)] } {
+                // With the SAH, with and without empty-space cuts, with cuts priced (auto, the
+                // default: unpriced at these sizes; and at 2), and with leaves the SAH keeps.
+                for (empty_cut, empty_cut_price, sah_leaf_size) in if split == Split::Sah { vec![(1.0, CutPrice::Fixed(0.0), 0), (0.3, CutPrice::Auto, 0), (0.3, CutPrice::Fixed(2.0), 0), (0.3, CutPrice::Fixed(0.0), 8)] } else { vec![(1.0, CutPrice::Fixed(0.0), 0)] } {
                     let params = BihParams { max_depth, leaf_size, split, empty_cut, empty_cut_price, sah_leaf_size, ..BihParams::default() };
                     let what = format!("{what} {split:?} depth {max_depth} leaf {leaf_size} empty cut {empty_cut} priced at {empty_cut_price} SAH leaves {sah_leaf_size}");
                     let (_, _, check) = checked_build(tris, &prim_boxes, &params, &rays, &expected, &what);
@@ -492,7 +492,7 @@ fn check_scene(tris: &[Tri], what: &str, seed: u64) -> RayCheck {
 
 #[test]
 fn params_and_constants() {
-    assert_eq!(BihParams::default(), BihParams { max_depth: 32, leaf_size: 2, object_leaf_size: 16, split: Split::Sah, instances: strahl::bih::Instances::Keep, empty_cut: 0.3, empty_cut_price: 0.0, sah_leaf_size: 0, triangle_layout: strahl::bih::RecordLayout::Padded, node_layout: strahl::bih::NodeLayout::Packed });
+    assert_eq!(BihParams::default(), BihParams { max_depth: 32, leaf_size: 2, object_leaf_size: 16, split: Split::Sah, instances: strahl::bih::Instances::Keep, empty_cut: 0.3, empty_cut_price: CutPrice::Auto, sah_leaf_size: 0, triangle_layout: strahl::bih::RecordLayout::Padded, node_layout: strahl::bih::NodeLayout::Packed });
     assert_eq!(LEAF, 3);
     assert_eq!(std::mem::size_of::<BihNode>(), 16);
 }
@@ -713,7 +713,7 @@ fn empty_space_cuts_clip_empty_slabs_and_cut_the_work() {
         let rays = rays(&tris, 77);
         let expected: Vec<_> = rays.iter().map(|r| brute_force(&tris, r)).collect();
         let build = |empty_cut, empty_cut_price| {
-            let params = BihParams { empty_cut, empty_cut_price, ..BihParams::default() };
+            let params = BihParams { empty_cut, empty_cut_price: CutPrice::Fixed(empty_cut_price), ..BihParams::default() };
             let (bih, walk, _) = checked_build(&tris, &prim_boxes, &params, &rays, &expected, &format!("{what} empty cut {empty_cut} priced at {empty_cut_price}"));
             (closest_hit_work(&tris, &bih, &rays), walk.empty_leaves, bih.stats.depth, bih.nodes.len())
         };
@@ -1036,4 +1036,21 @@ fn wide_record_encoding() {
     assert_eq!((records[1].slot(2).1, records[1].slot(3).1), (0, 0));
     assert!(records.iter().all(|r| r.axes == NO_SPLIT | NO_SPLIT << 2 | NO_SPLIT << 4));
     assert_eq!(bih::wide::stack_entries(32), 51);
+}
+
+#[test]
+fn the_automatic_cut_price_prices_large_trees_only() {
+    // Soups leave empty slabs at every scale, so their trees get cuts and a price changes them.
+    let small = boxes(&soup(2000, 11));
+    let large = boxes(&soup(CutPrice::AUTO_FROM, 12));
+    let build = |prim_boxes: &[Aabb], price| bih::build(prim_boxes, &BihParams { empty_cut_price: price, ..BihParams::default() }).nodes;
+    assert_eq!(build(&small, CutPrice::Auto), build(&small, CutPrice::Fixed(0.0)), "a tree under AUTO_FROM primitives is unpriced");
+    assert_ne!(build(&small, CutPrice::Auto), build(&small, CutPrice::Fixed(CutPrice::AUTO_PRICE)));
+    assert_eq!(build(&large, CutPrice::Auto), build(&large, CutPrice::Fixed(CutPrice::AUTO_PRICE)), "a tree of AUTO_FROM primitives is priced");
+    assert_ne!(build(&large, CutPrice::Auto), build(&large, CutPrice::Fixed(0.0)));
+    assert_eq!(CutPrice::Auto.for_tree(CutPrice::AUTO_FROM - 1), 0.0);
+    assert_eq!("auto".parse::<CutPrice>(), Ok(CutPrice::Auto));
+    assert_eq!("2.5".parse::<CutPrice>(), Ok(CutPrice::Fixed(2.5)));
+    assert!("cheap".parse::<CutPrice>().is_err());
+    assert_eq!(BihParams::default().to_string(), "max depth 32, leaf size 2, object leaf size 16, sah split, instances keep, empty cut 0.3 priced at 2 from 65536 primitives, packed nodes");
 }

@@ -94,13 +94,13 @@ fn info_lists_devices_and_scene_statistics() {
     assert!(text.contains("packed nodes\n") && text.contains("BIH node size 12 bytes"), "{text}");
     let padded = common::strahl(&["info", &common::scene_file("spheres5"), "--node-layout", "padded"]);
     let padded = String::from_utf8_lossy(&padded.stdout);
-    assert!(padded.contains("empty cut 0.3, padded nodes\n") && padded.contains("BIH node size 16 bytes"), "{padded}");
+    assert!(padded.contains("empty cut 0.3 priced at 2 from 65536 primitives, padded nodes\n") && padded.contains("BIH node size 16 bytes"), "{padded}");
     // Wide records: 48 bytes, the node count beside the record count, and the camera rays'
     // work with the same triangle tests and fewer node fetches (records replace inner nodes
     // and leaves).
     let wide = common::strahl(&["info", &common::scene_file("spheres5"), "--node-layout", "wide"]);
     let wide = String::from_utf8_lossy(&wide.stdout);
-    assert!(wide.contains("empty cut 0.3, wide nodes\n") && wide.contains("BIH node size 48 bytes (wide: two levels per record)"), "{wide}");
+    assert!(wide.contains("empty cut 0.3 priced at 2 from 65536 primitives, wide nodes\n") && wide.contains("BIH node size 48 bytes (wide: two levels per record)"), "{wide}");
     let line = wide.lines().find(|l| l.starts_with("traversal work per camera ray")).unwrap_or_else(|| panic!("{wide}"));
     let numbers: Vec<f64> = line.split([' ', '(']).filter_map(|w| w.parse().ok()).collect();
     let [wide_total, records, wide_triangles] = numbers[numbers.len() - 3..] else { panic!("{line}") };

@@ -372,7 +372,7 @@ fn the_object_leaf_size_sets_how_many_instances_a_leaf_scans() {
         assert!(err.to_string().contains("empty cut"), "{err}");
     }
     for bad in [-1.0, f32::NAN, f32::INFINITY] {
-        let err = SceneData::build(&scene, &BihParams { empty_cut_price: bad, ..BihParams::default() }).unwrap_err();
+        let err = SceneData::build(&scene, &BihParams { empty_cut_price: strahl::bih::CutPrice::Fixed(bad), ..BihParams::default() }).unwrap_err();
         assert!(err.to_string().contains("empty cut price"), "{err}");
     }
 }

@@ -52,6 +52,8 @@ struct Input<'a> {
     boxes: &'a [Aabb],
     centers: Vec<Vec3>,
     params: BihParams,
+    /// `params.empty_cut_price` for this tree's primitive count.
+    cut_price: f32,
 }
 
 /// Builds a BIH over primitives given by their boxes.
@@ -70,7 +72,7 @@ pub fn build(prim_bounds: &[Aabb], params: &BihParams) -> Bih {
     let mut order: Vec<u32> = (0..prim_bounds.len() as u32).collect();
     let mut nodes = vec![BihNode::leaf(0, 0)];
     if !prim_bounds.is_empty() {
-        let input = Input { boxes: prim_bounds, centers: prim_bounds.iter().map(Aabb::center).collect(), params: *params };
+        let input = Input { boxes: prim_bounds, centers: prim_bounds.iter().map(Aabb::center).collect(), params: *params, cut_price: params.empty_cut_price.for_tree(prim_bounds.len()) };
         // The root's candidate box (W&K 2006 section 2), and its region, is the scene box.
         build_node(&input, &mut nodes, 0, &mut order, 0, bounds, 0);
     }
@@ -122,7 +124,7 @@ fn build_node(input: &Input, out: &mut Vec<BihNode>, slot: usize, prims: &mut [u
     }
 
     if params.split == Split::Sah && depth + 1 < params.max_depth {
-        let slab = empty_slab(node_box, prim_box, params.empty_cut).filter(|&(axis, low)| cut_pays(node_box, prim_box, axis, low, count, params.empty_cut_price));
+        let slab = empty_slab(node_box, prim_box, params.empty_cut).filter(|&(axis, low)| cut_pays(node_box, prim_box, axis, low, count, input.cut_price));
         if let Some((axis, low)) = slab {
             // Children: an empty leaf (planes at -inf / +inf: no ray enters it) and all of this
             // node's primitives, under a plane at their tight extent.
@@ -212,7 +214,7 @@ fn empty_slab(region: Aabb, prim_box: Aabb, fraction: f32) -> Option<(usize, boo
 }
 
 /// Whether an empty-space cut of `region` on `axis` (its `low` side or its high one) down to the
-/// primitives' extent pays at `price` ([`BihParams::empty_cut_price`]): in the SAH's units (one
+/// primitives' extent pays at `price` ([`BihParams::empty_cut_price`] for the tree): in the SAH's units (one
 /// per node visit, one per primitive test, each weighted by the measure of the region a ray must
 /// enter to pay it), the cut node costs every ray entering `region` one visit and spares the
 /// fraction of them that miss the clipped region at most `count` primitive tests, the work of

@@ -60,13 +60,15 @@ pub struct BihParams {
     pub empty_cut: f32,
     /// With empty-space cuts: make a cut only where the primitive tests it spares the rays
     /// through the node, bounded by its primitive count, exceed this many node visits
-    /// (src/bih/build.rs `cut_pays`); 0, the default, makes every cut over `empty_cut`. At 2 the
-    /// exact work per ray keeps 88% of the cuts' gain on spheres5 (20.29 → 18.36 against 18.09)
-    /// for 7% more nodes instead of 36%, and the 1M-triangle room's tree stays within 2% of its
-    /// uncut node count (docs/results/cut-price-lavapipe). On the NVIDIA H200 priced at 2 the
-    /// room traces 2.2–5.0% faster but spheres4, spheres5 and monkey render 1.7–2.2% slower
-    /// (docs/results/h200-packed-nodes), so the default stays unpriced.
-    pub empty_cut_price: f32,
+    /// (src/bih/build.rs `cut_pays`); at 0 every cut over `empty_cut` is made. At 2 the exact
+    /// work per ray keeps 88% of the cuts' gain on spheres5 (20.29 → 18.36 against 18.09) for 7%
+    /// more nodes instead of 36%, and the 1M-triangle room's tree stays within 2% of its uncut
+    /// node count (docs/results/cut-price-lavapipe). The default, [`CutPrice::Auto`], prices
+    /// the cuts of large trees only: on the NVIDIA H100 (docs/results/h100-cut-price) a price
+    /// of 2 traced the room with 100k, 300k and 1M random triangles up to 8% faster (none slower)
+    /// and the eight seed scenes (at most 20k triangles) up to 7% slower, spheres5's 200 frames
+    /// 2.8%.
+    pub empty_cut_price: CutPrice,
     /// SAH split only: a node of at most this many primitives (and more than the level's leaf
     /// size) becomes a leaf where the SAH prices its best split no cheaper than the leaf, in
     /// [`Bih::expected_work`]'s units (one per node visit, one per primitive test, each weighted by
@@ -91,8 +93,9 @@ pub struct BihParams {
     pub node_layout: NodeLayout,
 }
 
-/// "max depth 32, leaf size 2, object leaf size 16, sah split, instances keep, empty cut 0.3": every
-/// parameter, as the reports print them (" priced at K", ", SAH leaves up to N" and ", packed
+/// "max depth 32, leaf size 2, object leaf size 16, sah split, instances keep, empty cut 0.3 priced
+/// at 2 from 65536 primitives": every parameter, as the reports print them (" priced at K" for a
+/// fixed price, nothing for 0, ", SAH leaves up to N" and ", packed
 /// triangles" added where set; the node layout always named, as its default changed on
 /// 2026-12-24 and reports made before then name none: they had padded nodes).
 impl std::fmt::Display for BihParams {
@@ -101,8 +104,12 @@ impl std::fmt::Display for BihParams {
         // Always named with the SAH (the default cuts, so a report must say when a run did not).
         if self.split == Split::Sah {
             write!(f, ", empty cut {}", self.empty_cut)?;
-            if self.empty_cut_price > 0.0 && self.empty_cut < 1.0 {
-                write!(f, " priced at {}", self.empty_cut_price)?;
+            if self.empty_cut < 1.0 {
+                match self.empty_cut_price {
+                    CutPrice::Auto => write!(f, " priced at {} from {} primitives", CutPrice::AUTO_PRICE, CutPrice::AUTO_FROM)?,
+                    CutPrice::Fixed(k) if k > 0.0 => write!(f, " priced at {k}")?,
+                    CutPrice::Fixed(_) => {}
+                }
             }
             if self.sah_leaf_size > 0 {
                 write!(f, ", SAH leaves up to {}", self.sah_leaf_size)?;
@@ -130,7 +137,64 @@ impl Default for BihParams {
     /// faster (2CylinderEngine the same). Empty-space cuts at 0.3: see `empty_cut`; packed
     /// nodes: see `node_layout`.
     fn default() -> Self {
-        BihParams { max_depth: 32, leaf_size: 2, object_leaf_size: 16, split: Split::Sah, instances: Instances::Keep, empty_cut: 0.3, empty_cut_price: 0.0, sah_leaf_size: 0, triangle_layout: RecordLayout::Padded, node_layout: NodeLayout::Packed }
+        BihParams { max_depth: 32, leaf_size: 2, object_leaf_size: 16, split: Split::Sah, instances: Instances::Keep, empty_cut: 0.3, empty_cut_price: CutPrice::Auto, sah_leaf_size: 0, triangle_layout: RecordLayout::Padded, node_layout: NodeLayout::Packed }
+    }
+}
+
+/// What an empty-space cut must spare to be made ([`BihParams::empty_cut_price`],
+/// `--bih-empty-cut-price auto|K`).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum CutPrice {
+    /// [`CutPrice::AUTO_PRICE`] in a tree over at least [`CutPrice::AUTO_FROM`] primitives, 0
+    /// (every cut) in smaller ones: the default.
+    Auto,
+    /// This price in every tree.
+    Fixed(f32),
+}
+
+impl CutPrice {
+    /// The smallest tree `Auto` prices. The H100 measured the price's gain between 20k triangles
+    /// (spheres5: slower priced) and 100k (the room with 100k random triangles: faster).
+    pub const AUTO_FROM: usize = 65_536;
+    /// The price `Auto` sets in large trees.
+    pub const AUTO_PRICE: f32 = 2.0;
+
+    /// The price a tree over `primitives` primitives pays.
+    pub fn for_tree(self, primitives: usize) -> f32 {
+        match self {
+            CutPrice::Auto if primitives >= Self::AUTO_FROM => Self::AUTO_PRICE,
+            CutPrice::Auto => 0.0,
+            CutPrice::Fixed(k) => k,
+        }
+    }
+}
+
+impl std::fmt::Display for CutPrice {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            CutPrice::Auto => f.write_str("auto"),
+            CutPrice::Fixed(k) => write!(f, "{k}"),
+        }
+    }
+}
+
+impl std::str::FromStr for CutPrice {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        if s == "auto" {
+            return Ok(CutPrice::Auto);
+        }
+        s.parse().map(CutPrice::Fixed).map_err(|_| format!("{s:?} is neither `auto` nor a number"))
+    }
+}
+
+/// "auto" or the number, as the command line takes it.
+impl serde::Serialize for CutPrice {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        match self {
+            CutPrice::Auto => s.serialize_str("auto"),
+            CutPrice::Fixed(k) => s.serialize_f32(*k),
+        }
     }
 }
 

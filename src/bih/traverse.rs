@@ -147,9 +147,11 @@ pub fn traverse_with(
 
         match next {
             Some((n, lo, hi)) => {
+                // No clamp to `best`: it changes only at leaves, after which the pop below
+                // clamps, so tfar <= best already holds and hi <= tfar (the GPU's form too).
                 node_index = n;
                 tnear = lo;
-                tfar = hi.min(best);
+                tfar = hi;
             }
             None => {
                 // Pop the nearest pending subtree that can still hold a closer hit than `best`.

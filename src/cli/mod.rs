@@ -14,7 +14,7 @@ mod accuracy;
 mod view;
 
 use clap::{Parser, Subcommand};
-use strahl::bih::{BihParams, Instances, NodeLayout, RecordLayout, Split};
+use strahl::bih::{BihParams, CutPrice, Instances, NodeLayout, RecordLayout, Split};
 
 #[derive(Parser)]
 #[command(name = "strahl", version, about = "A Vulkan compute path tracer over a bounding interval hierarchy")]
@@ -47,10 +47,10 @@ pub struct BihArgs {
     /// when it exceeds this fraction of the region's extent on its axis (in (0, 1]; 1: never).
     #[arg(long = "bih-empty-cut", default_value_t = BihParams::default().empty_cut)]
     pub empty_cut: f32,
-    /// With --bih-empty-cut: cut only where the triangle tests a cut spares exceed this many node
-    /// visits (0: every cut over the fraction).
-    #[arg(long = "bih-empty-cut-price", default_value_t = BihParams::default().empty_cut_price)]
-    pub empty_cut_price: f32,
+    /// With --bih-empty-cut: cut only where the triangle tests a cut spares exceed K node visits
+    /// (0: every cut over the fraction); `auto`: 2 in trees of at least 65536 triangles, 0 below.
+    #[arg(long = "bih-empty-cut-price", value_name = "auto|K", default_value_t = BihParams::default().empty_cut_price)]
+    pub empty_cut_price: CutPrice,
     /// With the SAH: nodes of up to this many primitives become leaves where splitting them does
     /// not pay (0: split every node down to the leaf size).
     #[arg(long = "bih-sah-leaf-size", default_value_t = BihParams::default().sah_leaf_size)]

@@ -11,7 +11,7 @@ use std::time::Instant;
 use glam::{Mat4, Vec3};
 use rayon::prelude::*;
 
-use crate::bih::{self, Bih, BihParams, BihStats, Instances, NodeLayout, RecordLayout};
+use crate::bih::{self, Bih, BihParams, BihStats, CutPrice, Instances, NodeLayout, RecordLayout};
 use crate::error::{Error, Result};
 use crate::geometry::{zero_area, Aabb};
 use crate::layout::*;
@@ -177,8 +177,10 @@ impl SceneData {
         if !(params.empty_cut > 0.0 && params.empty_cut <= 1.0) {
             return Err(Error::Invalid(format!("BIH empty cut {} is outside (0, 1]", params.empty_cut)));
         }
-        if !(params.empty_cut_price >= 0.0 && params.empty_cut_price.is_finite()) {
-            return Err(Error::Invalid(format!("BIH empty cut price {} is not a finite number >= 0", params.empty_cut_price)));
+        if let CutPrice::Fixed(k) = params.empty_cut_price {
+            if !(k >= 0.0 && k.is_finite()) {
+                return Err(Error::Invalid(format!("BIH empty cut price {k} is not a finite number >= 0")));
+            }
         }
         scene.validate()?;
         if params.instances == Instances::Flatten && !(scene.instances.len() == 1 && scene.instances[0].object_to_world == Mat4::IDENTITY) {
