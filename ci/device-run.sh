@@ -22,13 +22,12 @@
 #   CAP_bench=400 BUDGET=560 ci/device-run.sh bench      (all 8 seed scenes took 275 s on the H200)
 #   SWEEPS=depth CAP_sweep=560 BUDGET=560 ci/device-run.sh sweep
 #   ci/device-run.sh room          (the driver, then the 1M room by leaf size, cut, cut price, layouts and SAH leaves; about 20 s a variant)
-# The next call: the build of d7bc89b or later, whose trace kernels lost their in-loop f64 block
-# and whose persistent lanes reset their state after the resolve (docs/results/
-# h100-register-pressure, strahl alone there), against the driver in alternating rounds with
-# all three robustness settings, then spheres5's seed rows and the render kernel's registers
-# (the render kernel lost the same f64 block; its spheres5 time, the < 2 s target, is unmeasured
-# since), with a 154728f control build carried as target/device/strahl-control:
-#   ROBUSTNESS="robust f32 fast" BUDGET=400 CAP_robustness=150 CAP_bins=120 ci/device-run.sh robustness bins
+# The next call: the seed scenes against the driver with the build of 8b574d3 or later (the BIH
+# split without the margin's sign test, with NMin/NMax, and cuts priced in large trees: every
+# seed-scene batch 1.3-5.2% faster than f7e5a71 alone, docs/results/h100-split-instructions).
+# Both backends over the eight seed scenes take more than 105 s, which cut the call of
+# 2026-12-25 10:53 before it wrote anything:
+#   BUDGET=300 CAP_peer=290 PEER_GLOBAL=0 ci/device-run.sh peer
 # A control build against this one, as docs/results/h200-control did with d1ad6eb (a git worktree
 # with CARGO_TARGET_DIR=target, about a minute; strip it to target/device/strahl-NAME and carry
 # both; one build's eight-scene trace takes 60-100 s):

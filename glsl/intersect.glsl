@@ -145,8 +145,10 @@ ivec3 watertight_axes(vec3 direction) {
 // slab test's reciprocal direction. Of the permutation it keeps only kz (kx and ky follow from
 // it), of the shear only sx and sy (sz = 1 / d[kz] is inv_dir[kz], the same division). On its
 // own that saved the NVIDIA H100 no register and cost the grid kernel 2.5% (the derivations are
-// work in every triangle test); the builds measured since carry it (docs/results/
-// h100-register-pressure), and the full ivec3 k and vec3 shear again are the next build to try.
+// work in every triangle test; docs/results/h100-register-pressure). The full ivec3 k and vec3
+// shear again, on f7e5a71, traced the 1M room's camera batch 1.7% faster on the grid and 3.0%
+// slower on the persistent lanes, which trace it by default, and its diffuse and AO batches
+// 1.2-4.0% slower under both (docs/results/h100-split-instructions): the compact ray stays.
 struct TraceRay {
     vec3 origin;
     vec3 direction;

@@ -64,7 +64,7 @@ pub struct BihParams {
     /// work per ray keeps 88% of the cuts' gain on spheres5 (20.29 → 18.36 against 18.09) for 7%
     /// more nodes instead of 36%, and the 1M-triangle room's tree stays within 2% of its uncut
     /// node count (docs/results/cut-price-lavapipe). The default, [`CutPrice::Auto`], prices
-    /// the cuts of large trees only: on the NVIDIA H100 (docs/results/h100-cut-price) a price
+    /// the cuts of large trees only: on the NVIDIA H100 (docs/results/h100-split-instructions) a price
     /// of 2 traced the room with 100k, 300k and 1M random triangles up to 8% faster (none slower)
     /// and the eight seed scenes (at most 20k triangles) up to 7% slower, spheres5's 200 frames
     /// 2.8%.

@@ -1097,7 +1097,8 @@ impl<'c> Renderer<'c> {
         &self.ctx.info
     }
 
-    /// Closest (or, with `any_hit`, any) hits of a batch of world-space rays.
+    /// Closest (or, with `any_hit`, any) hits of a batch of world-space rays. Every ray's tmin
+    /// must be at least 0 (`Error::Invalid` otherwise, before anything is traced).
     pub fn trace(&mut self, rays: &[GpuRay], accel: Accel, nodes: NodeMemory, any_hit: bool) -> Result<Vec<GpuHit>> {
         if rays.is_empty() {
             return Ok(Vec::new());
